@@ -1,0 +1,1 @@
+//! MCAP session recordings.

@@ -1,0 +1,1 @@
+//! The OCam/Scaramuzza fisheye camera model.

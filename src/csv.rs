@@ -1,0 +1,1 @@
+//! The pose CSV of the evaluation contract.

@@ -1,0 +1,4 @@
+//! The `egopose` command line.
+fn main() {
+    println!("egopose");
+}

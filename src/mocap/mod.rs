@@ -1,0 +1,1 @@
+//! Real motion capture to 15-joint trajectories.
