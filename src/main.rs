@@ -1,4 +1,40 @@
-//! The `egopose` command line.
-fn main() {
-    println!("egopose");
+//! The `egopose` command line: the std edge of the firmware for hosts (evaluation, data import,
+//! recordings, visual checks). Each subcommand lives in `src/cli/<name>.rs` and exposes
+//! `run(args) -> anyhow::Result<()>`.
+use std::ffi::OsString;
+use std::process::ExitCode;
+
+mod cli;
+
+const USAGE: &str = "\
+egopose: egocentric full-body pose in a metric world frame
+
+usage: egopose <command> [options]      (egopose <command> --help for its options)
+
+commands:
+  help          print this text
+";
+
+fn main() -> ExitCode {
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info"))
+        .format_timestamp(None)
+        .init();
+    let mut args = std::env::args_os().skip(1);
+    let cmd = args.next();
+    let rest: Vec<OsString> = args.collect();
+    let result = match cmd.as_ref().and_then(|c| c.to_str()) {
+        Some("help" | "--help" | "-h") => {
+            print!("{USAGE}");
+            Ok(())
+        }
+        Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),
+        None => Err(anyhow::anyhow!("no command given\n\n{USAGE}")),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

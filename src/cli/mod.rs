@@ -1,0 +1,1 @@
+//! Subcommands of the `egopose` binary, one file each.
