@@ -57,6 +57,7 @@ pub use egopose_hal as hal;
 
 pub mod camera;
 pub mod geometry;
+pub mod manifest;
 pub mod metrics;
 pub mod skeleton;
 
