@@ -151,7 +151,7 @@ pub const MEAN3D_CAM: [[f32; 3]; NUM_JOINTS] = [
     [-0.130_587_58, 0.239_165_65, 0.232_024_33],
     [-0.217_636_63, 0.203_688_25, 0.436_148_42],
     [-0.234_478_18, 0.091_058_89, 0.529_222_55],
-    [0.122_573_91, 0.239_958_56, 0.675_050_67],
+    [0.122_573_91, 0.239_958_56, 0.675_050_7],
     [0.157_990_32, 0.133_013_98, 1.019_178_3],
     [0.172_098_8, 0.176_200_99, 1.331_949_4],
     [0.215_333_57, 0.037_421_65, 1.391_750_7],
@@ -171,10 +171,10 @@ pub const MEAN3D_BONE_LENGTHS: [f32; NUM_BONES] = [
     0.224_728_34,
     0.147_077_55,
     0.454_981_33,
-    0.362_098_49,
+    0.362_098_5,
     0.316_053_62,
     0.157_178_73,
-    0.458_426_38,
+    0.458_426_4,
     0.366_158_8,
     0.317_776_66,
     0.152_771_81,
@@ -201,9 +201,9 @@ mod tests {
     #[test]
     fn parents_form_a_tree_rooted_at_the_neck() {
         assert_eq!(PARENTS[0], 0);
-        for j in 1..NUM_JOINTS {
+        for (j, &p) in PARENTS.iter().enumerate().skip(1) {
             // Parents come before children, so one forward pass visits a parent first.
-            assert!(PARENTS[j] < j, "joint {j} has parent {}", PARENTS[j]);
+            assert!(p < j, "joint {j} has parent {p}");
         }
         assert_eq!(Joint::RHip.parent(), Joint::RShoulder);
         assert_eq!(Joint::LHip.parent(), Joint::LShoulder);
