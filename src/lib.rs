@@ -64,3 +64,5 @@ pub mod skeleton;
 pub mod csv;
 #[cfg(feature = "std")]
 pub mod mocap;
+#[cfg(feature = "std")]
+pub mod viz;

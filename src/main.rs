@@ -13,6 +13,8 @@ usage: egopose <command> [options]      (egopose <command> --help for its option
 
 commands:
   help          print this text
+  calib         check calibration files (calib check PATH...)
+  overlay       draw the mean skeleton through a calibration onto fisheye JPEGs
 ";
 
 fn main() -> ExitCode {
@@ -27,6 +29,8 @@ fn main() -> ExitCode {
             print!("{USAGE}");
             Ok(())
         }
+        Some("calib") => cli::calib::run(rest),
+        Some("overlay") => cli::overlay::run(rest),
         Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),
         None => Err(anyhow::anyhow!("no command given\n\n{USAGE}")),
     };
