@@ -520,9 +520,17 @@ fn missing_keys_and_bad_lengths_are_rejected_naming_the_field() {
     v["size"] = serde_json::json!([1280.5, 1024]);
     assert!(rejected(&v).contains("size[0]"));
     let mut v = egowhole_json();
-    v.as_object_mut().unwrap().remove("c");
+    for k in ["c", "d", "e"] {
+        v.as_object_mut().unwrap().remove(k);
+    }
     v["affine"] = serde_json::json!([1.0, 0.0]);
     assert!(rejected(&v).contains("field `affine`"));
+    let mut v = egowhole_json();
+    v.as_object_mut().unwrap().remove("d");
+    assert!(rejected(&v).contains("`c`, `d`, `e` (the affine) must be given together"));
+    let mut v = egowhole_json();
+    v["e"] = serde_json::json!("0.1");
+    assert!(rejected(&v).contains("field `e`: expected a number"));
     let mut v = egowhole_json();
     v["image_center"] = serde_json::json!([600.0, 500.0]);
     assert!(rejected(&v).contains("disagree"));

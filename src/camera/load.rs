@@ -278,12 +278,17 @@ fn json_params(text: &str, path: &Path) -> Result<(String, Format, CalibrationPa
 
     let c2w = numbers(path, key(path, &root, "polynomialC2W")?, "polynomialC2W")?;
     let w2c = numbers(path, key(path, &root, "polynomialW2C")?, "polynomialW2C")?;
-    let cde: Vec<Option<f64>> = ["c", "d", "e"]
+    let cde = ["c", "d", "e"]
         .iter()
-        .map(|k| root.get(*k).and_then(Value::as_f64))
-        .collect();
+        .map(|k| root.get(*k).map(|v| num(path, v, k)).transpose())
+        .collect::<Result<Vec<Option<f64>>, LoadError>>()?;
     let affine = if let [Some(c), Some(d), Some(e)] = cde[..] {
         [c, d, e]
+    } else if cde.iter().any(Option::is_some) {
+        return Err(err(
+            path,
+            "fields `c`, `d`, `e` (the affine) must be given together".into(),
+        ));
     } else if let Some(v) = root.get("affine") {
         let a = numbers(path, v, "affine")?;
         if a.len() != 3 {

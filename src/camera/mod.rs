@@ -458,8 +458,8 @@ impl Calibration {
                     radius_px: rho,
                 });
             }
-            // Pixel error: the radial miss mapped through A (at most sigma_max times it), plus
-            // the zeroed axis residual the original W2C would have.
+            // Pixel error: the radial miss of the model as built (b_0 zeroed) mapped through A,
+            // which stretches it by at most sigma_max.
             let err_px = (rho_back - rho).abs() * sigma_max;
             if err_px > worst.0 {
                 worst = (err_px, rho);
@@ -766,7 +766,10 @@ mod tests {
             let w2c = &c.params().w2c;
             err_theta = err_theta.max((f32_horner(w2c, theta) - w2c.eval(theta)).abs());
         }
-        assert!(err_alpha > MAX_ROUNDTRIP_ERROR_PX, "f32 axis basis: {err_alpha} px");
+        assert!(
+            err_alpha > MAX_ROUNDTRIP_ERROR_PX,
+            "f32 axis basis: {err_alpha} px"
+        );
         assert!(err_theta < 1e-3, "f32 theta basis: {err_theta} px");
     }
 
