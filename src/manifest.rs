@@ -17,3 +17,20 @@ pub struct Artifact {
 }
 
 include!(concat!(env!("OUT_DIR"), "/manifest.rs"));
+
+/// The manifest entry called `name`, if this build has one.
+pub fn artifact(name: &str) -> Option<&'static Artifact> {
+    ARTIFACTS.iter().find(|a| a.name == name)
+}
+
+#[cfg(all(test, feature = "std"))]
+mod tests {
+    #[test]
+    fn the_embedded_default_calibration_is_the_checked_artifact() {
+        let a = super::artifact("calib_egowholemocap_01_12").expect("manifest entry");
+        assert_eq!(a.kind, "calibration");
+        let embedded = crate::camera::load::EGOWHOLEMOCAP_01_12_JSON;
+        assert_eq!(embedded.len() as u64, a.bytes);
+        assert!(a.path.ends_with("egowholemocap_01_12.json"));
+    }
+}
