@@ -277,6 +277,20 @@ impl InvalidReason {
             InvalidReason::SolverRejected => "solver_rejected",
         }
     }
+
+    /// The inverse of [`InvalidReason::as_str`]; `None` for an unknown name.
+    pub fn parse(name: &str) -> Option<Self> {
+        [
+            InvalidReason::SequenceGap,
+            InvalidReason::BadFrame,
+            InvalidReason::ModelFailure,
+            InvalidReason::NoCameraPose,
+            InvalidReason::WarmingUp,
+            InvalidReason::SolverRejected,
+        ]
+        .into_iter()
+        .find(|r| r.as_str() == name)
+    }
 }
 
 /// The record handed to a [`PoseSink`] once per captured frame (or sequence gap).
@@ -382,6 +396,22 @@ mod tests {
         // The last row needs only `width` bytes, not a full stride.
         let f = Frame::new_checked(0, 0, 2, 2, 8, PixelFormat::Yuyv, &buf[..12]).unwrap();
         assert_eq!(f.row(1), &buf[8..12]);
+    }
+
+    #[test]
+    fn invalid_reason_names_round_trip() {
+        for r in [
+            InvalidReason::SequenceGap,
+            InvalidReason::BadFrame,
+            InvalidReason::ModelFailure,
+            InvalidReason::NoCameraPose,
+            InvalidReason::WarmingUp,
+            InvalidReason::SolverRejected,
+        ] {
+            assert_eq!(InvalidReason::parse(r.as_str()), Some(r));
+        }
+        assert_eq!(InvalidReason::parse("Sequence_Gap"), None);
+        assert_eq!(InvalidReason::parse(""), None);
     }
 
     #[test]

@@ -1,0 +1,161 @@
+//! Similarity Procrustes over many points without buffering them (Global MPJPE windows).
+//!
+//! [`crate::geometry::umeyama`] takes two slices of points; a 100-frame window holds 1500 joint
+//! pairs, which the no-heap core would have to copy into a large stack buffer of a size fixed at
+//! compile time. Umeyama's estimate only needs the two means, the cross-covariance and the source
+//! variance, so this module computes them in two passes over a cloneable iterator (first the
+//! means, then the centred sums: the same numerics as `umeyama`) and solves the same 3x3 SVD with
+//! the same reflection handling. A test checks it against `umeyama` to 1e-12.
+
+use crate::geometry::{AlignError, Similarity};
+use glam::{DMat3, DVec3};
+use nalgebra::{Matrix3, Vector3};
+
+use super::{Pose, v};
+
+/// The least-squares similarity `T` minimising `sum |dst_i - T(src_i)|^2` over the pairs
+/// `(src_i, dst_i)` the iterator yields (Umeyama 1991, proper rotation). The iterator is walked
+/// twice. Errors: fewer than 3 pairs, non-finite points, or all source points coincident.
+pub fn fit_similarity_points<I>(pairs: I) -> Result<Similarity, AlignError>
+where
+    I: Iterator<Item = (DVec3, DVec3)> + Clone,
+{
+    let mut n = 0usize;
+    let (mut sum_s, mut sum_d) = (DVec3::ZERO, DVec3::ZERO);
+    for (s, d) in pairs.clone() {
+        if !s.is_finite() || !d.is_finite() {
+            return Err(AlignError::NonFinite);
+        }
+        n += 1;
+        sum_s += s;
+        sum_d += d;
+    }
+    if n < 3 {
+        return Err(AlignError::BadCount);
+    }
+    let inv_n = 1.0 / n as f64;
+    let (mu_s, mu_d) = (sum_s * inv_n, sum_d * inv_n);
+    let mut cov = Matrix3::<f64>::zeros();
+    let mut var_s = 0.0;
+    for (s, d) in pairs {
+        let (a, b) = (s - mu_s, d - mu_d);
+        cov += Vector3::new(b.x, b.y, b.z) * Vector3::new(a.x, a.y, a.z).transpose();
+        var_s += a.length_squared();
+    }
+    cov *= inv_n;
+    var_s *= inv_n;
+    // The same degeneracy test as `geometry::umeyama`: no spread relative to the position.
+    if var_s <= f64::EPSILON * mu_s.length_squared().max(1e-300) || var_s == 0.0 {
+        return Err(AlignError::Degenerate);
+    }
+    let svd = cov.svd(true, true);
+    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+        return Err(AlignError::Degenerate);
+    };
+    let d = svd.singular_values;
+    let mut s = Vector3::new(1.0, 1.0, 1.0);
+    if u.determinant() * v_t.determinant() < 0.0 {
+        // Umeyama's S: flip the smallest singular direction (nalgebra leaves them unsorted).
+        let mut k = 0;
+        for i in 1..3 {
+            if d[i] < d[k] {
+                k = i;
+            }
+        }
+        s[k] = -1.0;
+    }
+    let r = u * Matrix3::from_diagonal(&s) * v_t;
+    let scale = d.dot(&s) / var_s;
+    let rotation = DMat3::from_cols(
+        DVec3::new(r[(0, 0)], r[(1, 0)], r[(2, 0)]),
+        DVec3::new(r[(0, 1)], r[(1, 1)], r[(2, 1)]),
+        DVec3::new(r[(0, 2)], r[(1, 2)], r[(2, 2)]),
+    );
+    Ok(Similarity {
+        scale,
+        rotation,
+        translation: mu_d - scale * (rotation * mu_s),
+    })
+}
+
+/// The one similarity that best maps all joints of all `pred` frames onto the matching `gt`
+/// joints (the alignment of a Global MPJPE window). Lengths must match (extra frames of the
+/// longer slice are ignored; [`super::global_window`] checks them).
+pub fn fit_similarity_frames(pred: &[Pose], gt: &[Pose]) -> Result<Similarity, AlignError> {
+    let pairs = pred
+        .iter()
+        .zip(gt)
+        .flat_map(|(p, g)| p.iter().zip(g.iter()).map(|(a, b)| (v(*a), v(*b))));
+    fit_similarity_points(pairs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{Align, umeyama};
+    use glam::DQuat;
+
+    fn points(k: usize, seed: f64) -> impl Iterator<Item = DVec3> + Clone {
+        (0..k).map(move |i| {
+            let x = i as f64 + seed;
+            DVec3::new(
+                libm::sin(1.3 * x),
+                libm::cos(0.7 * x + 0.2) * 0.5,
+                libm::sin(2.9 * x + 1.0) * 0.3 + 1.0,
+            )
+        })
+    }
+
+    #[test]
+    fn matches_geometry_umeyama() {
+        let q = DQuat::from_axis_angle(DVec3::new(0.2, -0.9, 0.4).normalize(), 2.0);
+        let src: [DVec3; 40] = {
+            let mut a = [DVec3::ZERO; 40];
+            for (o, p) in a.iter_mut().zip(points(40, 0.0)) {
+                *o = p;
+            }
+            a
+        };
+        let mut dst = [DVec3::ZERO; 40];
+        for (i, (o, n)) in dst.iter_mut().zip(points(40, 7.0)).enumerate() {
+            // A noisy similarity image of the source (mirrored below for the second pass).
+            *o = 1.4 * (q * src[i]) + DVec3::new(0.5, 0.1, -2.0) + n * 0.05;
+        }
+        for flip in [false, true] {
+            let dst = if flip {
+                dst.map(|p| DVec3::new(-p.x, p.y, p.z))
+            } else {
+                dst
+            };
+            let a = umeyama(&src, &dst, Align::Similarity).unwrap();
+            let b = fit_similarity_points(src.iter().copied().zip(dst.iter().copied())).unwrap();
+            assert!((a.scale - b.scale).abs() < 1e-12);
+            assert!(a.rotation.abs_diff_eq(b.rotation, 1e-12));
+            assert!(a.translation.abs_diff_eq(b.translation, 1e-12));
+            assert!((b.rotation.determinant() - 1.0).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn rejects_what_umeyama_rejects() {
+        let two = [(DVec3::ZERO, DVec3::ONE), (DVec3::ONE, DVec3::ZERO)];
+        assert_eq!(
+            fit_similarity_points(two.iter().copied()),
+            Err(AlignError::BadCount)
+        );
+        let same = [(DVec3::ONE, DVec3::X); 5];
+        assert_eq!(
+            fit_similarity_points(same.iter().copied()),
+            Err(AlignError::Degenerate)
+        );
+        let nan = [
+            (DVec3::ONE, DVec3::X),
+            (DVec3::ZERO, DVec3::NAN),
+            (DVec3::Y, DVec3::Z),
+        ];
+        assert_eq!(
+            fit_similarity_points(nan.iter().copied()),
+            Err(AlignError::NonFinite)
+        );
+    }
+}
