@@ -19,7 +19,7 @@
 //!   truth itself is reported alongside (bounded by `max_speed_m_s * dt`).
 
 use super::{MetricError, Pose, Side, check_finite, check_pair, v};
-use crate::skeleton::{self, Joint, NUM_JOINTS};
+use crate::skeleton::{self, Joint};
 
 /// A running sum of samples and their count; `mean()` is `None` when there are none.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -65,8 +65,8 @@ pub fn jitter(poses: &[Pose], dt_s: f64) -> Result<Accum, MetricError> {
     let mut acc = Accum::default();
     let inv_dt2 = 1.0 / (dt_s * dt_s);
     for w in poses.windows(3) {
-        for j in 0..NUM_JOINTS {
-            let a = v(w[2][j]) - 2.0 * v(w[1][j]) + v(w[0][j]);
+        for ((p0, p1), p2) in w[0].iter().zip(&w[1]).zip(&w[2]) {
+            let a = v(*p2) - 2.0 * v(*p1) + v(*p0);
             acc.push(a.length() * inv_dt2);
         }
     }
