@@ -63,4 +63,6 @@ pub mod skeleton;
 #[cfg(feature = "std")]
 pub mod csv;
 #[cfg(feature = "std")]
+pub mod matv5;
+#[cfg(feature = "std")]
 pub mod mocap;

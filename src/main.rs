@@ -13,6 +13,8 @@ usage: egopose <command> [options]      (egopose <command> --help for its option
 
 commands:
   help          print this text
+  eval          metrics of a pose CSV against ground truth (Global/PA/BA-MPJPE, jitter, skate)
+  mean3d        read GlobalEgoMocap's mean3D.mat and check it against the skeleton constants
 ";
 
 fn main() -> ExitCode {
@@ -27,6 +29,8 @@ fn main() -> ExitCode {
             print!("{USAGE}");
             Ok(())
         }
+        Some("eval") => cli::eval::run(rest),
+        Some("mean3d") => cli::mean3d::run(rest),
         Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),
         None => Err(anyhow::anyhow!("no command given\n\n{USAGE}")),
     };

@@ -1,1 +1,3 @@
 //! Subcommands of the `egopose` binary, one file each.
+pub mod eval;
+pub mod mean3d;

@@ -36,10 +36,12 @@
 //! alignment; PA- and BA-MPJPE return [`MetricError::DegeneratePrediction`] for it, and BA-MPJPE
 //! returns [`MetricError::ZeroLengthBone`] for a bone of zero length (its direction is
 //! undefined). Which frames to evaluate is the caller's policy (the `egopose eval` CLI leaves out
-//! records whose status is invalid; see `src/cli/eval.rs`).
+//! records whose status is invalid; see [`report`], std only).
 
 pub mod motion;
 mod procrustes;
+#[cfg(feature = "std")]
+pub mod report;
 
 pub use motion::{Accum, FootContact, FootSkate, foot_skate, jitter};
 pub use procrustes::{fit_similarity_frames, fit_similarity_points};
