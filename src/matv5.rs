@@ -559,7 +559,7 @@ fn convert(ty: u32, raw: &[u8], big: bool) -> Option<Vec<f64>> {
     macro_rules! conv {
         ($t:ty) => {{
             const N: usize = core::mem::size_of::<$t>();
-            if raw.len() % N != 0 {
+            if !raw.len().is_multiple_of(N) {
                 return None;
             }
             raw.chunks_exact(N)

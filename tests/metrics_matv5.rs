@@ -50,7 +50,7 @@ impl Order {
         let mut e = self.u32(ty).to_vec();
         e.extend_from_slice(&self.u32(data.len() as u32));
         e.extend_from_slice(data);
-        while e.len() % 8 != 0 {
+        while !e.len().is_multiple_of(8) {
             e.push(0);
         }
         e

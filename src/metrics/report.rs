@@ -193,7 +193,7 @@ pub fn evaluate(pred: &[PoseRow], gt: &[PoseRow], opt: &EvalOptions) -> Result<E
             } else {
                 0.0
             };
-            if !(dt > 0.0) {
+            if dt.is_nan() || dt <= 0.0 {
                 bail!("cannot derive the frame period from the ground truth's t_ns; pass --fps");
             }
             dt
