@@ -74,25 +74,32 @@ fn opt(x: Option<f64>, prec: usize) -> String {
 }
 
 fn print_table(r: &EvalReport) {
-    println!("metric                          value");
-    println!(
-        "Global MPJPE (mm, {:>3}-frame)  {:>9.2}",
-        r.window_frames, r.global_mpjpe
+    let row = |name: &str, value: String| println!("{name:<30}{value:>15}");
+    row("metric", "value".into());
+    row(
+        &format!("Global MPJPE (mm, {}-frame)", r.window_frames),
+        format!("{:.2}", r.global_mpjpe),
     );
-    println!("PA-MPJPE (mm)                {:>9.2}", r.pa_mpjpe);
-    println!("BA-MPJPE (mm)                {:>9.2}", r.ba_mpjpe);
-    println!("MPJPE, no alignment (mm)     {:>9.2}", r.mpjpe);
-    println!(
-        "jitter pred / GT (m/s^2)     {:>9} / {}",
-        opt(r.jitter_pred_m_s2, 2),
-        opt(r.jitter_gt_m_s2, 2)
+    row("PA-MPJPE (mm)", format!("{:.2}", r.pa_mpjpe));
+    row("BA-MPJPE (mm)", format!("{:.2}", r.ba_mpjpe));
+    row("MPJPE, no alignment (mm)", format!("{:.2}", r.mpjpe));
+    row(
+        "jitter pred / GT (m/s^2)",
+        format!(
+            "{} / {}",
+            opt(r.jitter_pred_m_s2, 2),
+            opt(r.jitter_gt_m_s2, 2)
+        ),
     );
-    println!(
-        "foot skate pred / GT (mm/fr) {:>9} / {}  ({} contact samples)",
-        opt(r.foot_skate_pred_mm, 2),
-        opt(r.foot_skate_gt_mm, 2),
-        r.foot_contact_samples
+    row(
+        "foot skate pred / GT (mm/fr)",
+        format!(
+            "{} / {}",
+            opt(r.foot_skate_pred_mm, 2),
+            opt(r.foot_skate_gt_mm, 2)
+        ),
     );
+    println!("foot contact samples: {}", r.foot_contact_samples);
     println!(
         "frames: {} evaluated of {}{}; {} window(s), last holds {}; dt {:.6} s",
         r.frames_evaluated,
