@@ -28,6 +28,7 @@
 //! - `mocap` (std): real motion capture (BVH, DeepMimic) to 15-joint world trajectories and the
 //!   head-mounted camera's pose.
 //! - `csv` (std): the pose CSV of the evaluation contract.
+//! - `matv5` (std): a MATLAB Level-5 MAT file reader (`mean3D.mat`, BROAD IMU recordings).
 //!
 //! The core never names a driver, a file or a socket: those sit behind the traits of
 //! [`egopose_hal`] (re-exported as [`hal`]) or in the std-only modules. `cargo build -p egopose

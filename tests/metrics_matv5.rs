@@ -414,3 +414,52 @@ fn bad_tags_and_counts_are_named() {
             .contains("dimension 2 is negative")
     );
 }
+
+/// `egopose mean3d` on a file written here from the skeleton constants (the MPI file itself is
+/// not in the repository): passes as written, fails once one value is off by 0.01 mm.
+#[test]
+fn mean3d_cli_checks_the_constants() {
+    use egopose::skeleton::MEAN3D_CAM;
+    let o = Order { big: false };
+    let write = |name: &str, bump: f64, var: &str| {
+        let mut mm: Vec<f64> = MEAN3D_CAM
+            .iter()
+            .flat_map(|p| p.iter().map(|&c| c as f64 * 1000.0))
+            .collect();
+        mm[40] += bump;
+        let mut f = o.header("MATLAB 5.0 MAT-file, mean3D written from skeleton::MEAN3D_CAM");
+        f.extend(o.compressed(&o.matrix(
+            var,
+            6,
+            0,
+            &[3, 15],
+            &[o.element(MI_DOUBLE, &o.f64s(&mm))],
+        )));
+        let p = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+        std::fs::write(&p, f).unwrap();
+        p
+    };
+    let run = |p: &Path| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_egopose"))
+            .arg("mean3d")
+            .arg(p)
+            .output()
+            .unwrap()
+    };
+    let good = run(&write("metrics_mean3d_good.mat", 0.0, "mean3D"));
+    let text = String::from_utf8_lossy(&good.stdout);
+    assert!(
+        good.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&good.stderr)
+    );
+    assert!(text.contains("variables: mean3D (3x15 double)"), "{text}");
+    assert!(text.contains("r_knee -> r_ankle"), "{text}");
+    assert!(text.contains("OK: the file matches"), "{text}");
+    let bad = run(&write("metrics_mean3d_bad.mat", 0.01, "mean3D"));
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("does not match the skeleton constants"));
+    let other = run(&write("metrics_mean3d_other.mat", 0.0, "pose"));
+    assert!(!other.status.success());
+    assert!(String::from_utf8_lossy(&other.stderr).contains("no numeric variable 'mean3D'"));
+}
