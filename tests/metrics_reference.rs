@@ -208,3 +208,25 @@ fn eval_report_matches_numpy() {
         Err(metrics::MetricError::DegeneratePrediction { frame: 0 })
     );
 }
+
+#[test]
+fn invalid_ground_truth_rows_are_left_out_too() {
+    use egopose::hal::{InvalidReason, TrackStatus};
+    let (pred, mut gt) = (rows("pred.csv"), rows("gt.csv"));
+    let base = evaluate(&pred, &gt, &EvalOptions::default()).unwrap();
+    gt[60].status = TrackStatus::Invalid(InvalidReason::NoCameraPose);
+    let r = evaluate(&pred, &gt, &EvalOptions::default()).unwrap();
+    assert_eq!(r.frames_evaluated, base.frames_evaluated - 1);
+    assert_eq!(r.gt_status_counts.get("invalid:no_camera_pose"), Some(&1));
+    assert_ne!(r.pa_mpjpe, base.pa_mpjpe);
+    // The run of consecutive frames splits at 60: two fewer jitter samples per joint on each
+    // side of the hole, so the counts differ and so does the mean.
+    assert_ne!(r.jitter_pred_m_s2, base.jitter_pred_m_s2);
+    // PA-MPJPE recomputed by hand on the same subset of frames agrees exactly.
+    let keep: Vec<usize> = (0..130)
+        .filter(|&k| !matches!(pred[k].status, TrackStatus::Invalid(_)) && k != 60)
+        .collect();
+    let p: Vec<Pose> = keep.iter().map(|&k| pred[k].joints_world).collect();
+    let g: Vec<Pose> = keep.iter().map(|&k| gt[k].joints_world).collect();
+    assert_eq!(r.pa_mpjpe, 1000.0 * pa_mpjpe(&p, &g).unwrap());
+}
