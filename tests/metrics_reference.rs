@@ -219,8 +219,8 @@ fn invalid_ground_truth_rows_are_left_out_too() {
     assert_eq!(r.frames_evaluated, base.frames_evaluated - 1);
     assert_eq!(r.gt_status_counts.get("invalid:no_camera_pose"), Some(&1));
     assert_ne!(r.pa_mpjpe, base.pa_mpjpe);
-    // The run of consecutive frames splits at 60: two fewer jitter samples per joint on each
-    // side of the hole, so the counts differ and so does the mean.
+    // The run of consecutive frames splits at 60: the accelerations centred on frames 59, 60
+    // and 61 drop out, so the jitter mean changes.
     assert_ne!(r.jitter_pred_m_s2, base.jitter_pred_m_s2);
     // PA-MPJPE recomputed by hand on the same subset of frames agrees exactly.
     let keep: Vec<usize> = (0..130)
