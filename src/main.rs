@@ -15,6 +15,8 @@ commands:
   help          print this text
   calib         check calibration files (calib check PATH...)
   overlay       draw the mean skeleton through a calibration onto fisheye JPEGs
+  eval          metrics of a pose CSV against ground truth (Global/PA/BA-MPJPE, jitter, skate)
+  mean3d        read GlobalEgoMocap's mean3D.mat and check it against the skeleton constants
 ";
 
 fn main() -> ExitCode {
@@ -31,6 +33,8 @@ fn main() -> ExitCode {
         }
         Some("calib") => cli::calib::run(rest),
         Some("overlay") => cli::overlay::run(rest),
+        Some("eval") => cli::eval::run(rest),
+        Some("mean3d") => cli::mean3d::run(rest),
         Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),
         None => Err(anyhow::anyhow!("no command given\n\n{USAGE}")),
     };

@@ -1,3 +1,5 @@
 //! Subcommands of the `egopose` binary, one file each.
 pub mod calib;
 pub mod overlay;
+pub mod eval;
+pub mod mean3d;
