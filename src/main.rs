@@ -25,7 +25,7 @@ fn main() -> ExitCode {
         .init();
     let mut args = std::env::args_os().skip(1);
     let cmd = args.next();
-    let _rest: Vec<OsString> = args.collect();
+    let rest: Vec<OsString> = args.collect();
     let result = match cmd.as_ref().and_then(|c| c.to_str()) {
         Some("help" | "--help" | "-h") => {
             print!("{USAGE}");
