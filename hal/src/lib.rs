@@ -163,7 +163,7 @@ impl<'a> Frame<'a> {
         if width == 0 || height == 0 {
             return Err(FrameError::EmptyImage);
         }
-        if format == PixelFormat::Yuyv && width % 2 != 0 {
+        if format == PixelFormat::Yuyv && !width.is_multiple_of(2) {
             return Err(FrameError::OddYuyvWidth);
         }
         let row = width as usize * format.bytes_per_pixel();

@@ -1,1 +1,0 @@
-//! MCAP session recordings.

@@ -1,0 +1,1054 @@
+//! [`Recording`]: a whole MCAP session file in memory, checked record by record, replayed through
+//! the hal source traits.
+use std::collections::BTreeMap;
+use std::ops::Range;
+use std::path::Path;
+
+use mcap::records::{Record, op};
+
+use super::layout::{self, Stream};
+use super::{METADATA_NAME, RecordingError};
+use crate::{
+    ErrorKind, Frame, FrameSource, GroundTruth, ImuSample, ImuSource, OdometrySource, PixelFormat,
+    PoseRecord, VoPose,
+};
+
+/// Opcode (1 byte) + record length (u64): the framing in front of every MCAP record.
+const RECORD_PREFIX: usize = 9;
+/// Message header inside a message record: channel id u16, sequence u32, log and publish time.
+const MESSAGE_HEADER_LEN: usize = 2 + 4 + 8 + 8;
+
+/// A frame as indexed: its geometry and where its pixels sit in the file buffer.
+#[derive(Clone, Debug)]
+struct FrameEntry {
+    seq: u64,
+    t_ns: i64,
+    width: u32,
+    height: u32,
+    stride: u32,
+    format: PixelFormat,
+    pixels: Range<usize>,
+}
+
+/// Per-channel statistics of a recording.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ChannelStats {
+    /// The channel.
+    pub stream: Stream,
+    /// Messages read (before any damage).
+    pub count: usize,
+    /// Time of the first message, ns.
+    pub first_t_ns: Option<i64>,
+    /// Time of the last message, ns.
+    pub last_t_ns: Option<i64>,
+    /// Payload bytes of the channel's messages (frame pixels and headers included).
+    pub payload_bytes: u64,
+}
+
+/// One session file, read whole into memory and checked.
+///
+/// [`Recording::open`] reads the file and walks it once, record by record from the start (it
+/// does not trust the summary section: a truncated file has none). Every message before the
+/// first damage is kept; the damage itself (truncation, a failed chunk CRC, a record that does
+/// not decode) is kept as [`Recording::damage`] and handed out by the sources once they have
+/// delivered everything before it. Only a file that is not MCAP at all (or cannot be read) fails
+/// to open.
+///
+/// Memory: the file's bytes (frames are lent straight out of them, never copied) plus the decoded
+/// small samples (about 32 B per IMU sample, 44 B per VO pose, 260 B per pose record). A
+/// 256x256 grey session costs about 1.7 MB per second, so ~100 MB per minute.
+#[derive(Clone, Debug)]
+pub struct Recording {
+    bytes: Vec<u8>,
+    frames: Vec<FrameEntry>,
+    imu: Vec<ImuSample>,
+    vo: Vec<VoPose>,
+    ground_truth: Vec<GroundTruth>,
+    poses: Vec<PoseRecord>,
+    payload_bytes: [u64; 5],
+    metadata: Vec<(String, BTreeMap<String, String>)>,
+    profile: String,
+    library: String,
+    chunks: usize,
+    other_messages: u64,
+    finished: bool,
+    damage: Option<RecordingError>,
+}
+
+/// What a channel id stands for.
+#[derive(Clone, Copy, Debug)]
+enum ChannelUse {
+    Ours(Stream),
+    /// Another writer's channel: counted, not decoded.
+    Foreign,
+}
+
+/// (channel id, log time, offset inside the chunk's records) of one message.
+type IndexEntry = (u16, u64, u64);
+
+/// One decoded message of ours.
+enum Decoded {
+    Frame(FrameEntry),
+    Imu(ImuSample),
+    Vo(VoPose),
+    GroundTruth(GroundTruth),
+    Pose(PoseRecord),
+}
+
+impl Decoded {
+    fn t_ns(&self) -> i64 {
+        match self {
+            Decoded::Frame(e) => e.t_ns,
+            Decoded::Imu(v) => v.t_ns,
+            Decoded::Vo(v) => v.t_ns,
+            Decoded::GroundTruth(v) => v.t_ns,
+            Decoded::Pose(v) => v.t_ns,
+        }
+    }
+}
+
+/// The walk's state.
+struct Walker<'b> {
+    bytes: &'b [u8],
+    /// The file ends with the MCAP magic, so a record running past the end is corruption, not
+    /// truncation.
+    ends_with_magic: bool,
+    schemas: BTreeMap<u16, (String, String)>,
+    channels: BTreeMap<u16, ChannelUse>,
+    /// (schema id, topic, message encoding) per channel id, to refuse a redefinition.
+    channel_defs: BTreeMap<u16, (u16, String, String)>,
+    /// The last chunk read: its number and (channel, log time, offset in chunk) per message.
+    last_chunk: Option<(usize, Vec<IndexEntry>)>,
+    rec: Recording,
+}
+
+fn opcode_name(opcode: u8) -> &'static str {
+    match opcode {
+        op::HEADER => "Header",
+        op::FOOTER => "Footer",
+        op::SCHEMA => "Schema",
+        op::CHANNEL => "Channel",
+        op::MESSAGE => "Message",
+        op::CHUNK => "Chunk",
+        op::MESSAGE_INDEX => "MessageIndex",
+        op::CHUNK_INDEX => "ChunkIndex",
+        op::ATTACHMENT => "Attachment",
+        op::ATTACHMENT_INDEX => "AttachmentIndex",
+        op::STATISTICS => "Statistics",
+        op::METADATA => "Metadata",
+        op::METADATA_INDEX => "MetadataIndex",
+        op::SUMMARY_OFFSET => "SummaryOffset",
+        op::DATA_END => "DataEnd",
+        0x80..=0xff => "private",
+        _ => "unknown",
+    }
+}
+
+fn corrupt(offset: usize, msg: impl Into<String>) -> RecordingError {
+    RecordingError::at(ErrorKind::Corrupt, offset as u64, msg)
+}
+
+fn truncated(offset: usize, msg: impl Into<String>) -> RecordingError {
+    RecordingError::at(ErrorKind::Disconnected, offset as u64, msg)
+}
+
+/// One framed record: opcode, body range, and the offset of the next record.
+struct Framed {
+    opcode: u8,
+    body: Range<usize>,
+    next: usize,
+}
+
+impl<'b> Walker<'b> {
+    /// The record framed at `pos`, which must end by `end` (the file, or the enclosing chunk).
+    fn frame(&self, pos: usize, end: usize, in_chunk: bool) -> Result<Framed, RecordingError> {
+        let left = end - pos;
+        let where_ = if in_chunk { "chunk" } else { "file" };
+        if left < RECORD_PREFIX {
+            let msg =
+                format!("{where_} ends {left} bytes into a record's 9-byte opcode+length prefix");
+            return Err(if in_chunk || self.ends_with_magic {
+                corrupt(pos, msg)
+            } else {
+                truncated(pos, format!("{msg}: truncated"))
+            });
+        }
+        let opcode = self.bytes[pos];
+        let mut len8 = [0u8; 8];
+        len8.copy_from_slice(&self.bytes[pos + 1..pos + RECORD_PREFIX]);
+        let len = u64::from_le_bytes(len8);
+        let avail = (left - RECORD_PREFIX) as u64;
+        if len > avail {
+            let msg = format!(
+                "{} record (opcode 0x{opcode:02x}) claims {len} bytes, the {where_} has {avail} left",
+                opcode_name(opcode)
+            );
+            return Err(if in_chunk || self.ends_with_magic {
+                corrupt(pos, msg)
+            } else {
+                truncated(pos, format!("{msg}: truncated (the writer did not finish)"))
+            });
+        }
+        let start = pos + RECORD_PREFIX;
+        let stop = start + len as usize;
+        Ok(Framed {
+            opcode,
+            body: start..stop,
+            next: stop,
+        })
+    }
+
+    fn parse(&self, pos: usize, f: &Framed) -> Result<Record<'b>, RecordingError> {
+        mcap::parse_record(f.opcode, &self.bytes[f.body.clone()]).map_err(|e| {
+            corrupt(
+                pos,
+                format!("{} record does not parse: {e}", opcode_name(f.opcode)),
+            )
+        })
+    }
+
+    /// Walks the data section from just after the start magic. Returns `Ok` at a clean end of
+    /// the file, or the first damage.
+    fn walk(&mut self) -> Result<(), RecordingError> {
+        let len = self.bytes.len();
+        let mut pos = mcap::MAGIC.len();
+        let mut records = 0usize;
+        loop {
+            if pos == len {
+                let msg = if records == 0 {
+                    "file ends right after the MCAP magic, before the header record".to_string()
+                } else {
+                    format!(
+                        "file ends after {records} records with no DataEnd record: truncated \
+                         (the writer did not finish)"
+                    )
+                };
+                return Err(truncated(pos, msg));
+            }
+            let f = self.frame(pos, len, false)?;
+            if records == 0 && f.opcode != op::HEADER {
+                return Err(corrupt(
+                    pos,
+                    format!(
+                        "first record is {} (opcode 0x{:02x}), an MCAP file starts with a Header",
+                        opcode_name(f.opcode),
+                        f.opcode
+                    ),
+                ));
+            }
+            match f.opcode {
+                op::HEADER => {
+                    if records != 0 {
+                        return Err(corrupt(pos, "a second Header record"));
+                    }
+                    if let Record::Header(h) = self.parse(pos, &f)? {
+                        self.rec.profile = h.profile;
+                        self.rec.library = h.library;
+                    }
+                }
+                op::CHUNK => self.chunk(pos, &f)?,
+                op::SCHEMA | op::CHANNEL => {
+                    self.data_record(pos, &f)?;
+                }
+                op::MESSAGE => {
+                    return Err(corrupt(
+                        pos,
+                        "message record outside a chunk: egopose writes every message in a \
+                         CRC-checked chunk, so this is a damaged record or an unchunked file",
+                    ));
+                }
+                op::METADATA => {
+                    if let Record::Metadata(m) = self.parse(pos, &f)? {
+                        self.rec.metadata.push((m.name, m.metadata));
+                    }
+                }
+                op::DATA_END => return self.data_end(pos, &f),
+                op::FOOTER => {
+                    return Err(corrupt(pos, "Footer record before the DataEnd record"));
+                }
+                op::MESSAGE_INDEX => self.message_index(pos, &f)?,
+                // Attachments carry their own CRC (checked by the parser); a zero one is
+                // refused, so a damaged chunk cannot pass for an attachment.
+                op::ATTACHMENT => match self.parse(pos, &f)? {
+                    Record::Attachment { crc, .. } if crc != 0 => {}
+                    _ => return Err(corrupt(pos, "attachment record without a CRC")),
+                },
+                // Anything else would be skipped unchecked, which could hide a chunk whose
+                // opcode byte was damaged: refuse it.
+                other => {
+                    return Err(corrupt(
+                        pos,
+                        format!(
+                            "{} record (opcode 0x{other:02x}) in the data section; egopose files \
+                             hold none, so the record (or its opcode byte) is damaged",
+                            opcode_name(other)
+                        ),
+                    ));
+                }
+            }
+            records += 1;
+            pos = f.next;
+        }
+    }
+
+    /// Checks a chunk (uncompressed, sizes consistent, CRC) and reads the records inside it.
+    fn chunk(&mut self, pos: usize, f: &Framed) -> Result<(), RecordingError> {
+        let n = self.rec.chunks;
+        let Record::Chunk { header, data } = self.parse(pos, f)? else {
+            return Err(corrupt(pos, format!("chunk {n} does not parse")));
+        };
+        if !header.compression.is_empty() {
+            return Err(RecordingError::at(
+                ErrorKind::Unsupported,
+                pos as u64,
+                format!(
+                    "chunk {n} is compressed with {:?}; this build reads uncompressed chunks only",
+                    header.compression
+                ),
+            ));
+        }
+        // Header: 3 x u64 + u32 CRC + compression string (u32 length + bytes) + u64 size.
+        let header_len = 8 * 3 + 4 + 4 + header.compression.len() + 8;
+        let records_start = f.body.start + header_len;
+        let records_end = records_start + data.len();
+        if header.uncompressed_size != header.compressed_size || records_end != f.body.end {
+            return Err(corrupt(
+                pos,
+                format!(
+                    "chunk {n}: sizes disagree (record body {} bytes, header {header_len}, \
+                     compressed {}, uncompressed {})",
+                    f.body.len(),
+                    header.compressed_size,
+                    header.uncompressed_size
+                ),
+            ));
+        }
+        // A CRC of 0 means "not computed" in MCAP. egopose insists on one: it is what keeps a
+        // damaged file's messages a clean prefix (without it a flipped opcode can pass a
+        // message index off as a chunk).
+        if header.uncompressed_crc == 0 {
+            return Err(corrupt(
+                pos,
+                format!(
+                    "chunk {n} has no CRC (0): a damaged record, or a file written without \
+                     chunk CRCs, which egopose does not read"
+                ),
+            ));
+        }
+        let crc = crc32fast::hash(&data);
+        if crc != header.uncompressed_crc {
+            return Err(corrupt(
+                pos,
+                format!(
+                    "chunk {n} (bytes {pos}..{}) fails its CRC: stored 0x{:08x}, computed \
+                     0x{crc:08x}; its messages and everything after are dropped",
+                    f.next, header.uncompressed_crc
+                ),
+            ));
+        }
+        let mut index = Vec::new();
+        let mut at = records_start;
+        while at < records_end {
+            let r = self.frame(at, records_end, true)?;
+            match r.opcode {
+                op::SCHEMA | op::CHANNEL | op::MESSAGE => {
+                    let Some((t, ch)) = self.data_record(at, &r)? else {
+                        at = r.next;
+                        continue;
+                    };
+                    index.push((ch, t, (at - records_start) as u64));
+                    if t < header.message_start_time || t > header.message_end_time {
+                        return Err(corrupt(
+                            at,
+                            format!(
+                                "chunk {n}: message on channel {ch} at log time {t} lies outside \
+                                 the chunk's time range {}..={}",
+                                header.message_start_time, header.message_end_time
+                            ),
+                        ));
+                    }
+                }
+                other => {
+                    return Err(corrupt(
+                        at,
+                        format!(
+                            "chunk {n} holds a {} record (opcode 0x{other:02x}); chunks hold \
+                             schemas, channels and messages only",
+                            opcode_name(other)
+                        ),
+                    ));
+                }
+            }
+            at = r.next;
+        }
+        self.rec.chunks += 1;
+        self.last_chunk = Some((n, index));
+        Ok(())
+    }
+
+    /// A message index must describe the messages of the chunk just before it exactly: a record
+    /// that merely looks like one (a chunk with a damaged opcode) is refused.
+    fn message_index(&mut self, pos: usize, f: &Framed) -> Result<(), RecordingError> {
+        let Record::MessageIndex(mi) = self.parse(pos, f)? else {
+            return Err(corrupt(pos, "MessageIndex record does not parse"));
+        };
+        let Some((n, index)) = &self.last_chunk else {
+            return Err(corrupt(pos, "MessageIndex record with no chunk before it"));
+        };
+        let mut want: Vec<(u64, u64)> = index
+            .iter()
+            .filter(|e| e.0 == mi.channel_id)
+            .map(|e| (e.1, e.2))
+            .collect();
+        let mut got: Vec<(u64, u64)> = mi.records.iter().map(|e| (e.log_time, e.offset)).collect();
+        want.sort_unstable();
+        got.sort_unstable();
+        if want.is_empty() || want != got {
+            return Err(corrupt(
+                pos,
+                format!(
+                    "MessageIndex for channel {} lists {} messages that do not match the {} \
+                     of chunk {n}",
+                    mi.channel_id,
+                    got.len(),
+                    want.len()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// A schema, channel or message record; returns (log time, channel id) for a message.
+    fn data_record(
+        &mut self,
+        pos: usize,
+        f: &Framed,
+    ) -> Result<Option<(u64, u16)>, RecordingError> {
+        match self.parse(pos, f)? {
+            Record::Schema { header, data: _ } => {
+                if header.id == 0 {
+                    return Err(corrupt(pos, "schema with the reserved id 0"));
+                }
+                let entry = (header.name, header.encoding);
+                if let Some(old) = self.schemas.get(&header.id)
+                    && *old != entry
+                {
+                    return Err(corrupt(
+                        pos,
+                        format!("schema {} redefined differently", header.id),
+                    ));
+                }
+                self.schemas.insert(header.id, entry);
+                Ok(None)
+            }
+            Record::Channel(c) => {
+                let usage = match Stream::from_topic(&c.topic) {
+                    None => ChannelUse::Foreign,
+                    Some(s) => {
+                        let Some((name, enc)) = self.schemas.get(&c.schema_id) else {
+                            return Err(corrupt(
+                                pos,
+                                format!("channel {} names unknown schema {}", c.topic, c.schema_id),
+                            ));
+                        };
+                        if name != s.schema_name()
+                            || enc != layout::SCHEMA_ENCODING
+                            || c.message_encoding != layout::MESSAGE_ENCODING
+                        {
+                            let kind = if name.starts_with(s.schema_family()) {
+                                ErrorKind::Unsupported
+                            } else {
+                                ErrorKind::Corrupt
+                            };
+                            return Err(RecordingError::at(
+                                kind,
+                                pos as u64,
+                                format!(
+                                    "channel {} has schema {name:?} ({enc}), message encoding \
+                                     {:?}; this build reads {:?} ({}), {:?}",
+                                    c.topic,
+                                    c.message_encoding,
+                                    s.schema_name(),
+                                    layout::SCHEMA_ENCODING,
+                                    layout::MESSAGE_ENCODING
+                                ),
+                            ));
+                        }
+                        ChannelUse::Ours(s)
+                    }
+                };
+                let entry = (c.schema_id, c.topic.clone(), c.message_encoding.clone());
+                if let Some(old) = self.channel_defs.get(&c.id)
+                    && *old != entry
+                {
+                    return Err(corrupt(
+                        pos,
+                        format!("channel {} redefined differently ({})", c.id, c.topic),
+                    ));
+                }
+                self.channel_defs.insert(c.id, entry);
+                self.channels.insert(c.id, usage);
+                Ok(None)
+            }
+            Record::Message { header, data } => {
+                let payload_start = f.body.start + MESSAGE_HEADER_LEN;
+                let payload = payload_start..payload_start + data.len();
+                debug_assert_eq!(payload.end, f.body.end);
+                self.message(pos, header.channel_id, header.log_time, payload)?;
+                Ok(Some((header.log_time, header.channel_id)))
+            }
+            _ => Ok(None),
+        }
+    }
+
+    fn message(
+        &mut self,
+        pos: usize,
+        channel: u16,
+        log_time: u64,
+        payload: Range<usize>,
+    ) -> Result<(), RecordingError> {
+        let s = match self.channels.get(&channel) {
+            None => {
+                return Err(corrupt(
+                    pos,
+                    format!("message on channel id {channel}, which no Channel record defined"),
+                ));
+            }
+            Some(ChannelUse::Foreign) => {
+                self.rec.other_messages += 1;
+                return Ok(());
+            }
+            Some(ChannelUse::Ours(s)) => *s,
+        };
+        let b = &self.bytes[payload.clone()];
+        let bad = |e: String| corrupt(pos, format!("{} message: {e}", s.topic()));
+        let decoded = match s {
+            Stream::Frame => {
+                let h = layout::decode_frame_header(b).map_err(bad)?;
+                let start = payload.start + layout::FRAME_HEADER_LEN;
+                Decoded::Frame(FrameEntry {
+                    seq: h.seq,
+                    t_ns: h.t_ns,
+                    width: h.width,
+                    height: h.height,
+                    stride: h.stride,
+                    format: h.format,
+                    pixels: start..start + h.pixel_len,
+                })
+            }
+            Stream::Imu => Decoded::Imu(layout::decode_imu(b).map_err(bad)?),
+            Stream::Vo => Decoded::Vo(layout::decode_vo(b).map_err(bad)?),
+            Stream::GroundTruth => {
+                Decoded::GroundTruth(layout::decode_ground_truth(b).map_err(bad)?)
+            }
+            Stream::Pose => Decoded::Pose(layout::decode_pose(b).map_err(bad)?),
+        };
+        let t_ns = decoded.t_ns();
+        if t_ns < 0 || t_ns as u64 != log_time {
+            return Err(bad(format!(
+                "payload t_ns {t_ns} differs from the log time {log_time}"
+            )));
+        }
+        if let Some(prev) = self.rec.last_t_ns(s)
+            && t_ns < prev
+        {
+            return Err(bad(format!(
+                "t_ns {t_ns} is before the previous message on the channel ({prev})"
+            )));
+        }
+        match decoded {
+            Decoded::Frame(e) => self.rec.frames.push(e),
+            Decoded::Imu(v) => self.rec.imu.push(v),
+            Decoded::Vo(v) => self.rec.vo.push(v),
+            Decoded::GroundTruth(v) => self.rec.ground_truth.push(v),
+            Decoded::Pose(v) => self.rec.poses.push(v),
+        }
+        self.rec.payload_bytes[s.index()] += payload.len() as u64;
+        Ok(())
+    }
+
+    /// DataEnd: the data-section CRC, then the summary section (framing and its CRC), footer and
+    /// end magic.
+    fn data_end(&mut self, pos: usize, f: &Framed) -> Result<(), RecordingError> {
+        let Record::DataEnd(de) = self.parse(pos, f)? else {
+            return Err(corrupt(pos, "DataEnd record does not parse"));
+        };
+        if de.data_section_crc != 0 {
+            let crc = crc32fast::hash(&self.bytes[..pos]);
+            if crc != de.data_section_crc {
+                return Err(corrupt(
+                    pos,
+                    format!(
+                        "data section (bytes 0..{pos}) fails its CRC: stored 0x{:08x}, computed \
+                         0x{crc:08x}; a record outside the chunks (header, metadata, index) is \
+                         damaged",
+                        de.data_section_crc
+                    ),
+                ));
+            }
+        }
+        let len = self.bytes.len();
+        let summary_start = f.next;
+        let mut at = summary_start;
+        let mut statistics = None;
+        loop {
+            if at == len {
+                return Err(truncated(
+                    at,
+                    "file ends in the summary section, before the Footer: truncated",
+                ));
+            }
+            let r = self.frame(at, len, false)?;
+            match r.opcode {
+                op::FOOTER => {
+                    let Record::Footer(footer) = self.parse(at, &r)? else {
+                        return Err(corrupt(at, "Footer record does not parse"));
+                    };
+                    if footer.summary_crc != 0 {
+                        // CRC of the summary section and the footer up to its CRC field.
+                        let crc = crc32fast::hash(&self.bytes[summary_start..r.body.start + 16]);
+                        if crc != footer.summary_crc {
+                            return Err(corrupt(
+                                at,
+                                format!(
+                                    "summary section (bytes {summary_start}..{}) fails its CRC: \
+                                     stored 0x{:08x}, computed 0x{crc:08x}",
+                                    r.next, footer.summary_crc
+                                ),
+                            ));
+                        }
+                    }
+                    let tail = &self.bytes[r.next..];
+                    if tail != mcap::MAGIC {
+                        let msg = format!(
+                            "{} bytes after the Footer, expected the 8-byte end magic",
+                            tail.len()
+                        );
+                        return Err(if mcap::MAGIC.starts_with(tail) {
+                            truncated(r.next, format!("{msg}: truncated"))
+                        } else {
+                            corrupt(r.next, msg)
+                        });
+                    }
+                    if let Some((spos, srange)) = statistics {
+                        self.check_statistics(spos, srange)?;
+                    }
+                    self.rec.finished = true;
+                    return Ok(());
+                }
+                op::STATISTICS => statistics = Some((at, r.body.clone())),
+                op::SCHEMA
+                | op::CHANNEL
+                | op::CHUNK_INDEX
+                | op::ATTACHMENT_INDEX
+                | op::METADATA_INDEX
+                | op::SUMMARY_OFFSET
+                | 0x80..=0xff => {}
+                other => {
+                    return Err(corrupt(
+                        at,
+                        format!(
+                            "{} record (opcode 0x{other:02x}) in the summary section",
+                            opcode_name(other)
+                        ),
+                    ));
+                }
+            }
+            at = r.next;
+        }
+    }
+
+    /// The summary's statistics must agree with what the linear pass read.
+    fn check_statistics(&self, pos: usize, body: Range<usize>) -> Result<(), RecordingError> {
+        let f = Framed {
+            opcode: op::STATISTICS,
+            next: body.end,
+            body,
+        };
+        let Record::Statistics(st) = self.parse(pos, &f)? else {
+            return Err(corrupt(pos, "Statistics record does not parse"));
+        };
+        let read = self.rec.message_count() as u64 + self.rec.other_messages;
+        if st.message_count != read || st.chunk_count as usize != self.rec.chunks {
+            return Err(corrupt(
+                pos,
+                format!(
+                    "summary statistics count {} messages in {} chunks, the file holds {read} in {}",
+                    st.message_count, st.chunk_count, self.rec.chunks
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Recording {
+    /// Reads and checks the file at `path`. Fails only if the file cannot be read or is not
+    /// MCAP; damage further in is reported by [`Recording::damage`].
+    pub fn open(path: impl AsRef<Path>) -> Result<Self, RecordingError> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path)
+            .map_err(|e| RecordingError::io(format!("cannot read {}", path.display()), &e))?;
+        Self::from_bytes(bytes).map_err(|e| e.context(path.display()))
+    }
+
+    /// Checks a recording held in memory (see [`Recording::open`]).
+    pub fn from_bytes(bytes: Vec<u8>) -> Result<Self, RecordingError> {
+        let magic = mcap::MAGIC;
+        if bytes.is_empty() {
+            return Err(RecordingError::at(
+                ErrorKind::Corrupt,
+                0,
+                "empty file, not an MCAP recording",
+            ));
+        }
+        if bytes.len() < magic.len() && magic.starts_with(&bytes) {
+            return Err(RecordingError::at(
+                ErrorKind::Disconnected,
+                0,
+                format!("file is {} bytes, cut inside the MCAP magic", bytes.len()),
+            ));
+        }
+        if !bytes.starts_with(magic) {
+            return Err(RecordingError::at(
+                ErrorKind::Corrupt,
+                0,
+                "not an MCAP file (the first 8 bytes are not the MCAP magic)",
+            ));
+        }
+        let ends_with_magic = bytes.len() >= 2 * magic.len() && bytes.ends_with(magic);
+        let mut w = Walker {
+            bytes: &bytes,
+            ends_with_magic,
+            schemas: BTreeMap::new(),
+            channels: BTreeMap::new(),
+            channel_defs: BTreeMap::new(),
+            last_chunk: None,
+            rec: Recording {
+                bytes: Vec::new(),
+                frames: Vec::new(),
+                imu: Vec::new(),
+                vo: Vec::new(),
+                ground_truth: Vec::new(),
+                poses: Vec::new(),
+                payload_bytes: [0; 5],
+                metadata: Vec::new(),
+                profile: String::new(),
+                library: String::new(),
+                chunks: 0,
+                other_messages: 0,
+                finished: false,
+                damage: None,
+            },
+        };
+        let result = w.walk();
+        let mut rec = w.rec;
+        rec.damage = result.err();
+        rec.bytes = bytes;
+        Ok(rec)
+    }
+
+    fn last_t_ns(&self, s: Stream) -> Option<i64> {
+        match s {
+            Stream::Frame => self.frames.last().map(|f| f.t_ns),
+            Stream::Imu => self.imu.last().map(|v| v.t_ns),
+            Stream::Vo => self.vo.last().map(|v| v.t_ns),
+            Stream::GroundTruth => self.ground_truth.last().map(|v| v.t_ns),
+            Stream::Pose => self.poses.last().map(|v| v.t_ns),
+        }
+    }
+
+    fn first_t_ns(&self, s: Stream) -> Option<i64> {
+        match s {
+            Stream::Frame => self.frames.first().map(|f| f.t_ns),
+            Stream::Imu => self.imu.first().map(|v| v.t_ns),
+            Stream::Vo => self.vo.first().map(|v| v.t_ns),
+            Stream::GroundTruth => self.ground_truth.first().map(|v| v.t_ns),
+            Stream::Pose => self.poses.first().map(|v| v.t_ns),
+        }
+    }
+
+    /// The first damage found, if any: every message before it was read, nothing after it.
+    pub fn damage(&self) -> Option<&RecordingError> {
+        self.damage.as_ref()
+    }
+
+    /// `Ok` if the whole file, from magic to magic, checked out.
+    pub fn check(&self) -> Result<(), RecordingError> {
+        match &self.damage {
+            Some(e) => Err(e.clone()),
+            None => Ok(()),
+        }
+    }
+
+    /// The file's bytes.
+    pub fn as_bytes(&self) -> &[u8] {
+        &self.bytes
+    }
+
+    /// Number of messages read on the five egopose channels.
+    pub fn message_count(&self) -> usize {
+        self.frames.len()
+            + self.imu.len()
+            + self.vo.len()
+            + self.ground_truth.len()
+            + self.poses.len()
+    }
+
+    /// Messages on channels that are not egopose's (another writer's extra topics), skipped.
+    pub fn other_message_count(&self) -> u64 {
+        self.other_messages
+    }
+
+    /// Chunks read and checked.
+    pub fn chunk_count(&self) -> usize {
+        self.chunks
+    }
+
+    /// The MCAP header's profile (`"egopose"` for files this crate writes).
+    pub fn profile(&self) -> &str {
+        &self.profile
+    }
+
+    /// The MCAP header's library (the writer's name and version).
+    pub fn library(&self) -> &str {
+        &self.library
+    }
+
+    /// Metadata records in file order: (name, key/values).
+    pub fn metadata(&self) -> &[(String, BTreeMap<String, String>)] {
+        &self.metadata
+    }
+
+    /// The `egopose.session` metadata record (see [`super::SessionInfo`]), if present.
+    pub fn session(&self) -> Option<&BTreeMap<String, String>> {
+        self.metadata
+            .iter()
+            .find(|(name, _)| name == METADATA_NAME)
+            .map(|(_, m)| m)
+    }
+
+    /// Statistics of each channel, in [`Stream::ALL`] order.
+    pub fn channel_stats(&self) -> [ChannelStats; 5] {
+        Stream::ALL.map(|s| ChannelStats {
+            stream: s,
+            count: match s {
+                Stream::Frame => self.frames.len(),
+                Stream::Imu => self.imu.len(),
+                Stream::Vo => self.vo.len(),
+                Stream::GroundTruth => self.ground_truth.len(),
+                Stream::Pose => self.poses.len(),
+            },
+            first_t_ns: self.first_t_ns(s),
+            last_t_ns: self.last_t_ns(s),
+            payload_bytes: self.payload_bytes[s.index()],
+        })
+    }
+
+    /// Number of frames.
+    pub fn frame_count(&self) -> usize {
+        self.frames.len()
+    }
+
+    fn lend(&self, e: &FrameEntry) -> Frame<'_> {
+        Frame {
+            seq: e.seq,
+            t_ns: e.t_ns,
+            width: e.width,
+            height: e.height,
+            stride: e.stride,
+            format: e.format,
+            data: &self.bytes[e.pixels.clone()],
+        }
+    }
+
+    /// Frame `i` (in file order, which is time order), lent from the file buffer.
+    pub fn frame(&self, i: usize) -> Option<Frame<'_>> {
+        self.frames.get(i).map(|e| self.lend(e))
+    }
+
+    /// All frames in time order, lent from the file buffer.
+    pub fn frames(&self) -> impl ExactSizeIterator<Item = Frame<'_>> + '_ {
+        self.frames.iter().map(|e| self.lend(e))
+    }
+
+    /// IMU samples in time order.
+    pub fn imu(&self) -> &[ImuSample] {
+        &self.imu
+    }
+
+    /// VO poses in time order.
+    pub fn vo(&self) -> &[VoPose] {
+        &self.vo
+    }
+
+    /// Ground truth in time order.
+    pub fn ground_truth(&self) -> &[GroundTruth] {
+        &self.ground_truth
+    }
+
+    /// Recorded pipeline output in time order.
+    pub fn poses(&self) -> &[PoseRecord] {
+        &self.poses
+    }
+
+    /// A frame source over this recording (its own cursor).
+    pub fn frame_source(&self) -> FrameCursor<'_> {
+        FrameCursor { rec: self, next: 0 }
+    }
+
+    /// An IMU source over this recording (its own cursor).
+    pub fn imu_source(&self) -> SampleCursor<'_, ImuSample> {
+        SampleCursor::new(self, &self.imu)
+    }
+
+    /// A VO source over this recording (its own cursor).
+    pub fn vo_source(&self) -> SampleCursor<'_, VoPose> {
+        SampleCursor::new(self, &self.vo)
+    }
+
+    /// All three sources in one value, for code that wants a single device.
+    pub fn replay(&self) -> Replay<'_> {
+        Replay {
+            frames: self.frame_source(),
+            imu: self.imu_source(),
+            vo: self.vo_source(),
+        }
+    }
+}
+
+/// Lends a recording's frames in time order; after the last one, `Ok(None)` for a clean file or
+/// the damage error (every call) for a damaged one.
+#[derive(Clone, Debug)]
+pub struct FrameCursor<'r> {
+    rec: &'r Recording,
+    next: usize,
+}
+
+impl FrameCursor<'_> {
+    /// Frames not yet lent.
+    pub fn remaining(&self) -> usize {
+        self.rec.frames.len() - self.next
+    }
+}
+
+impl FrameSource for FrameCursor<'_> {
+    type Error = RecordingError;
+
+    fn next_frame<R>(&mut self, f: impl FnOnce(&Frame<'_>) -> R) -> Result<Option<R>, Self::Error> {
+        match self.rec.frame(self.next) {
+            Some(frame) => {
+                self.next += 1;
+                Ok(Some(f(&frame)))
+            }
+            None => self.rec.check().map(|()| None),
+        }
+    }
+}
+
+/// Something with a time stamp, for [`SampleCursor`].
+pub trait Timed: Copy {
+    /// The sample's time, ns.
+    fn t_ns(&self) -> i64;
+}
+
+impl Timed for ImuSample {
+    fn t_ns(&self) -> i64 {
+        self.t_ns
+    }
+}
+
+impl Timed for VoPose {
+    fn t_ns(&self) -> i64 {
+        self.t_ns
+    }
+}
+
+/// Replays one sample channel by `until_ns` polls: the next sample with `t_ns <= until_ns`,
+/// oldest first; `Ok(None)` while the next one is later. Once the channel is exhausted: `Ok(None)`
+/// for a clean file, the damage error (every call) for a damaged one, since samples may have
+/// been lost with the damage.
+#[derive(Clone, Debug)]
+pub struct SampleCursor<'r, T> {
+    rec: &'r Recording,
+    samples: &'r [T],
+    next: usize,
+}
+
+impl<'r, T: Timed> SampleCursor<'r, T> {
+    fn new(rec: &'r Recording, samples: &'r [T]) -> Self {
+        SampleCursor {
+            rec,
+            samples,
+            next: 0,
+        }
+    }
+
+    /// Samples not yet delivered.
+    pub fn remaining(&self) -> usize {
+        self.samples.len() - self.next
+    }
+
+    fn poll(&mut self, until_ns: i64) -> Result<Option<T>, RecordingError> {
+        match self.samples.get(self.next) {
+            Some(s) if s.t_ns() <= until_ns => {
+                self.next += 1;
+                Ok(Some(*s))
+            }
+            Some(_) => Ok(None),
+            None => self.rec.check().map(|()| None),
+        }
+    }
+}
+
+impl ImuSource for SampleCursor<'_, ImuSample> {
+    type Error = RecordingError;
+
+    fn poll_imu(&mut self, until_ns: i64) -> Result<Option<ImuSample>, Self::Error> {
+        self.poll(until_ns)
+    }
+}
+
+impl OdometrySource for SampleCursor<'_, VoPose> {
+    type Error = RecordingError;
+
+    fn poll_vo(&mut self, until_ns: i64) -> Result<Option<VoPose>, Self::Error> {
+        self.poll(until_ns)
+    }
+}
+
+/// The three sources of a recording in one value (independent cursors).
+#[derive(Clone, Debug)]
+pub struct Replay<'r> {
+    /// Frames.
+    pub frames: FrameCursor<'r>,
+    /// IMU samples.
+    pub imu: SampleCursor<'r, ImuSample>,
+    /// VO poses.
+    pub vo: SampleCursor<'r, VoPose>,
+}
+
+impl FrameSource for Replay<'_> {
+    type Error = RecordingError;
+
+    fn next_frame<R>(&mut self, f: impl FnOnce(&Frame<'_>) -> R) -> Result<Option<R>, Self::Error> {
+        self.frames.next_frame(f)
+    }
+}
+
+impl ImuSource for Replay<'_> {
+    type Error = RecordingError;
+
+    fn poll_imu(&mut self, until_ns: i64) -> Result<Option<ImuSample>, Self::Error> {
+        self.imu.poll_imu(until_ns)
+    }
+}
+
+impl OdometrySource for Replay<'_> {
+    type Error = RecordingError;
+
+    fn poll_vo(&mut self, until_ns: i64) -> Result<Option<VoPose>, Self::Error> {
+        self.vo.poll_vo(until_ns)
+    }
+}
