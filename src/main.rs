@@ -13,6 +13,7 @@ usage: egopose <command> [options]      (egopose <command> --help for its option
 
 commands:
   help          print this text
+  record        inspect, check and benchmark MCAP session recordings (info, dump, bench)
 ";
 
 fn main() -> ExitCode {
@@ -27,6 +28,7 @@ fn main() -> ExitCode {
             print!("{USAGE}");
             Ok(())
         }
+        Some("record") => cli::record::run(rest),
         Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),
         None => Err(anyhow::anyhow!("no command given\n\n{USAGE}")),
     };
