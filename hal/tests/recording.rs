@@ -1,6 +1,5 @@
 //! Recordings: round trip bit for bit, replay through the source traits, determinism, and damage
 //! (truncation, flipped bytes, foreign files) reported clearly with the prefix before it intact.
-#![cfg(feature = "recording")]
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
@@ -469,6 +468,13 @@ fn truncation_anywhere_gives_a_prefix_then_a_disconnect() {
     let mut cuts: Vec<usize> = (0..=100).map(|p| n * p / 100).collect();
     cuts.extend(0..16); // inside the start magic and the header
     cuts.extend(n.saturating_sub(600)..n); // the last chunk's end, summary, footer, end magic
+    let (last_chunk, last_len) = records(&bytes)
+        .into_iter()
+        .filter(|r| r.1 == 0x06)
+        .map(|r| (r.0, r.2))
+        .next_back()
+        .unwrap();
+    cuts.extend((0..=20).map(|i| last_chunk + (9 + last_len) * i / 20)); // inside the last chunk
     cuts.sort();
     cuts.dedup();
     let mut last_k = 0;
@@ -750,4 +756,25 @@ fn the_writer_refuses_bad_samples_and_stays_usable() {
     assert_eq!(gyro, [0.5, 0.25]);
     assert_eq!(rec.ground_truth().len(), 1);
     assert_eq!(rec.frame_count(), 0);
+}
+
+#[test]
+fn create_and_open_a_file_on_disk() {
+    let dir = std::env::temp_dir().join(format!("egopose-rec-file-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("session.mcap");
+    let msgs = session(1);
+    let mut w = RecordingWriter::create(&path, &info()).unwrap();
+    for m in &msgs {
+        write_msg(&mut w, m);
+    }
+    drop(w.finish().unwrap());
+    let rec = Recording::open(&path).unwrap();
+    rec.check().unwrap();
+    assert_eq!(assert_prefix(&msgs, &rec), msgs.len());
+    assert_eq!(
+        rec.as_bytes(),
+        &write_session(&msgs, WriterOptions::DEFAULT_CHUNK_SIZE)[..]
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }
