@@ -125,7 +125,8 @@ fn info(mut p: lexopt::Parser) -> anyhow::Result<()> {
             "span:     {:.6} s .. {:.6} s ({span:.3} s){}",
             secs(a),
             secs(b),
-            if span > 0.0 {
+            // Bytes per second only when every byte belongs to the span read.
+            if span > 0.0 && rec.damage().is_none() {
                 format!(", {:.0} bytes/s", size as f64 / span)
             } else {
                 String::new()
