@@ -17,6 +17,7 @@ commands:
   overlay       draw the mean skeleton through a calibration onto fisheye JPEGs
   eval          metrics of a pose CSV against ground truth (Global/PA/BA-MPJPE, jitter, skate)
   mean3d        read GlobalEgoMocap's mean3D.mat and check it against the skeleton constants
+  record        inspect, check and benchmark MCAP session recordings (info, dump, bench)
 ";
 
 fn main() -> ExitCode {
@@ -35,6 +36,7 @@ fn main() -> ExitCode {
         Some("overlay") => cli::overlay::run(rest),
         Some("eval") => cli::eval::run(rest),
         Some("mean3d") => cli::mean3d::run(rest),
+        Some("record") => cli::record::run(rest),
         Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),
         None => Err(anyhow::anyhow!("no command given\n\n{USAGE}")),
     };

@@ -3,3 +3,4 @@ pub mod calib;
 pub mod overlay;
 pub mod eval;
 pub mod mean3d;
+pub mod record;
