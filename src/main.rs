@@ -13,6 +13,7 @@ usage: egopose <command> [options]      (egopose <command> --help for its option
 
 commands:
   help          print this text
+  mocap         import BVH / DeepMimic mocap to 15-joint world poses and a camera path
 ";
 
 fn main() -> ExitCode {
@@ -27,6 +28,7 @@ fn main() -> ExitCode {
             print!("{USAGE}");
             Ok(())
         }
+        Some("mocap") => cli::mocap::run(rest),
         Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),
         None => Err(anyhow::anyhow!("no command given\n\n{USAGE}")),
     };

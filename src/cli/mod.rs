@@ -1,1 +1,2 @@
 //! Subcommands of the `egopose` binary, one file each.
+pub mod mocap;
