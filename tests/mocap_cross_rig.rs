@@ -172,7 +172,7 @@ fn cmu_01_01_agrees_between_the_cgspeed_and_cc3_rigs() {
         / (n * NUM_JOINTS) as f64
         * 1e3;
     println!("camera frame: {gc:.1} mm after similarity, {raw:.1} mm raw");
-    // Measured 44.7 mm and 121.6 mm.
+    // Measured 44.7 mm and 117.6 mm.
     assert!(gc < 70.0, "camera-frame joints differ by {gc:.1} mm");
     assert!(
         raw < 200.0,

@@ -112,23 +112,27 @@ pub struct RigSpec {
     /// The joint whose world rotation the head frame follows.
     pub head_joint: &'static str,
     /// `T_head_cam`: the camera in the anatomical head frame (x left, y up, z forward; origin at
-    /// `head_origin`), fitted once per rig family with `egopose mocap fit-camera` (method in
-    /// [`head_camera`]), which prints these numbers. Fits (clip under `shared/data/`, span, MPJPE
-    /// of the fitted mean pose to `mean3D`, and of a rigid Umeyama over all joints):
+    /// `head_origin`), fitted once per rig family with `egopose mocap fit-camera CLIP ARGS`
+    /// (method in [`head_camera`]), which prints these numbers. Fits (clip under
+    /// `tests/data/mocap/` where bundled, else under `shared/data/`; span; MPJPE of the fitted
+    /// mean pose to `mean3D`, and of a rigid Umeyama over all joints):
     ///
     /// | rig | command arguments | MPJPE | rigid |
     /// |---|---|---|---|
-    /// | cgspeed MB | `cmu_raw/fairmotion/01_01.bvh --to 1` (standing, before the jumps) | 75 mm | 74 mm |
-    /// | cgspeed 3dsMax | `cmu_raw/bvh11/131_01.bvh --to 1` (standing start) | 89 mm | 88 mm |
+    /// | cgspeed MB | `cmu_01_01_cgspeed_10s.bvh --to 1` (standing, before the jumps) | 75 mm | 74 mm |
+    /// | cgspeed 3dsMax | `cmu_131_01_bvh11.bvh --to 1` (standing start) | 89 mm | 88 mm |
     /// | cgspeed Daz | `cmu_daz/135_04.bvh --to 1` (karate ready stance) | 126 mm | 124 mm |
-    /// | CC3 | `cmu_cc3/001_01.bvh --to 1` (same take as the MB fit) | 142 mm | 130 mm |
+    /// | CC3 | `cmu_001_01_cc3_10s.bvh --to 1` (same take as the MB fit) | 142 mm | 130 mm |
     /// | Bandai Namco | `bandai_namco/dataset-1/dataset-1_walk_normal_001.bvh --to 1` | 100 mm | 101 mm |
     /// | Rigify | `reactidle/genuine/003_genuine.bvh` (whole idle clip) | 79 mm | 70 mm |
-    /// | DeepMimic | `deepmimic/motions/humanoid3d_walk.txt` (whole walk cycle) | 85 mm | 71 mm |
+    /// | DeepMimic | `humanoid3d_walk.txt` (whole walk cycle) | 85 mm | 71 mm |
     ///
     /// Most of the residual is the wrists (arms hang at the sides when standing; `mean3D`, a
     /// mean over varied poses, holds them 0.15 m in front of the body) and the legs of
     /// people taller than `mean3D`'s shrunk skeleton (CC3's character: similarity scale 0.79).
+    /// The head frame's `R0` is a per-clip mean (see [`head_camera`]), so a fit on another span
+    /// of the same take moves the constant by a few degrees (5 deg between the whole 23 s
+    /// 01_01 and its bundled first 10 s).
     ///
     /// [`head_camera`]: super::head_camera
     pub t_head_cam: RigidPose,
@@ -288,8 +292,8 @@ pub const RIGS: [RigSpec; 7] = [
         head_origin: Joint("Head"),
         head_joint: "Head",
         t_head_cam: pose(
-            [-0.010096, 0.680144, -0.726432, 0.097973],
-            [-0.0535, 0.1046, 0.2105],
+            [0.027122, 0.666110, -0.732956, 0.135418],
+            [-0.0760, 0.1087, 0.2012],
         ),
     },
     RigSpec {
@@ -372,8 +376,8 @@ pub const RIGS: [RigSpec; 7] = [
         head_origin: Joint("CC_Base_Head"),
         head_joint: "CC_Base_Head",
         t_head_cam: pose(
-            [-0.009396, 0.587044, -0.805550, 0.079875],
-            [-0.0383, 0.1500, 0.1681],
+            [0.022306, 0.558284, -0.820922, 0.117937],
+            [-0.0579, 0.1584, 0.1542],
         ),
     },
     RigSpec {
