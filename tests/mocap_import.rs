@@ -328,3 +328,29 @@ fn camera_frame_joints_are_the_world_joints_seen_from_the_camera() {
         assert!(comp.translation.distance(f.t_world_cam.translation) < 1e-12);
     }
 }
+
+#[test]
+fn the_head_frame_offset_r0_is_a_property_of_the_rig_not_of_the_clip() {
+    // R0 comes from the rest pose, so two spans of one take (or a different take on the same
+    // rig) share it; a per-clip mean would follow how each span holds the head.
+    for name in [
+        "cmu_01_01_cgspeed_10s.bvh",
+        "cmu_001_01_cc3_10s.bvh",
+        "humanoid3d_walk.txt",
+    ] {
+        let a = import(name);
+        let b = import_path(
+            &data(name),
+            &ImportOptions {
+                start_s: 0.9,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert!(a.head_r0_from_rest && b.head_r0_from_rest, "{name}");
+        assert!(a.head_r0.angle_between(b.head_r0) < 1e-9, "{name}");
+    }
+    let walk = import("humanoid3d_walk.txt");
+    let run = import("humanoid3d_run.txt");
+    assert!(walk.head_r0.angle_between(run.head_r0) < 1e-9);
+}

@@ -140,8 +140,8 @@ fn summary(clip: &Clip) -> String {
     });
     format!(
         "{}: rig {:?}, frames in {} ({:.2} fps{}) out {} ({:.0} fps, {:.2} s), units {} m, \
-         floor offset {:+.3} m, head pivot height {:.3} m, neck height {:.3} m (neck {:+.3} m \
-         above shoulders, neck-shoulder {:.3} m, shoulders {:.3} m, hips {:.3} m apart), camera height {:.3} m; mean pose in camera: neck y {:.3} \
+         floor offset {:+.3} m, head pivot height {:.3} m (p90 {:.3} m), neck height {:.3} m (neck {:+.3} m \
+         above shoulders, neck-shoulder {:.3} m, shoulders {:.3} m, hips {:.3} m apart), camera height {:.3} m (head R0 from the {}); mean pose in camera: neck y {:.3} \
          m, toes y {:.3}/{:.3} m, {:.0} mm from mean3D",
         clip.name,
         clip.rig,
@@ -158,12 +158,18 @@ fn summary(clip: &Clip) -> String {
         clip.units_m,
         clip.floor_offset_m,
         clip.median_head_height_m(),
+        clip.standing_head_height_m(),
         clip.median_neck_height_m(),
         neck_above_shoulders,
         0.5 * (width(Joint::Neck, Joint::RShoulder) + width(Joint::Neck, Joint::LShoulder)),
         width(Joint::RShoulder, Joint::LShoulder),
         width(Joint::RHip, Joint::LHip),
         clip.median_camera_height_m(),
+        if clip.head_r0_from_rest {
+            "rest pose"
+        } else {
+            "clip"
+        },
         cam_y(Joint::Neck),
         cam_y(Joint::RToe),
         cam_y(Joint::LToe),

@@ -148,7 +148,9 @@ pub fn parse_motion(
         let quat = |k: usize| -> Result<DQuat, MocapError> {
             let q = DQuat::from_xyzw(fr[k + 1], fr[k + 2], fr[k + 3], fr[k]);
             let len = q.length();
-            if (len - 1.0).abs() > 0.05 {
+            // Several DeepMimic clips store quaternions with norms of 0.85..1.09 (DeepMimic
+            // normalises on load); only a norm far from 1 means misplaced numbers.
+            if !(0.5..=1.5).contains(&len) {
                 return Err(bad(format!("quaternion at value {k} has norm {len:.3}")));
             }
             Ok(q / len)

@@ -6,9 +6,14 @@
 //! `forward = left x up`; columns `(left, up, forward)` = x left, y up, z forward. That
 //! anatomical frame moves with the shoulders, so for the camera the head frame instead follows
 //! the head joint's world rotation: `R_H(t) = R_headjoint(t) * R0`, origin at the head pivot.
-//! `R0 = R_headjoint(t0)^T * R_anat(t0)` is taken per clip as the quaternion mean over the
-//! upright frames (head above neck above hips, each within 35 deg of vertical), so one odd
-//! frame does not set it; a clip with no upright frame uses all frames.
+//! `R0 = R_headjoint(t0)^T * R_anat(t0)` is a property of the rig (how its head joint's axes
+//! sit in the head), so it is taken on the rig's **rest pose** (all rotations zero: the
+//! cgspeed T-pose, DeepMimic's and Rigify's rest, CC3's rest lying along its z axis), where
+//! the head is neutral by construction. Where the rest pose is not an upright figure (Bandai
+//! Namco's bone-aligned rest, see [`rest_pose_is_upright_figure`]) `R0` is the quaternion mean
+//! over the clip's upright frames (head above neck above hips, each within 35 deg of
+//! vertical); a clip with no upright frame uses all frames. (A per-clip mean put the camera
+//! below the head in bvh11's 131_02, whose dancer holds the head tilted throughout.)
 //!
 //! **Camera**: `T_world_cam = T_world_head * T_head_cam`, with `T_head_cam` fixed per rig
 //! family ([`super::rig::RigSpec::t_head_cam`]).
@@ -57,6 +62,23 @@ pub fn is_upright(joints: &[DVec3; NUM_JOINTS], head: DVec3) -> bool {
     let cos = 35f64.to_radians().cos();
     let up_ok = |d: DVec3| d.try_normalize().is_some_and(|d| d.z > cos);
     up_ok(neck - hips) && up_ok(head - neck)
+}
+
+/// True when a rest pose (all rotations zero) is an upright figure in its own axes, so that
+/// it can define `R0`: head over neck along the body axis (neck minus hip centre) within 30
+/// degrees, and the shoulder line within 20 degrees of square to it. Bandai Namco's rest pose,
+/// with every bone along its parent's x axis, is not.
+pub fn rest_pose_is_upright_figure(joints: &[DVec3; NUM_JOINTS], head: DVec3) -> bool {
+    let hips = (joints[Joint::RHip as usize] + joints[Joint::LHip as usize]) * 0.5;
+    let neck = joints[Joint::Neck as usize];
+    let (Some(body), Some(up), Some(sh)) = (
+        (neck - hips).try_normalize(),
+        (head - neck).try_normalize(),
+        (joints[Joint::LShoulder as usize] - joints[Joint::RShoulder as usize]).try_normalize(),
+    ) else {
+        return false;
+    };
+    body.dot(up) > 30f64.to_radians().cos() && sh.dot(body).abs() < 20f64.to_radians().sin()
 }
 
 /// Mean of unit quaternions (sign-aligned to the first, summed, normalised); fine for the

@@ -148,6 +148,8 @@ pub struct Clip {
     pub floor_offset_m: f64,
     /// `R0` of the head frame (head joint's world rotation to the head frame).
     pub head_r0: DQuat,
+    /// Whether `R0` came from the rig's rest pose (else from the clip's upright frames).
+    pub head_r0_from_rest: bool,
     /// The camera in the head frame used for this clip.
     pub t_head_cam: RigidPose,
     /// Output frames.
@@ -298,7 +300,8 @@ pub fn import_motion_as(
     for h in &mut heads {
         h.0.z -= floor;
     }
-    // R0 of the head frame, from the upright frames (all frames if none).
+    // R0 of the head frame: from the rest pose when it is a usable upright figure, else the
+    // mean over the clip's upright frames (all frames if none).
     let anat = |j: &[DVec3; NUM_JOINTS], h: DVec3| {
         head_camera::anatomical_frame(
             h,
@@ -307,8 +310,29 @@ pub fn import_motion_as(
             j[Joint::LShoulder as usize],
         )
     };
+    let rest_r0 = {
+        let sk = &motion.skeleton;
+        let rot = vec![DQuat::IDENTITY; sk.len()];
+        let mut tr = sk.offsets.clone();
+        for (t, p) in tr.iter_mut().zip(&sk.parents) {
+            if p.is_none() {
+                *t = DVec3::ZERO;
+            }
+        }
+        motion::fk_local(sk, &tr, &rot, &mut w);
+        let (j, h, r) = resolved.map(&w);
+        // In world axes the rest head joint's rotation is `c * r` (r = identity for BVH).
+        let (j, h, r) = (j.map(|p| c * p), c * h, (c * r).normalize());
+        head_camera::rest_pose_is_upright_figure(&j, h)
+            .then(|| anat(&j, h))
+            .flatten()
+            .map(|a| (r.inverse() * a).normalize())
+    };
     let mut r0s: Vec<DQuat> = Vec::new();
     for pass in 0..2 {
+        if rest_r0.is_some() {
+            break;
+        }
         for (j, &(h, r)) in joints.iter().zip(&heads) {
             if (pass == 1 || head_camera::is_upright(j, h))
                 && let Some(a) = anat(j, h)
@@ -320,12 +344,15 @@ pub fn import_motion_as(
             break;
         }
     }
-    let head_r0 = head_camera::mean_rotation(&r0s).ok_or_else(|| {
-        MocapError::new(
-            name,
-            "no frame gives a head frame (neck, head and shoulders coincide)",
-        )
-    })?;
+    let head_r0_from_rest = rest_r0.is_some();
+    let head_r0 = rest_r0
+        .or_else(|| head_camera::mean_rotation(&r0s))
+        .ok_or_else(|| {
+            MocapError::new(
+                name,
+                "no frame gives a head frame (neck, head and shoulders coincide)",
+            )
+        })?;
     let t_head_cam = RigidPose {
         rotation: spec.t_head_cam.rotation.normalize(),
         translation: spec.t_head_cam.translation,
@@ -360,17 +387,26 @@ pub fn import_motion_as(
         dropped_tpose,
         floor_offset_m: floor,
         head_r0,
+        head_r0_from_rest,
         t_head_cam,
         frames,
     })
 }
 
 impl Clip {
-    /// Person height estimate, metres: the median over frames of the head pivot's height above
-    /// the floor plus the head-pivot-to-crown allowance is rig-dependent, so this reports the
-    /// plainer median of the head pivot's height (skull base or head centre, per rig).
+    /// Median height of the head pivot above the floor, metres (skull base or head centre,
+    /// per rig; a standing adult's is about 0.85-0.9 of the stature).
     pub fn median_head_height_m(&self) -> f64 {
         median(self.frames.iter().map(|f| f.t_world_head.translation.z))
+    }
+
+    /// The 90th percentile of the head pivot's height, metres: the standing height for clips
+    /// that crouch, kneel or lie part of the time.
+    pub fn standing_head_height_m(&self) -> f64 {
+        percentile(
+            self.frames.iter().map(|f| f.t_world_head.translation.z),
+            0.9,
+        )
     }
 
     /// Median camera height above the floor, metres.
@@ -385,10 +421,14 @@ impl Clip {
 }
 
 fn median(it: impl Iterator<Item = f64>) -> f64 {
+    percentile(it, 0.5)
+}
+
+fn percentile(it: impl Iterator<Item = f64>, q: f64) -> f64 {
     let mut v: Vec<f64> = it.collect();
     if v.is_empty() {
         return f64::NAN;
     }
     v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    v[((v.len() - 1) as f64 * q).round() as usize]
 }

@@ -130,9 +130,9 @@ pub struct RigSpec {
     /// Most of the residual is the wrists (arms hang at the sides when standing; `mean3D`, a
     /// mean over varied poses, holds them 0.15 m in front of the body) and the legs of
     /// people taller than `mean3D`'s shrunk skeleton (CC3's character: similarity scale 0.79).
-    /// The head frame's `R0` is a per-clip mean (see [`head_camera`]), so a fit on another span
-    /// of the same take moves the constant by a few degrees (5 deg between the whole 23 s
-    /// 01_01 and its bundled first 10 s).
+    /// The head frame's `R0` comes from the rig's rest pose (see [`head_camera`]) except for
+    /// Bandai Namco, whose `R0` is a per-clip mean; so the Bandai constant holds for other
+    /// clips only as far as their mean head pose matches the fit clip's.
     ///
     /// [`head_camera`]: super::head_camera
     pub t_head_cam: RigidPose,
@@ -292,8 +292,8 @@ pub const RIGS: [RigSpec; 7] = [
         head_origin: Joint("Head"),
         head_joint: "Head",
         t_head_cam: pose(
-            [0.027122, 0.666110, -0.732956, 0.135418],
-            [-0.0760, 0.1087, 0.2012],
+            [-0.073214, 0.669189, -0.739346, 0.013913],
+            [-0.0060, 0.1158, 0.2113],
         ),
     },
     RigSpec {
@@ -320,8 +320,8 @@ pub const RIGS: [RigSpec; 7] = [
         head_origin: Joint("Head"),
         head_joint: "Head",
         t_head_cam: pose(
-            [-0.045869, -0.788200, 0.610370, -0.063916],
-            [-0.0372, 0.0476, 0.2652],
+            [-0.007589, -0.785881, 0.618252, -0.009890],
+            [-0.0016, 0.0518, 0.2670],
         ),
     },
     RigSpec {
@@ -348,8 +348,8 @@ pub const RIGS: [RigSpec; 7] = [
         head_origin: Joint("head"),
         head_joint: "head",
         t_head_cam: pose(
-            [-0.018147, 0.484382, -0.863641, 0.138450],
-            [-0.0884, 0.1896, 0.1055],
+            [-0.048473, 0.662674, -0.747338, -0.000087],
+            [-0.0207, 0.1382, 0.1881],
         ),
     },
     RigSpec {
@@ -376,8 +376,8 @@ pub const RIGS: [RigSpec; 7] = [
         head_origin: Joint("CC_Base_Head"),
         head_joint: "CC_Base_Head",
         t_head_cam: pose(
-            [0.022306, 0.558284, -0.820922, 0.117937],
-            [-0.0579, 0.1584, 0.1542],
+            [-0.059940, 0.631113, -0.773277, -0.012096],
+            [0.0088, 0.1336, 0.1852],
         ),
     },
     RigSpec {
@@ -432,8 +432,8 @@ pub const RIGS: [RigSpec; 7] = [
         head_origin: Joint("face"),
         head_joint: "face",
         t_head_cam: pose(
-            [0.000805, 0.600980, -0.799264, -0.000512],
-            [0.0077, 0.1070, 0.1678],
+            [-0.046927, 0.624705, -0.778676, -0.034711],
+            [0.0274, 0.0964, 0.1721],
         ),
     },
     RigSpec {
