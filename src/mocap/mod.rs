@@ -7,7 +7,8 @@
 //! Pipeline of [`import_motion`], each step for a reason:
 //! 1. **Parse** into local joint transforms in the source's units and axes ([`motion::Motion`]).
 //! 2. **T-pose**: cgspeed files start with a T-pose frame that is not motion; frame 0 is dropped
-//!    when both arms are within 25 degrees of horizontal there and not on frame 1.
+//!    when it is a T-pose (both arms out sideways, within 25 degrees of horizontal) and, for
+//!    rigs other than cgspeed's, frame 1 is not.
 //! 3. **Rate**: the source frame times come from the file unless
 //!    [`ImportOptions::source_fps`] overrides them (cgspeed headers always say 120 fps, even
 //!    for 60 fps takes; `cmu_jump` subject 88 is 15 fps stored as 30).
@@ -205,14 +206,22 @@ pub fn import_motion(
     import_motion_as(&mut motion, spec, name, opts)
 }
 
-/// True when both arms (shoulder to wrist) are within 25 degrees of horizontal (source y up).
-fn arms_horizontal(j: &[DVec3; NUM_JOINTS]) -> bool {
-    let flat = |s: Joint, w: Joint| {
-        (j[w as usize] - j[s as usize])
-            .try_normalize()
-            .is_some_and(|d| d.y.abs() < 25f64.to_radians().sin())
+/// True for a T-pose (source y up): both arms (shoulder to wrist) within 25 degrees of
+/// horizontal and within 30 degrees of the shoulder line, pointing outwards. (Horizontal alone
+/// is not enough: cgspeed 94_04 starts with the arms held out forwards.)
+fn is_tpose(j: &[DVec3; NUM_JOINTS]) -> bool {
+    let out = |s: Joint, w: Joint, other: Joint| {
+        let d = (j[w as usize] - j[s as usize]).try_normalize();
+        let line = (j[s as usize] - j[other as usize]).try_normalize();
+        match (d, line) {
+            (Some(d), Some(l)) => {
+                d.y.abs() < 25f64.to_radians().sin() && d.dot(l) > 30f64.to_radians().cos()
+            }
+            _ => false,
+        }
     };
-    flat(Joint::RShoulder, Joint::RWrist) && flat(Joint::LShoulder, Joint::LWrist)
+    out(Joint::RShoulder, Joint::RWrist, Joint::LShoulder)
+        && out(Joint::LShoulder, Joint::LWrist, Joint::RShoulder)
 }
 
 /// [`import_motion`] with a given rig spec.
@@ -242,10 +251,13 @@ pub fn import_motion_as(
     let mut dropped_tpose = false;
     if opts.drop_tpose && motion.num_frames() > 2 {
         motion.fk(0, &mut w);
-        let f0 = arms_horizontal(&resolved.map(&w).0);
+        let f0 = is_tpose(&resolved.map(&w).0);
         motion.fk(1, &mut w);
-        let f1 = arms_horizontal(&resolved.map(&w).0);
-        if f0 && !f1 {
+        let f1 = is_tpose(&resolved.map(&w).0);
+        // The cgspeed conversions put a T-pose before every take, so there frame 0 goes when it
+        // is a T-pose even if the take opens with the arms out (94_04, 135_07); elsewhere only
+        // a T-pose followed by something else is taken for one.
+        if f0 && (spec.rig.prepends_tpose() || !f1) {
             motion.drop_first_frames(1);
             dropped_tpose = true;
         }

@@ -35,6 +35,16 @@ pub enum Rig {
     DeepMimic,
 }
 
+impl Rig {
+    /// True for the cgspeed conversions of CMU, which put a T-pose frame before each take.
+    pub fn prepends_tpose(self) -> bool {
+        matches!(
+            self,
+            Rig::CgspeedMotionBuilder | Rig::Cgspeed3dsMax | Rig::CgspeedDaz
+        )
+    }
+}
+
 /// A point of the source skeleton, named by joints.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Point {
