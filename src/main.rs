@@ -18,6 +18,7 @@ commands:
   eval          metrics of a pose CSV against ground truth (Global/PA/BA-MPJPE, jitter, skate)
   mean3d        read GlobalEgoMocap's mean3D.mat and check it against the skeleton constants
   record        inspect, check and benchmark MCAP session recordings (info, dump, bench)
+  mocap         import BVH / DeepMimic mocap to 15-joint world poses and a camera path
 ";
 
 fn main() -> ExitCode {
@@ -37,6 +38,7 @@ fn main() -> ExitCode {
         Some("eval") => cli::eval::run(rest),
         Some("mean3d") => cli::mean3d::run(rest),
         Some("record") => cli::record::run(rest),
+        Some("mocap") => cli::mocap::run(rest),
         Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),
         None => Err(anyhow::anyhow!("no command given\n\n{USAGE}")),
     };

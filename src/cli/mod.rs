@@ -4,3 +4,4 @@ pub mod overlay;
 pub mod eval;
 pub mod mean3d;
 pub mod record;
+pub mod mocap;
