@@ -1,6 +1,7 @@
 //! Subcommands of the `egopose` binary, one file each.
 pub mod calib;
 pub mod eval;
+pub mod imu;
 pub mod mean3d;
 pub mod mocap;
 pub mod overlay;

@@ -76,7 +76,9 @@ pub const ICM42688P_GYRO_DENSITY_RAD_S: f64 = 2.8e-3 * core::f64::consts::PI / 1
 /// ICM-42688-P accelerometer noise spectral density: 70 ug/sqrt(Hz) (datasheet features).
 pub const ICM42688P_ACCEL_DENSITY_M_S2: f64 = 70e-6 * STANDARD_GRAVITY;
 /// ICM-42688-P gyroscope zero-rate output, initial tolerance (board level): +-0.5 dps, used as
-/// one standard deviation of the turn-on bias.
+/// one standard deviation of the turn-on bias (the noise figures are from the datasheet's
+/// features list; this tolerance is from its specification table as recalled, not re-checked
+/// against the PDF here, see `docs/sensors.md`).
 pub const ICM42688P_GYRO_TURN_ON_RAD_S: f64 = 0.5 * core::f64::consts::PI / 180.0;
 /// ICM-42688-P accelerometer zero-g output, initial tolerance (board level): +-20 mg, used as
 /// one standard deviation of the turn-on bias.

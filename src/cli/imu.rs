@@ -1,0 +1,422 @@
+//! `egopose imu`: IMU noise tools. `imu allan` computes the overlapping Allan deviation of the
+//! static segments of a real IMU recording (BROAD MAT files) or of a simulated static run, and
+//! compares it with the simulator's default model (ICM-42688-P, see `egopose::sim::imu`).
+//!
+//! Static segments of a BROAD file: runs of `movement == 0` of at least `--min-static` seconds,
+//! trimmed by 1 s at both ends (the mask is set by hand around the motion; the trim keeps the
+//! hand-off out). BROAD trials rest at the start and the end, 25-40 s each.
+//!
+//! Estimates per axis: the white-noise density `N` as the mean of `sigma(tau) sqrt(tau)` over
+//! the averaging times whose local log-log slope is within 0.1 of -1/2 (the -1/2 line read at
+//! tau = 1 s), `sigma(1 s)` itself, the bias-instability floor `B = min sigma / 0.664` (IEEE
+//! Std 952, flicker floor) and, when the curve turns up (slope > +0.3 at its end), a rate random
+//! walk `K = sigma(tau) sqrt(3 / tau)` there.
+//!
+//! The plot (`--out`, PNG): log-log, two panels (gyro top, accel bottom), decade grid lines;
+//! the three axes in red, green and blue, the default model in white; x from the sample period
+//! to 1000 s, y over six decades (the decades are printed on stdout).
+
+use anyhow::{Context, Result, bail};
+use egopose::matv5::read_mat_file;
+use egopose::sim::imu::{self, ImuConfig, TriadNoise, allan_deviation, allan_factors};
+use egopose::sim::sensors::stream_rng;
+use egopose::sim::trajectory::Trajectory;
+use egopose::viz::{Canvas, Rgb, colour};
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+
+const USAGE: &str = "\
+usage: egopose imu allan FILE.mat [--out out/allan.png] [--min-static 10]
+       egopose imu allan --simulate SECONDS [--out out/allan_sim.png]
+
+allan   overlapping Allan deviation of the static segments of a BROAD IMU recording
+        (imu_gyr rad/s, imu_acc m/s^2, movement mask, sampling_rate), or of a simulated static
+        run of the default IMU model (--simulate); prints the white-noise density, the bias
+        floor and the random walk per axis beside the simulator's default model (ICM-42688-P),
+        and plots the longest segment with the model (--out).
+";
+
+/// Entry point of `egopose imu`.
+pub fn run(args: Vec<OsString>) -> Result<()> {
+    let mut it = args.into_iter();
+    let sub = it.next().and_then(|s| s.into_string().ok());
+    let rest: Vec<OsString> = it.collect();
+    match sub.as_deref() {
+        Some("allan") => allan(rest),
+        Some("--help" | "-h" | "help") | None => {
+            print!("{USAGE}");
+            Ok(())
+        }
+        Some(other) => bail!("unknown imu command {other:?}\n\n{USAGE}"),
+    }
+}
+
+/// One static stretch: rates per axis, the sample rate and where it lies in the file.
+struct Segment {
+    label: String,
+    rate_hz: f64,
+    gyro: [Vec<f64>; 3],
+    accel: [Vec<f64>; 3],
+}
+
+fn allan(args: Vec<OsString>) -> Result<()> {
+    use lexopt::prelude::*;
+    let mut p = lexopt::Parser::from_args(args);
+    let mut file: Option<PathBuf> = None;
+    let mut out: Option<PathBuf> = None;
+    let mut min_static_s = 10.0;
+    let mut simulate: Option<f64> = None;
+    while let Some(arg) = p.next()? {
+        match arg {
+            Long("out") => out = Some(p.value()?.into()),
+            Long("min-static") => min_static_s = p.value()?.parse()?,
+            Long("simulate") => simulate = Some(p.value()?.parse()?),
+            Long("help") | Short('h') => {
+                print!("{USAGE}");
+                return Ok(());
+            }
+            Value(v) if file.is_none() => file = Some(v.into()),
+            _ => return Err(arg.unexpected().into()),
+        }
+    }
+    let model = ImuConfig::default();
+    let segments = match (&file, simulate) {
+        (Some(f), None) => broad_segments(f, min_static_s)?,
+        (None, Some(s)) => vec![simulated_segment(&model, s)?],
+        _ => bail!("give one BROAD .mat file or --simulate SECONDS\n\n{USAGE}"),
+    };
+    println!(
+        "model (simulator default, TDK ICM-42688-P): gyro N {:.3e} rad/s/sqrt(Hz) ({:.2} mdps/sqrt(Hz)), walk {:.1e} rad/s^2/sqrt(Hz); accel N {:.3e} m/s^2/sqrt(Hz) ({:.0} ug/sqrt(Hz)), walk {:.1e} m/s^3/sqrt(Hz)",
+        model.gyro.white_density,
+        model.gyro.white_density.to_degrees() * 1e3,
+        model.gyro.bias_walk_density,
+        model.accel.white_density,
+        model.accel.white_density / imu::STANDARD_GRAVITY * 1e6,
+        model.accel.bias_walk_density
+    );
+    let mut longest: Option<(&Segment, Vec<Curve>)> = None;
+    for seg in &segments {
+        let n = seg.gyro[0].len();
+        let tau0 = 1.0 / seg.rate_hz;
+        let mut factors = allan_factors(n, 10, 9);
+        // tau = 1 s exactly, when it fits.
+        let m1 = seg.rate_hz.round() as usize;
+        if 9 * m1 <= n && !factors.contains(&m1) {
+            factors.push(m1);
+            factors.sort_unstable();
+        }
+        println!(
+            "\n{}: {n} samples = {:.1} s at {:.3} Hz; longest averaging time {:.2} s (>= 9 clusters)",
+            seg.label,
+            n as f64 * tau0,
+            seg.rate_hz,
+            factors.last().copied().unwrap_or(0) as f64 * tau0
+        );
+        let mut curves = Vec::new();
+        for (kind, data, unit, m) in [
+            ("gyro ", &seg.gyro, "rad/s", &model.gyro),
+            ("accel", &seg.accel, "m/s^2", &model.accel),
+        ] {
+            for (axis, y) in data.iter().enumerate() {
+                let mean = y.iter().sum::<f64>() / y.len() as f64;
+                let adev = allan_deviation(y, tau0, &factors);
+                let e = estimate(&adev);
+                println!(
+                    "  {kind} {}: mean {mean:+.4e} {unit}; N {} ({:+.0} % vs model), ADEV(1 s) {}, lowest {} at {:.2} s -> B <= {}, random walk {}",
+                    ["x", "y", "z"][axis],
+                    sci(e.white),
+                    (e.white / m.white_density - 1.0) * 100.0,
+                    e.at_1s.map_or("n/a".into(), sci),
+                    sci(e.floor),
+                    e.floor_tau,
+                    sci(e.floor / 0.664),
+                    e.walk.map_or("not reached".into(), sci)
+                );
+                curves.push(adev);
+            }
+        }
+        if longest.as_ref().is_none_or(|(s, _)| s.gyro[0].len() < n) {
+            longest = Some((seg, curves));
+        }
+    }
+    if let (Some(path), Some((seg, curves))) = (out, longest) {
+        plot(&path, seg.rate_hz, &curves, &model.gyro, &model.accel)?;
+        println!(
+            "\nwrote {} ({}): log-log, gyro top (1e-7..1e-1 rad/s), accel bottom (1e-6..1e0 m/s^2), tau 1e{}..1e3 s, grid lines at decades, brighter line at tau = 1 s; axes x/y/z red/green/blue, model white",
+            path.display(),
+            seg.label,
+            (1.0 / seg.rate_hz).log10().floor()
+        );
+    }
+    Ok(())
+}
+
+/// An Allan curve: `(tau_s, adev)` pairs.
+type Curve = Vec<(f64, f64)>;
+
+fn sci(x: f64) -> String {
+    format!("{x:.3e}")
+}
+
+struct Estimate {
+    white: f64,
+    at_1s: Option<f64>,
+    floor: f64,
+    floor_tau: f64,
+    walk: Option<f64>,
+}
+
+/// The noise terms read off an Allan curve (see the module doc).
+fn estimate(adev: &[(f64, f64)]) -> Estimate {
+    let slope = |i: usize| {
+        let (a, b) = (adev[i.saturating_sub(1)], adev[(i + 1).min(adev.len() - 1)]);
+        (b.1.ln() - a.1.ln()) / (b.0.ln() - a.0.ln())
+    };
+    let white: Vec<f64> = (0..adev.len())
+        .filter(|&i| (slope(i) + 0.5).abs() < 0.1)
+        .map(|i| adev[i].1 * adev[i].0.sqrt())
+        .collect();
+    let white = if white.is_empty() {
+        adev.first().map_or(f64::NAN, |a| a.1 * a.0.sqrt())
+    } else {
+        white.iter().sum::<f64>() / white.len() as f64
+    };
+    let (floor_tau, floor) = adev
+        .iter()
+        .copied()
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .unwrap_or((f64::NAN, f64::NAN));
+    let at_1s = adev.iter().find(|a| (a.0 - 1.0).abs() < 0.01).map(|a| a.1);
+    let last = adev.len().saturating_sub(1);
+    let walk =
+        (adev.len() > 3 && slope(last) > 0.3).then(|| adev[last].1 * (3.0 / adev[last].0).sqrt());
+    Estimate {
+        white,
+        at_1s,
+        floor,
+        floor_tau,
+        walk,
+    }
+}
+
+/// The static segments of a BROAD recording.
+fn broad_segments(path: &Path, min_static_s: f64) -> Result<Vec<Segment>> {
+    let mat = read_mat_file(path).with_context(|| format!("reading {}", path.display()))?;
+    let name = path.display();
+    let get = |v: &str| {
+        mat.get(v).with_context(|| {
+            format!("{name}: no numeric variable {v:?} (a BROAD file has imu_gyr, imu_acc, movement, sampling_rate)")
+        })
+    };
+    let (gyr, acc, mv, sr) = (
+        get("imu_gyr")?,
+        get("imu_acc")?,
+        get("movement")?,
+        get("sampling_rate")?,
+    );
+    let n = gyr.dims[0];
+    if gyr.dims != [n, 3] || acc.dims != [n, 3] {
+        bail!(
+            "{name}: imu_gyr is {} and imu_acc {}, expected N x 3 both",
+            gyr.describe(),
+            acc.describe()
+        );
+    }
+    if mv.numel() != n {
+        bail!(
+            "{name}: movement has {} elements, imu_gyr {n} rows",
+            mv.numel()
+        );
+    }
+    let rate = sr.real.first().copied().unwrap_or(f64::NAN);
+    if !(rate > 0.0 && rate.is_finite()) {
+        bail!("{name}: sampling_rate {rate} is not a positive rate");
+    }
+    let trim = rate.round() as usize;
+    let mut segs = Vec::new();
+    let mut k = 0;
+    while k < n {
+        if mv.real[k] != 0.0 {
+            k += 1;
+            continue;
+        }
+        let start = k;
+        while k < n && mv.real[k] == 0.0 {
+            k += 1;
+        }
+        let (a, b) = (start + trim, k.saturating_sub(trim));
+        if b > a && (b - a) as f64 / rate >= min_static_s {
+            let col = |v: &egopose::matv5::MatVar, c: usize| -> Result<Vec<f64>> {
+                let y: Vec<f64> = (a..b).map(|i| v.real[i + n * c]).collect();
+                if let Some(i) = y.iter().position(|x| !x.is_finite()) {
+                    bail!("{name}: {} row {} column {c} is not finite", v.name, a + i);
+                }
+                Ok(y)
+            };
+            segs.push(Segment {
+                label: format!(
+                    "{} static {:.1}-{:.1} s",
+                    path.file_name().map_or("".into(), |f| f.to_string_lossy()),
+                    a as f64 / rate,
+                    b as f64 / rate
+                ),
+                rate_hz: rate,
+                gyro: [col(gyr, 0)?, col(gyr, 1)?, col(gyr, 2)?],
+                accel: [col(acc, 0)?, col(acc, 1)?, col(acc, 2)?],
+            });
+        }
+    }
+    if segs.is_empty() {
+        bail!("{name}: no static segment (movement == 0) of at least {min_static_s} s");
+    }
+    Ok(segs)
+}
+
+/// A static run of the default model (camera pitched, so gravity is on all IMU axes).
+fn simulated_segment(model: &ImuConfig, seconds: f64) -> Result<Segment> {
+    if !(1.0..=1e5).contains(&seconds) {
+        bail!("--simulate {seconds}: give 1 to 100000 seconds");
+    }
+    let pose = egopose::mocap::rig::RigidPose {
+        rotation: glam::DQuat::from_rotation_x(2.0),
+        translation: glam::DVec3::ZERO,
+    };
+    let s = imu::simulate(
+        &Trajectory::constant(pose, 0.0, seconds),
+        model,
+        0,
+        stream_rng(0, egopose::sim::sensors::STREAM_IMU),
+    );
+    let axis = |f: &dyn Fn(&egopose::hal::ImuSample) -> f32| -> Vec<f64> {
+        s.samples.iter().map(|m| f(m) as f64).collect()
+    };
+    Ok(Segment {
+        label: format!("simulated static run, {seconds} s, seed 0"),
+        rate_hz: model.rate_hz,
+        gyro: [
+            axis(&|m| m.gyro_rad_s[0]),
+            axis(&|m| m.gyro_rad_s[1]),
+            axis(&|m| m.gyro_rad_s[2]),
+        ],
+        accel: [
+            axis(&|m| m.accel_m_s2[0]),
+            axis(&|m| m.accel_m_s2[1]),
+            axis(&|m| m.accel_m_s2[2]),
+        ],
+    })
+}
+
+/// The log-log plot of the module doc.
+fn plot(
+    path: &Path,
+    rate_hz: f64,
+    curves: &[Curve],
+    gyro: &TriadNoise,
+    accel: &TriadNoise,
+) -> Result<()> {
+    let (w, h) = (900u32, 900u32);
+    let mut c = Canvas::new(w, h, [20, 20, 28]);
+    let x_lo = (1.0 / rate_hz).log10().floor();
+    let x_hi = 3.0;
+    let panel_h = h as f32 / 2.0;
+    let margin = 40.0f32;
+    let colours: [Rgb; 3] = [colour::RED, colour::GREEN, colour::BLUE];
+    for (panel, (y_lo, model)) in [(-7.0, gyro), (-6.0, accel)].into_iter().enumerate() {
+        let y_hi = y_lo + 6.0;
+        let top = panel as f32 * panel_h;
+        let to_px = |tau: f64, s: f64| -> [f32; 2] {
+            let fx = (tau.log10() - x_lo) / (x_hi - x_lo);
+            let fy = (s.log10() - y_lo) / (y_hi - y_lo);
+            [
+                margin + fx as f32 * (w as f32 - 2.0 * margin),
+                top + panel_h - margin - fy as f32 * (panel_h - 2.0 * margin),
+            ]
+        };
+        let grid: Rgb = [70, 70, 80];
+        let mut d = x_lo;
+        while d <= x_hi + 1e-9 {
+            let tau = 10f64.powf(d);
+            c.line(
+                to_px(tau, 10f64.powf(y_lo)),
+                to_px(tau, 10f64.powf(y_hi)),
+                1.0,
+                grid,
+            );
+            d += 1.0;
+        }
+        for e in 0..=6 {
+            let s = 10f64.powf(y_lo + e as f64);
+            c.line(to_px(10f64.powf(x_lo), s), to_px(1e3, s), 1.0, grid);
+        }
+        // tau = 1 s, where the -1/2 line gives the density: a brighter line.
+        c.line(
+            to_px(1.0, 10f64.powf(y_lo)),
+            to_px(1.0, 10f64.powf(y_hi)),
+            1.0,
+            [120, 120, 140],
+        );
+        let pts: Vec<[f32; 2]> = (0..=200)
+            .map(|i| {
+                let tau = 10f64.powf(x_lo + (x_hi - x_lo) * i as f64 / 200.0);
+                to_px(tau, model.allan_deviation(tau))
+            })
+            .collect();
+        for p in pts.windows(2) {
+            c.line(p[0], p[1], 2.0, colour::WHITE);
+        }
+        for (axis, col) in colours.iter().enumerate() {
+            let Some(curve) = curves.get(panel * 3 + axis) else {
+                continue;
+            };
+            let pts: Vec<[f32; 2]> = curve
+                .iter()
+                .filter(|p| p.1 > 0.0)
+                .map(|&(t, s)| to_px(t, s))
+                .collect();
+            for p in pts.windows(2) {
+                c.line(p[0], p[1], 2.0, *col);
+            }
+        }
+    }
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    c.write_png(path)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn estimate_reads_white_noise_and_walk_off_a_model_curve() {
+        let m = TriadNoise {
+            white_density: 1e-3,
+            bias_walk_density: 1e-5,
+            turn_on_sigma: 0.0,
+        };
+        let curve: Vec<(f64, f64)> = (0..60)
+            .map(|i| {
+                let tau = 10f64.powf(-2.0 + i as f64 / 10.0);
+                (tau, m.allan_deviation(tau))
+            })
+            .collect();
+        let e = estimate(&curve);
+        assert!((e.white / 1e-3 - 1.0).abs() < 0.02, "{}", e.white);
+        // The model's minimum: where N^2 / tau = K^2 tau / 3, tau = sqrt(3) N / K = 173 s.
+        assert!((e.floor_tau / 173.2).ln().abs() < 0.15, "{}", e.floor_tau);
+        assert!(
+            e.walk.is_none(),
+            "curve ends at 794 s, slope there is below 0.3"
+        );
+        let long: Vec<(f64, f64)> = (0..90)
+            .map(|i| {
+                let tau = 10f64.powf(-2.0 + i as f64 / 10.0);
+                (tau, m.allan_deviation(tau))
+            })
+            .collect();
+        let k = estimate(&long).walk.expect("turned up");
+        assert!((k / 1e-5 - 1.0).abs() < 0.05, "{k}");
+    }
+}
