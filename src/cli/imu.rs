@@ -396,26 +396,23 @@ mod tests {
             bias_walk_density: 1e-5,
             turn_on_sigma: 0.0,
         };
-        let curve: Vec<(f64, f64)> = (0..60)
-            .map(|i| {
-                let tau = 10f64.powf(-2.0 + i as f64 / 10.0);
-                (tau, m.allan_deviation(tau))
-            })
-            .collect();
-        let e = estimate(&curve);
+        let curve = |n: usize| -> Curve {
+            (0..n)
+                .map(|i| {
+                    let tau = 10f64.powf(-2.0 + i as f64 / 10.0);
+                    (tau, m.allan_deviation(tau))
+                })
+                .collect()
+        };
+        // Up to 79 s: still on the way down, no walk to read.
+        let e = estimate(&curve(40));
         assert!((e.white / 1e-3 - 1.0).abs() < 0.02, "{}", e.white);
-        // The model's minimum: where N^2 / tau = K^2 tau / 3, tau = sqrt(3) N / K = 173 s.
+        assert!(e.walk.is_none());
+        // Up to 8e6 s: the minimum where N^2 / tau = K^2 tau / 3 (tau = sqrt(3) N / K = 173 s),
+        // then the +1/2 slope gives K.
+        let long = curve(90);
+        let e = estimate(&long);
         assert!((e.floor_tau / 173.2).ln().abs() < 0.15, "{}", e.floor_tau);
-        assert!(
-            e.walk.is_none(),
-            "curve ends at 794 s, slope there is below 0.3"
-        );
-        let long: Vec<(f64, f64)> = (0..90)
-            .map(|i| {
-                let tau = 10f64.powf(-2.0 + i as f64 / 10.0);
-                (tau, m.allan_deviation(tau))
-            })
-            .collect();
         let k = estimate(&long).walk.expect("turned up");
         assert!((k / 1e-5 - 1.0).abs() < 0.05, "{k}");
     }
