@@ -778,3 +778,68 @@ fn bad_sensor_configs_name_the_field() {
             .contains("frame_fps")
     );
 }
+
+#[test]
+fn ground_truth_records_join_the_clip_joints_and_the_spline_camera() {
+    let clip = walk_clip();
+    let s = SensorSim::new(&clip, &SensorConfig::default(), 0).unwrap();
+    // Frame 3 is at 0.12 s = clip frame 14.4: joints interpolated 40 % of the way.
+    let gt = s.ground_truth(&clip, 3).unwrap();
+    assert_eq!((gt.seq, gt.t_ns), (3, 120_000_000));
+    let (a, b) = (clip.frames[14].joints_world, clip.frames[15].joints_world);
+    for j in 0..15 {
+        for c in 0..3 {
+            let want = a[j][c] + 0.4 * (b[j][c] - a[j][c]);
+            assert!((gt.joints_world[j][c] - want).abs() < 1e-5);
+        }
+    }
+    let cam = s.frames[3].t_world_cam;
+    assert_eq!(gt.p_world_cam, cam.translation.as_vec3().to_array());
+    // Camera-frame joints use the spline camera, and map back onto the world joints.
+    let jc = s.joints_cam(&clip, 3).unwrap();
+    for j in 0..15 {
+        let back = cam.apply(v(jc[j]));
+        assert!((back - v(gt.joints_world[j])).length() < 1e-5);
+    }
+    assert!(s.ground_truth(&clip, s.frames.len() as u64).is_none());
+}
+
+#[test]
+fn default_smoothing_gives_head_like_accelerations_on_both_walk_sources() {
+    // 120 Hz CMU mocap and the 30 Hz DeepMimic walk: unsmoothed, twice-differentiated mocap
+    // reads 100-400 m/s^2 (see trajectory.rs); the defaults must bring it to what a head IMU
+    // sees walking (a few m/s^2 rms, peaks of 1-3 g).
+    let deepmimic = import_path(
+        Path::new("tests/data/mocap/humanoid3d_walk.txt"),
+        &ImportOptions {
+            fps: 120.0,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    for clip in [walk_clip(), deepmimic] {
+        let s = SensorSim::new(&clip, &SensorConfig::default(), 0).unwrap();
+        let cfg = ImuConfig::default().noise_free();
+        let f: Vec<DVec3> = (0..s.imu.samples.len())
+            .map(|k| {
+                let t = s.trajectory.start_s() + k as f64 / cfg.rate_hz;
+                ideal_reading(
+                    &s.trajectory.kinematics(t),
+                    &cfg.t_cam_imu,
+                    cfg.gravity_m_s2,
+                )
+                .accel
+            })
+            .collect();
+        let n = f.len() as f64;
+        let mean = f.iter().copied().sum::<DVec3>() / n;
+        let rms = (f.iter().map(|x| (*x - mean).length_squared()).sum::<f64>() / n).sqrt();
+        let peak = f.iter().map(|x| x.length()).fold(0.0, f64::max);
+        println!(
+            "{}: specific force rms about the mean {rms:.2} m/s^2, peak |f| {peak:.1}",
+            clip.name
+        );
+        assert!(rms > 0.5 && rms < 8.0, "{rms}");
+        assert!(peak < 40.0, "{peak}");
+    }
+}

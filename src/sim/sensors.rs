@@ -15,8 +15,11 @@
 use super::imu::{self, ImuConfig, ImuStream};
 use super::trajectory::{Trajectory, TrajectoryError};
 use super::vo::{self, VoConfig, VoMeasurement};
+use crate::hal::GroundTruth;
 use crate::mocap::Clip;
 use crate::mocap::rig::RigidPose;
+use crate::skeleton::NUM_JOINTS;
+use glam::DVec3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -97,6 +100,30 @@ pub fn auto_smoothing_s(source_fps: f64) -> f64 {
     } else {
         floor
     }
+}
+
+/// The clip's world joints at time `t_s`, linearly interpolated between its frames (clamped to
+/// the clip). Joints move slowly compared with the camera's rotation, and the clip is imported
+/// at 100 Hz or more, so linear interpolation is well within the mocap's own accuracy.
+pub fn joints_world_at(clip: &Clip, t_s: f64) -> [[f32; 3]; NUM_JOINTS] {
+    let f = &clip.frames;
+    if f.is_empty() {
+        return [[0.0; 3]; NUM_JOINTS];
+    }
+    let k = f.partition_point(|fr| fr.t_s <= t_s);
+    if k == 0 {
+        return f[0].joints_world;
+    }
+    if k == f.len() {
+        return f[k - 1].joints_world;
+    }
+    let (a, b) = (&f[k - 1], &f[k]);
+    let w = ((t_s - a.t_s) / (b.t_s - a.t_s)) as f32;
+    core::array::from_fn(|j| {
+        core::array::from_fn(|c| {
+            a.joints_world[j][c] + w * (b.joints_world[j][c] - a.joints_world[j][c])
+        })
+    })
 }
 
 /// One camera frame's time and ground-truth camera pose.
@@ -199,6 +226,32 @@ impl SensorSim {
     /// The ground-truth camera pose `T_world_cam` at device time `t_ns`.
     pub fn ground_truth_at(&self, t_ns: i64) -> RigidPose {
         self.trajectory.rigid_pose_at(self.t_s_at(t_ns))
+    }
+
+    /// The ground-truth record of frame `seq`: the camera from the trajectory, the joints
+    /// interpolated from `clip` at the frame time ([`joints_world_at`]). `None` past the last
+    /// frame.
+    pub fn ground_truth(&self, clip: &Clip, seq: u64) -> Option<GroundTruth> {
+        let f = self.frames.get(seq as usize)?;
+        let p = f.t_world_cam;
+        Some(GroundTruth {
+            seq: f.seq,
+            t_ns: f.t_ns,
+            joints_world: joints_world_at(clip, f.t_s),
+            p_world_cam: p.translation.as_vec3().to_array(),
+            q_world_cam: p.rotation.as_quat().to_array(),
+        })
+    }
+
+    /// The joints of `clip` at frame `seq`, in the frame's camera (`T_cam_world` from the
+    /// trajectory): what the renderer should draw and label. `None` past the last frame.
+    pub fn joints_cam(&self, clip: &Clip, seq: u64) -> Option<[[f32; 3]; NUM_JOINTS]> {
+        let f = self.frames.get(seq as usize)?;
+        let t_cam_world = f.t_world_cam.inverse();
+        Some(joints_world_at(clip, f.t_s).map(|j| {
+            let p = DVec3::new(j[0] as f64, j[1] as f64, j[2] as f64);
+            t_cam_world.apply(p).as_vec3().to_array()
+        }))
     }
 
     /// The VO outputs in delivery order, as the pipeline would receive them: pairs of
