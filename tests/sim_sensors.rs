@@ -797,9 +797,8 @@ fn ground_truth_records_join_the_clip_joints_and_the_spline_camera() {
     assert_eq!(gt.p_world_cam, cam.translation.as_vec3().to_array());
     // Camera-frame joints use the spline camera, and map back onto the world joints.
     let jc = s.joints_cam(&clip, 3).unwrap();
-    for j in 0..15 {
-        let back = cam.apply(v(jc[j]));
-        assert!((back - v(gt.joints_world[j])).length() < 1e-5);
+    for (c, w) in jc.iter().zip(&gt.joints_world) {
+        assert!((cam.apply(v(*c)) - v(*w)).length() < 1e-5);
     }
     assert!(s.ground_truth(&clip, s.frames.len() as u64).is_none());
 }
