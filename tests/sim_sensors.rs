@@ -700,8 +700,19 @@ fn vo_drift_grows_as_configured() {
         .sum();
     let dur = times[times.len() - 1].0;
     let (mut yaws, mut pos) = (Vec::new(), Vec::new());
+    let (mut step_err2, mut step_len2) = (0.0, 0.0);
     for seed in 0..300u64 {
         let out = vo::simulate(&traj, &vc, &times, stream_rng(seed, 2));
+        // Frame-to-frame: the error added per step is ~1 % of the step (smooth drift), not a
+        // white jump per frame.
+        for (w, tw) in out.windows(2).zip(times.windows(2)) {
+            let (p0, _) = traj.pose_at(tw[0].0);
+            let (p1, _) = traj.pose_at(tw[1].0);
+            let e0 = w[0].map_from_world.unwrap().apply(p0) - p0;
+            let e1 = w[1].map_from_world.unwrap().apply(p1) - p1;
+            step_err2 += (e1 - e0).length_squared();
+            step_len2 += (p1 - p0).length_squared();
+        }
         let last = out.last().unwrap().map_from_world.unwrap();
         let (axis, ang) = last.rotation.to_axis_angle();
         yaws.push(ang * axis.z.signum());
@@ -723,9 +734,16 @@ fn vo_drift_grows_as_configured() {
     assert!((sy / expect_y - 1.0).abs() < 0.15);
     // Position error: at least the direct walk (yaw about the current camera adds to it).
     let (_, sx) = mean_std(pos.iter().map(|p| p.z));
-    let expect_p = vc.position_walk_m_per_sqrt_m * path.sqrt();
+    let (r, l) = (vc.position_drift_rate, vc.position_drift_corr_m);
+    let expect_p = (2.0 * r * r * l * l * (path / l - 1.0 + (-path / l).exp())).sqrt();
     println!("vertical drift std {sx:.3} m (model {expect_p:.3}, yaw does not move z)");
     assert!((sx / expect_p - 1.0).abs() < 0.15);
+    let step_rel = (step_err2 / step_len2).sqrt();
+    println!(
+        "frame-to-frame drift: {:.2} % of the step (rms)",
+        step_rel * 100.0
+    );
+    assert!(step_rel > 0.005 && step_rel < 0.03, "{step_rel}");
     // A still camera does not drift in position.
     let still = Trajectory::constant(RigidPose::IDENTITY, 0.0, 8.0);
     let out = vo::simulate(&still, &vc, &times, stream_rng(1, 2));

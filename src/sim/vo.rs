@@ -20,10 +20,16 @@
 //!   standard deviation [`VoConfig::yaw_walk_rad_per_sqrt_s`] `* sqrt(dt)` per step. About the
 //!   camera, not the world origin, so a yaw error bends the path from here on (as in odometry)
 //!   instead of swinging the whole map about a far-away point;
-//! - **position**: a 3-D step with standard deviation
-//!   [`VoConfig::position_walk_m_per_sqrt_m`] `* sqrt(distance moved)` per axis: drift grows with
-//!   the path, not with time (a still camera barely drifts), as `sigma * sqrt(L)` after a path
-//!   of length `L`.
+//! - **position**: a step `e * dl` for a path step of length `dl`, where the drift rate `e`
+//!   (metres of error per metre travelled, a 3-vector in the world) is a random process *over
+//!   distance*: Ornstein-Uhlenbeck with stationary standard deviation
+//!   [`VoConfig::position_drift_rate`] per axis and correlation length
+//!   [`VoConfig::position_drift_corr_m`], drawn afresh at each (re)initialisation. So the
+//!   position error grows like `rate * L` over paths shorter than the correlation length (the
+//!   "1 % of distance" of VO benchmarks), like `rate * sqrt(2 corr L)` beyond, not at all when
+//!   the camera is still, and it is smooth from frame to frame (a white step per frame would
+//!   make the VO's frame-to-frame motion far noisier than a real VO's). Per axis, after a path
+//!   `L`: `Var = 2 rate^2 corr^2 (L / corr - 1 + exp(-L / corr))`.
 //!
 //! Scale drift, roll/pitch drift and loop closure are not modelled (documented limits).
 //!
@@ -56,8 +62,11 @@ pub struct VoConfig {
     pub map_from_camera: bool,
     /// Range of the map scale (map units per metre), drawn log-uniformly; default (0.5, 2).
     pub scale_range: (f64, f64),
-    /// Position random walk, m per sqrt(m) of path, per axis; default 0.03.
-    pub position_walk_m_per_sqrt_m: f64,
+    /// Position drift rate, m of error per m of path, stationary standard deviation per axis;
+    /// default 0.01.
+    pub position_drift_rate: f64,
+    /// Correlation length of the drift rate, m of path; default 10.
+    pub position_drift_corr_m: f64,
     /// Yaw random walk, rad per sqrt(s); default 0.2 deg/sqrt(s).
     pub yaw_walk_rad_per_sqrt_s: f64,
     /// White position noise per frame, m per axis; default 2 mm.
@@ -81,7 +90,8 @@ impl Default for VoConfig {
         VoConfig {
             map_from_camera: true,
             scale_range: (0.5, 2.0),
-            position_walk_m_per_sqrt_m: 0.03,
+            position_drift_rate: 0.01,
+            position_drift_corr_m: 10.0,
             yaw_walk_rad_per_sqrt_s: 0.2f64.to_radians(),
             position_noise_m: 0.002,
             rotation_noise_rad: 0.1f64.to_radians(),
@@ -101,7 +111,8 @@ impl VoConfig {
         VoConfig {
             map_from_camera: false,
             scale_range: (1.0, 1.0),
-            position_walk_m_per_sqrt_m: 0.0,
+            position_drift_rate: 0.0,
+            position_drift_corr_m: 10.0,
             yaw_walk_rad_per_sqrt_s: 0.0,
             position_noise_m: 0.0,
             rotation_noise_rad: 0.0,
@@ -122,10 +133,7 @@ impl VoConfig {
             ));
         }
         for (field, v) in [
-            (
-                "position_walk_m_per_sqrt_m",
-                self.position_walk_m_per_sqrt_m,
-            ),
+            ("position_drift_rate", self.position_drift_rate),
             ("yaw_walk_rad_per_sqrt_s", self.yaw_walk_rad_per_sqrt_s),
             ("position_noise_m", self.position_noise_m),
             ("rotation_noise_rad", self.rotation_noise_rad),
@@ -136,6 +144,12 @@ impl VoConfig {
             if !(v >= 0.0 && v.is_finite()) {
                 return Err(format!("vo {field} {v} is not >= 0"));
             }
+        }
+        if !(self.position_drift_corr_m > 0.0 && self.position_drift_corr_m.is_finite()) {
+            return Err(format!(
+                "vo position_drift_corr_m {} is not positive",
+                self.position_drift_corr_m
+            ));
         }
         if let Some(m) = self.loss_mean_interval_s
             && !(m > 0.0 && m.is_finite())
@@ -206,6 +220,8 @@ struct Map {
     /// `p_map = scale * (q_map_w * p_w' + t_map_w)`.
     t_map_w: DVec3,
     drift: Drift,
+    /// Position drift rate, m per m of path (world axes).
+    drift_rate: DVec3,
     /// Position of the camera at the previous tracked frame (true world), for the path length.
     last_p_world: DVec3,
     last_t_s: f64,
@@ -275,12 +291,14 @@ pub fn simulate<R: Rng>(
             } else {
                 (DQuat::IDENTITY, DVec3::ZERO)
             };
+            let drift_rate = normal3(&mut rng) * config.position_drift_rate;
             map = Some(Map {
                 id: next_id,
                 scale,
                 q_map_w,
                 t_map_w,
                 drift: Drift::NONE,
+                drift_rate,
                 last_p_world: p,
                 last_t_s: t_s,
             });
@@ -305,7 +323,11 @@ pub fn simulate<R: Rng>(
         let dt = t_s - m.last_t_s;
         let path = (p - m.last_p_world).length();
         let dpsi = normal(&mut rng) * config.yaw_walk_rad_per_sqrt_s * dt.max(0.0).sqrt();
-        let dp = normal3(&mut rng) * (config.position_walk_m_per_sqrt_m * path.sqrt());
+        // Ornstein-Uhlenbeck step of the drift rate over the path step (exact discretisation).
+        let decay = (-path / config.position_drift_corr_m).exp();
+        let kick = normal3(&mut rng) * (config.position_drift_rate * (1.0 - decay * decay).sqrt());
+        let dp = m.drift_rate * path;
+        m.drift_rate = m.drift_rate * decay + kick;
         if dt > 0.0 {
             let rz = DQuat::from_rotation_z(dpsi);
             let d = m.drift;
