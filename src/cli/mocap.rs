@@ -1,8 +1,5 @@
 //! `egopose mocap`: import real motion capture (BVH, DeepMimic) to the pose CSV and a camera
 //! trajectory, and fit the head-to-camera offset.
-//!
-//! The pose CSV is written by a small private function here (`write_pose_csv`); the shared
-//! reader/writer of `src/csv.rs` will take it over.
 
 use anyhow::{Context, Result, bail};
 use egopose::mocap::head_camera::{fit_head_camera, mean_pose_in_head};
@@ -10,7 +7,6 @@ use egopose::mocap::{Clip, ImportOptions, import_path, rig};
 use egopose::skeleton::{Joint, MEAN3D_CAM, NUM_JOINTS};
 use glam::DVec3;
 use std::ffi::OsString;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 const USAGE: &str = "\
@@ -195,55 +191,25 @@ fn write_outputs(clip: &Clip, out: &Path) -> Result<()> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let world: Vec<_> = clip
-        .frames
-        .iter()
-        .map(|f| (f.t_s, f.joints_world))
-        .collect();
-    write_pose_csv(out, &world)?;
-    let cam: Vec<_> = clip.frames.iter().map(|f| (f.t_s, f.joints_cam)).collect();
+    let create = |path: &Path| -> Result<std::io::BufWriter<std::fs::File>> {
+        let f =
+            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        Ok(std::io::BufWriter::new(f))
+    };
+    egopose::csv::write_pose_csv(create(out)?, &clip.world_rows())
+        .with_context(|| format!("writing {}", out.display()))?;
     let cam_path = with_suffix(out, ".cam.csv");
-    write_pose_csv(&cam_path, &cam)?;
+    egopose::csv::write_pose_csv(create(&cam_path)?, &clip.camera_rows())
+        .with_context(|| format!("writing {}", cam_path.display()))?;
     let tum_path = with_suffix(out, ".tum");
-    let mut w = std::io::BufWriter::new(
-        std::fs::File::create(&tum_path)
-            .with_context(|| format!("creating {}", tum_path.display()))?,
-    );
-    for f in &clip.frames {
-        let (p, q) = (f.t_world_cam.translation, f.t_world_cam.rotation);
-        writeln!(
-            w,
-            "{:.6} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}",
-            f.t_s, p.x, p.y, p.z, q.x, q.y, q.z, q.w
-        )?;
-    }
-    w.flush()?;
+    clip.write_tum(create(&tum_path)?)
+        .with_context(|| format!("writing {}", tum_path.display()))?;
     println!(
         "wrote {}, {}, {}",
         out.display(),
         cam_path.display(),
         tum_path.display()
     );
-    Ok(())
-}
-
-/// The pose CSV of ARCHITECTURE.md: `frame,t_ns,status,j0_x,...,j14_z`, status `tracked`.
-fn write_pose_csv(path: &Path, rows: &[(f64, [[f32; 3]; NUM_JOINTS])]) -> Result<()> {
-    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut w = std::io::BufWriter::new(f);
-    write!(w, "frame,t_ns,status")?;
-    for j in 0..NUM_JOINTS {
-        write!(w, ",j{j}_x,j{j}_y,j{j}_z")?;
-    }
-    writeln!(w)?;
-    for (k, (t, joints)) in rows.iter().enumerate() {
-        write!(w, "{k},{},tracked", (t * 1e9).round() as i64)?;
-        for p in joints {
-            write!(w, ",{:.6},{:.6},{:.6}", p[0], p[1], p[2])?;
-        }
-        writeln!(w)?;
-    }
-    w.flush()?;
     Ok(())
 }
 

@@ -406,6 +406,46 @@ pub fn import_motion_as(
 }
 
 impl Clip {
+    /// The clip's world joints as pose-CSV rows (status `tracked`, frame = output index).
+    pub fn world_rows(&self) -> Vec<crate::csv::PoseRow> {
+        self.rows(|f| f.joints_world)
+    }
+
+    /// The clip's camera-frame joints as pose-CSV rows (same columns; camera frame, metres).
+    pub fn camera_rows(&self) -> Vec<crate::csv::PoseRow> {
+        self.rows(|f| f.joints_cam)
+    }
+
+    fn rows(
+        &self,
+        joints: impl Fn(&ClipFrame) -> [[f32; 3]; NUM_JOINTS],
+    ) -> Vec<crate::csv::PoseRow> {
+        self.frames
+            .iter()
+            .enumerate()
+            .map(|(k, f)| crate::csv::PoseRow {
+                frame: k as u64,
+                t_ns: (f.t_s * 1e9).round() as i64,
+                status: crate::hal::TrackStatus::Tracked,
+                joints_world: joints(f),
+            })
+            .collect()
+    }
+
+    /// Writes the camera trajectory in the TUM format (`t x y z qx qy qz qw`, seconds and
+    /// metres, world frame), which trajectory tools such as evo read.
+    pub fn write_tum<W: std::io::Write>(&self, mut w: W) -> std::io::Result<()> {
+        for f in &self.frames {
+            let (p, q) = (f.t_world_cam.translation, f.t_world_cam.rotation);
+            writeln!(
+                w,
+                "{:.9} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}",
+                f.t_s, p.x, p.y, p.z, q.x, q.y, q.z, q.w
+            )?;
+        }
+        w.flush()
+    }
+
     /// Median height of the head pivot above the floor, metres (skull base or head centre,
     /// per rig; a standing adult's is about 0.85-0.9 of the stature).
     pub fn median_head_height_m(&self) -> f64 {
