@@ -11,7 +11,8 @@ egopose: egocentric full-body pose in a metric world frame
 
 usage: egopose <command> [options]      (egopose <command> --help for its options)
 
-commands:
+commands (no command runs `demo`):
+  demo          the main job on the bundled data (calibration, mocap, recording, metrics, PNGs)
   help          print this text
   calib         check calibration files (calib check PATH...)
   overlay       draw the mean skeleton through a calibration onto fisheye JPEGs
@@ -28,7 +29,8 @@ fn main() -> ExitCode {
     let mut args = std::env::args_os().skip(1);
     let cmd = args.next();
     let rest: Vec<OsString> = args.collect();
-    let result = match cmd.as_ref().and_then(|c| c.to_str()) {
+    let result = match cmd.as_ref().map(|c| c.to_str().unwrap_or("\u{fffd}")) {
+        None | Some("demo") => cli::demo::run(rest),
         Some("help" | "--help" | "-h") => {
             print!("{USAGE}");
             Ok(())
@@ -40,7 +42,6 @@ fn main() -> ExitCode {
         Some("record") => cli::record::run(rest),
         Some("mocap") => cli::mocap::run(rest),
         Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),
-        None => Err(anyhow::anyhow!("no command given\n\n{USAGE}")),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

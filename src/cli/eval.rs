@@ -73,7 +73,8 @@ fn opt(x: Option<f64>, prec: usize) -> String {
     x.map_or("n/a".into(), |v| format!("{v:.prec$}"))
 }
 
-fn print_table(r: &EvalReport) {
+/// Prints the evaluation table `egopose eval` shows.
+pub fn print_table(r: &EvalReport) {
     let row = |name: &str, value: String| println!("{name:<30}{value:>15}");
     row("metric", "value".into());
     row(

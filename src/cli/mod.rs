@@ -1,5 +1,6 @@
 //! Subcommands of the `egopose` binary, one file each.
 pub mod calib;
+pub mod demo;
 pub mod eval;
 pub mod mean3d;
 pub mod mocap;

@@ -1,0 +1,43 @@
+//! The README's main command (`egopose` with no arguments runs `demo`) works on a fresh clone:
+//! it needs only the repository's own data, and every step it reports succeeds.
+use std::process::Command;
+
+#[test]
+fn the_main_job_runs_on_the_bundled_data() {
+    let out = std::env::temp_dir().join(format!("egopose-demo-{}", std::process::id()));
+    let run = Command::new(env!("CARGO_BIN_EXE_egopose"))
+        .args(["demo", "--out"])
+        .arg(&out)
+        .output()
+        .expect("run egopose demo");
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "demo failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    for step in ["[1/5]", "[2/5]", "[3/5]", "[4/5]", "[5/5]"] {
+        assert!(stdout.contains(step), "missing step {step}:\n{stdout}");
+    }
+    assert!(stdout.contains("bit-identical"));
+    // The cross-rig table: the two retargets of one take agree to a few centimetres once aligned
+    // (see tests/mocap_cross_rig.rs for why not better).
+    let pa: f64 = stdout
+        .lines()
+        .find(|l| l.starts_with("PA-MPJPE (mm)"))
+        .and_then(|l| l.split_whitespace().last())
+        .and_then(|v| v.parse().ok())
+        .expect("PA-MPJPE row");
+    assert!(pa > 5.0 && pa < 60.0, "PA-MPJPE {pa} mm");
+    for f in [
+        "ground_truth.mcap",
+        "cgspeed_01_01.csv",
+        "cc3_01_01_aligned.csv",
+        "camera_view.png",
+        "trajectory_top.png",
+    ] {
+        let meta = std::fs::metadata(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        assert!(meta.len() > 0, "{f} is empty");
+    }
+    std::fs::remove_dir_all(&out).ok();
+}
