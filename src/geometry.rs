@@ -2,7 +2,8 @@
 //! (Umeyama 1991), in f64.
 //!
 //! Used by the metrics (PA-MPJPE, Global MPJPE), the head-to-camera fit of the mocap import and
-//! trajectory alignment. No heap: inputs are slices, the 3x3 SVD is nalgebra's static one.
+//! trajectory alignment. No heap: inputs are slices or iterators, the 3x3 SVD is nalgebra's
+//! static one.
 
 use glam::{DMat3, DVec3};
 use nalgebra::{Matrix3, Vector3};
@@ -59,25 +60,45 @@ pub enum Align {
 /// singular direction is flipped (Umeyama's S matrix), so mirrored inputs give the best
 /// rotation, not a reflection.
 pub fn umeyama(src: &[DVec3], dst: &[DVec3], align: Align) -> Result<Similarity, AlignError> {
-    let n = src.len();
-    if n != dst.len() || n < 3 {
+    if src.len() != dst.len() {
         return Err(AlignError::BadCount);
     }
-    if src.iter().chain(dst).any(|p| !p.is_finite()) {
-        return Err(AlignError::NonFinite);
+    umeyama_pairs(src.iter().copied().zip(dst.iter().copied()), align)
+}
+
+/// [`umeyama`] over the pairs `(src_i, dst_i)` an iterator yields, without buffering them (a
+/// Global MPJPE window holds 1500 joint pairs, which the no-heap core would otherwise copy into
+/// a large fixed stack buffer). The estimate needs only the two means, the cross-covariance and
+/// the source variance, so the iterator is walked twice: the means first, then the centred sums.
+pub fn umeyama_pairs<I>(pairs: I, align: Align) -> Result<Similarity, AlignError>
+where
+    I: Iterator<Item = (DVec3, DVec3)> + Clone,
+{
+    let mut n = 0usize;
+    let (mut sum_s, mut sum_d) = (DVec3::ZERO, DVec3::ZERO);
+    for (s, d) in pairs.clone() {
+        if !s.is_finite() || !d.is_finite() {
+            return Err(AlignError::NonFinite);
+        }
+        n += 1;
+        sum_s += s;
+        sum_d += d;
+    }
+    if n < 3 {
+        return Err(AlignError::BadCount);
     }
     let inv_n = 1.0 / n as f64;
-    let mu_s = src.iter().copied().sum::<DVec3>() * inv_n;
-    let mu_d = dst.iter().copied().sum::<DVec3>() * inv_n;
+    let (mu_s, mu_d) = (sum_s * inv_n, sum_d * inv_n);
     let mut cov = Matrix3::<f64>::zeros();
     let mut var_s = 0.0;
-    for (s, d) in src.iter().zip(dst) {
-        let (a, b) = (*s - mu_s, *d - mu_d);
+    for (s, d) in pairs {
+        let (a, b) = (s - mu_s, d - mu_d);
         cov += Vector3::new(b.x, b.y, b.z) * Vector3::new(a.x, a.y, a.z).transpose();
         var_s += a.length_squared();
     }
     cov *= inv_n;
     var_s *= inv_n;
+    // No spread relative to the position: rotation and scale are undefined.
     if var_s <= f64::EPSILON * mu_s.length_squared().max(1e-300) || var_s == 0.0 {
         return Err(AlignError::Degenerate);
     }
@@ -88,7 +109,7 @@ pub fn umeyama(src: &[DVec3], dst: &[DVec3], align: Align) -> Result<Similarity,
     let d = svd.singular_values;
     let mut s = Vector3::new(1.0, 1.0, 1.0);
     if u.determinant() * v_t.determinant() < 0.0 {
-        // Flip the direction of the smallest singular value (nalgebra does not sort them).
+        // Umeyama's S: flip the smallest singular direction (nalgebra leaves them unsorted).
         let mut k = 0;
         for i in 1..3 {
             if d[i] < d[k] {

@@ -1,15 +1,8 @@
-//! Similarity Procrustes over many points without buffering them (Global MPJPE windows).
-//!
-//! [`crate::geometry::umeyama`] takes two slices of points; a 100-frame window holds 1500 joint
-//! pairs, which the no-heap core would have to copy into a large stack buffer of a size fixed at
-//! compile time. Umeyama's estimate only needs the two means, the cross-covariance and the source
-//! variance, so this module computes them in two passes over a cloneable iterator (first the
-//! means, then the centred sums: the same numerics as `umeyama`) and solves the same 3x3 SVD with
-//! the same reflection handling. A test checks it against `umeyama` to 1e-12.
+//! Similarity Procrustes over many points without buffering them (Global MPJPE windows): a thin
+//! layer over [`crate::geometry::umeyama_pairs`].
 
-use crate::geometry::{AlignError, Similarity};
-use glam::{DMat3, DVec3};
-use nalgebra::{Matrix3, Vector3};
+use crate::geometry::{Align, AlignError, Similarity, umeyama_pairs};
+use glam::DVec3;
 
 use super::{Pose, v};
 
@@ -20,62 +13,7 @@ pub fn fit_similarity_points<I>(pairs: I) -> Result<Similarity, AlignError>
 where
     I: Iterator<Item = (DVec3, DVec3)> + Clone,
 {
-    let mut n = 0usize;
-    let (mut sum_s, mut sum_d) = (DVec3::ZERO, DVec3::ZERO);
-    for (s, d) in pairs.clone() {
-        if !s.is_finite() || !d.is_finite() {
-            return Err(AlignError::NonFinite);
-        }
-        n += 1;
-        sum_s += s;
-        sum_d += d;
-    }
-    if n < 3 {
-        return Err(AlignError::BadCount);
-    }
-    let inv_n = 1.0 / n as f64;
-    let (mu_s, mu_d) = (sum_s * inv_n, sum_d * inv_n);
-    let mut cov = Matrix3::<f64>::zeros();
-    let mut var_s = 0.0;
-    for (s, d) in pairs {
-        let (a, b) = (s - mu_s, d - mu_d);
-        cov += Vector3::new(b.x, b.y, b.z) * Vector3::new(a.x, a.y, a.z).transpose();
-        var_s += a.length_squared();
-    }
-    cov *= inv_n;
-    var_s *= inv_n;
-    // The same degeneracy test as `geometry::umeyama`: no spread relative to the position.
-    if var_s <= f64::EPSILON * mu_s.length_squared().max(1e-300) || var_s == 0.0 {
-        return Err(AlignError::Degenerate);
-    }
-    let svd = cov.svd(true, true);
-    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
-        return Err(AlignError::Degenerate);
-    };
-    let d = svd.singular_values;
-    let mut s = Vector3::new(1.0, 1.0, 1.0);
-    if u.determinant() * v_t.determinant() < 0.0 {
-        // Umeyama's S: flip the smallest singular direction (nalgebra leaves them unsorted).
-        let mut k = 0;
-        for i in 1..3 {
-            if d[i] < d[k] {
-                k = i;
-            }
-        }
-        s[k] = -1.0;
-    }
-    let r = u * Matrix3::from_diagonal(&s) * v_t;
-    let scale = d.dot(&s) / var_s;
-    let rotation = DMat3::from_cols(
-        DVec3::new(r[(0, 0)], r[(1, 0)], r[(2, 0)]),
-        DVec3::new(r[(0, 1)], r[(1, 1)], r[(2, 1)]),
-        DVec3::new(r[(0, 2)], r[(1, 2)], r[(2, 2)]),
-    );
-    Ok(Similarity {
-        scale,
-        rotation,
-        translation: mu_d - scale * (rotation * mu_s),
-    })
+    umeyama_pairs(pairs, Align::Similarity)
 }
 
 /// The one similarity that best maps all joints of all `pred` frames onto the matching `gt`
