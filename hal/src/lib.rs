@@ -266,6 +266,16 @@ pub enum InvalidReason {
 }
 
 impl InvalidReason {
+    /// Every reason, in declaration order.
+    pub const ALL: [InvalidReason; 6] = [
+        InvalidReason::SequenceGap,
+        InvalidReason::BadFrame,
+        InvalidReason::ModelFailure,
+        InvalidReason::NoCameraPose,
+        InvalidReason::WarmingUp,
+        InvalidReason::SolverRejected,
+    ];
+
     /// The lowercase name used in CSV and logs (`invalid:<name>`).
     pub const fn as_str(self) -> &'static str {
         match self {
@@ -280,16 +290,7 @@ impl InvalidReason {
 
     /// The inverse of [`InvalidReason::as_str`]; `None` for an unknown name.
     pub fn parse(name: &str) -> Option<Self> {
-        [
-            InvalidReason::SequenceGap,
-            InvalidReason::BadFrame,
-            InvalidReason::ModelFailure,
-            InvalidReason::NoCameraPose,
-            InvalidReason::WarmingUp,
-            InvalidReason::SolverRejected,
-        ]
-        .into_iter()
-        .find(|r| r.as_str() == name)
+        Self::ALL.into_iter().find(|r| r.as_str() == name)
     }
 }
 
@@ -400,14 +401,7 @@ mod tests {
 
     #[test]
     fn invalid_reason_names_round_trip() {
-        for r in [
-            InvalidReason::SequenceGap,
-            InvalidReason::BadFrame,
-            InvalidReason::ModelFailure,
-            InvalidReason::NoCameraPose,
-            InvalidReason::WarmingUp,
-            InvalidReason::SolverRejected,
-        ] {
+        for r in InvalidReason::ALL {
             assert_eq!(InvalidReason::parse(r.as_str()), Some(r));
         }
         assert_eq!(InvalidReason::parse("Sequence_Gap"), None);
