@@ -29,6 +29,12 @@
 //!   head-mounted camera's pose.
 //! - `csv` (std): the pose CSV of the evaluation contract.
 //! - `matv5` (std): a MATLAB Level-5 MAT file reader (`mean3D.mat`, BROAD IMU recordings).
+//! - `viz` (std): a small RGB canvas (points, lines, circles) written as PNG, for overlays and
+//!   plots.
+//! - [`manifest`]: the artifacts of `models/` this build embeds, as `build.rs` checked them
+//!   against `models/manifest.toml`.
+//! - `hal::recording` (std, in the hal crate): MCAP session files, replayed through the same
+//!   source traits as the device.
 //!
 //! The core never names a driver, a file or a socket: those sit behind the traits of
 //! [`egopose_hal`] (re-exported as [`hal`]) or in the std-only modules. `cargo build -p egopose
