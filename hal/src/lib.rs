@@ -351,8 +351,9 @@ pub trait OdometrySource {
     /// The driver's error.
     type Error: Error;
 
-    /// The next pose whose image time is at or before `until_ns`, oldest first; `Ok(None)` when
-    /// none is pending yet (or the stream has ended).
+    /// The next pose that has reached the device by `until_ns` (a VO delivers a pose some
+    /// latency after its image time, `VoPose::t_ns`), in arrival order; `Ok(None)` when none is
+    /// pending yet (or the stream has ended).
     fn poll_vo(&mut self, until_ns: i64) -> Result<Option<VoPose>, Self::Error>;
 }
 

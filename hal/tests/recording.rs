@@ -778,3 +778,58 @@ fn create_and_open_a_file_on_disk() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn vo_latency_is_kept_and_replayed_at_arrival() {
+    let pose = |t_ns: i64, map_id: u32| VoPose {
+        t_ns,
+        p_map_cam: [0.1, -0.2, t_ns as f32 * 1e-9],
+        q_map_cam: [0.0, 0.0, 0.0, 1.0],
+        map_id,
+        state: VoState::Tracking,
+    };
+    // Image times 40 ms apart, each delivered 35 ms (plus jitter) later.
+    let sent: Vec<(VoPose, i64)> = (0..6i64)
+        .map(|k| {
+            (
+                pose(k * 40_000_000, 1),
+                k * 40_000_000 + 35_000_000 + k * 1_000_000,
+            )
+        })
+        .collect();
+    let mut w = RecordingWriter::new(Cursor::new(Vec::new()), &info()).unwrap();
+    for (p, at) in &sent {
+        w.write_vo_received(p, *at).unwrap();
+    }
+    // A pose cannot arrive before its image was taken, and arrivals keep their order.
+    let early = w
+        .write_vo_received(&pose(400_000_000, 1), 399_000_000)
+        .unwrap_err();
+    assert!(early.message().contains("before it was taken"), "{early}");
+    let late = w
+        .write_vo_received(&pose(50_000_000, 1), 100_000_000)
+        .unwrap_err();
+    assert!(late.message().contains("time order"), "{late}");
+    let rec = Recording::from_bytes(w.finish().unwrap().into_inner()).unwrap();
+    rec.check().unwrap();
+    let received: Vec<i64> = sent.iter().map(|(_, at)| *at).collect();
+    assert_eq!(rec.vo_received_ns(), &received[..]);
+    for (a, (b, _)) in rec.vo().iter().zip(&sent) {
+        assert!(same_vo(a, b));
+    }
+    // The source hands a pose over at its arrival, not at its image time.
+    let mut src = rec.vo_source();
+    assert_eq!(src.poll_vo(sent[0].0.t_ns).unwrap(), None);
+    assert_eq!(src.poll_vo(received[0] - 1).unwrap(), None);
+    assert_eq!(src.poll_vo(received[0]).unwrap().map(|p| p.t_ns), Some(0));
+    assert_eq!(src.poll_vo(received[0]).unwrap(), None);
+    let rest: Vec<i64> = std::iter::from_fn(|| src.poll_vo(i64::MAX).unwrap())
+        .map(|p| p.t_ns)
+        .collect();
+    assert_eq!(rest.len(), sent.len() - 1);
+    // Poses written without latency arrive at their image time, as before.
+    let mut w = RecordingWriter::new(Cursor::new(Vec::new()), &info()).unwrap();
+    w.write_vo(&pose(5, 2)).unwrap();
+    let rec = Recording::from_bytes(w.finish().unwrap().into_inner()).unwrap();
+    assert_eq!(rec.vo_received_ns(), &[5]);
+}

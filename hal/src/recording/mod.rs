@@ -16,8 +16,10 @@
 //! | `/ground_truth` | `egopose.GroundTruth.v1` | 224 bytes | frame `seq` (low 32 bits) |
 //! | `/pose` | `egopose.PoseRecord.v1` | 260 bytes | frame `seq` (low 32 bits) |
 //!
-//! Payloads are fixed little-endian layouts ([`layout`]); `log_time` and `publish_time` are the
-//! sample's `t_ns` (the writer refuses negative times, since MCAP times are unsigned). The
+//! Payloads are fixed little-endian layouts ([`layout`]); `publish_time` is the sample's `t_ns`
+//! and `log_time` the time the device received it: the same, except on `/vo`, where it carries
+//! the VO's latency ([`RecordingWriter::write_vo_received`]; a replay hands a pose over at its
+//! arrival). The writer refuses negative times, since MCAP times are unsigned. The
 //! version is in the schema name: a new layout gets a new name, and a reader of this build
 //! reports a file with a newer one as [`crate::ErrorKind::Unsupported`].
 //!
@@ -45,7 +47,7 @@
 //!   the reader as corruption. The simulator must never write NaN, and a real driver should turn
 //!   a NaN sample into a dropped sample (a refused sample leaves the writer usable), so a file
 //!   never holds values the pipeline would have to guard against.
-//! - **Time order per channel** is enforced by both sides (non-decreasing `t_ns`); channels may
+//! - **Arrival order per channel** is enforced by both sides (non-decreasing `log_time`); channels may
 //!   interleave freely (a VO pose may be written after IMU samples that are newer).
 //! - **Deterministic output**: no wall-clock time or host name is written, so the same calls give
 //!   a byte-identical file ("same seed, same recording").

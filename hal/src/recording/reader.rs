@@ -63,6 +63,8 @@ pub struct Recording {
     frames: Vec<FrameEntry>,
     imu: Vec<ImuSample>,
     vo: Vec<VoPose>,
+    /// When each VO pose reached the device (its MCAP log time; >= its image time).
+    vo_received_ns: Vec<i64>,
     ground_truth: Vec<GroundTruth>,
     poses: Vec<PoseRecord>,
     payload_bytes: [u64; 5],
@@ -494,7 +496,13 @@ impl<'b> Walker<'b> {
                 let payload_start = f.body.start + MESSAGE_HEADER_LEN;
                 let payload = payload_start..payload_start + data.len();
                 debug_assert_eq!(payload.end, f.body.end);
-                self.message(pos, header.channel_id, header.log_time, payload)?;
+                self.message(
+                    pos,
+                    header.channel_id,
+                    header.log_time,
+                    header.publish_time,
+                    payload,
+                )?;
                 Ok(Some((header.log_time, header.channel_id)))
             }
             _ => Ok(None),
@@ -506,6 +514,7 @@ impl<'b> Walker<'b> {
         pos: usize,
         channel: u16,
         log_time: u64,
+        publish_time: u64,
         payload: Range<usize>,
     ) -> Result<(), RecordingError> {
         let s = match self.channels.get(&channel) {
@@ -544,23 +553,43 @@ impl<'b> Walker<'b> {
             }
             Stream::Pose => Decoded::Pose(layout::decode_pose(b).map_err(bad)?),
         };
+        // The payload's time is the MCAP publish time; the log time is when the device received
+        // it, the same for every channel but /vo (whose latency it records).
         let t_ns = decoded.t_ns();
-        if t_ns < 0 || t_ns as u64 != log_time {
+        if t_ns < 0 || t_ns as u64 != publish_time {
             return Err(bad(format!(
-                "payload t_ns {t_ns} differs from the log time {log_time}"
+                "payload t_ns {t_ns} differs from the publish time {publish_time}"
             )));
         }
-        if let Some(prev) = self.rec.last_t_ns(s)
-            && t_ns < prev
+        let delayed_ok = s == Stream::Vo && log_time >= publish_time;
+        if log_time != publish_time && !delayed_ok {
+            return Err(bad(format!(
+                "log time {log_time} differs from the payload t_ns {t_ns}{}",
+                if s == Stream::Vo {
+                    " and is before it"
+                } else {
+                    ""
+                }
+            )));
+        }
+        if log_time > i64::MAX as u64 {
+            return Err(bad(format!("log time {log_time} is out of range")));
+        }
+        let received_ns = log_time as i64;
+        if let Some(prev) = self.rec.last_received_ns(s)
+            && received_ns < prev
         {
             return Err(bad(format!(
-                "t_ns {t_ns} is before the previous message on the channel ({prev})"
+                "log time {received_ns} is before the previous message on the channel ({prev})"
             )));
         }
         match decoded {
             Decoded::Frame(e) => self.rec.frames.push(e),
             Decoded::Imu(v) => self.rec.imu.push(v),
-            Decoded::Vo(v) => self.rec.vo.push(v),
+            Decoded::Vo(v) => {
+                self.rec.vo.push(v);
+                self.rec.vo_received_ns.push(received_ns);
+            }
             Decoded::GroundTruth(v) => self.rec.ground_truth.push(v),
             Decoded::Pose(v) => self.rec.poses.push(v),
         }
@@ -730,6 +759,7 @@ impl Recording {
                 frames: Vec::new(),
                 imu: Vec::new(),
                 vo: Vec::new(),
+                vo_received_ns: Vec::new(),
                 ground_truth: Vec::new(),
                 poses: Vec::new(),
                 payload_bytes: [0; 5],
@@ -747,6 +777,15 @@ impl Recording {
         rec.damage = result.err();
         rec.bytes = bytes;
         Ok(rec)
+    }
+
+    /// When the channel's last message reached the device (its order): the measurement time,
+    /// or for /vo the arrival time.
+    fn last_received_ns(&self, s: Stream) -> Option<i64> {
+        match s {
+            Stream::Vo => self.vo_received_ns.last().copied(),
+            _ => self.last_t_ns(s),
+        }
     }
 
     fn last_t_ns(&self, s: Stream) -> Option<i64> {
@@ -883,6 +922,12 @@ impl Recording {
         &self.vo
     }
 
+    /// When each pose of [`Recording::vo`] reached the device, ns (its image time plus the VO's
+    /// latency; equal to the image time for poses written by `write_vo`).
+    pub fn vo_received_ns(&self) -> &[i64] {
+        &self.vo_received_ns
+    }
+
     /// Ground truth in time order.
     pub fn ground_truth(&self) -> &[GroundTruth] {
         &self.ground_truth
@@ -905,7 +950,7 @@ impl Recording {
 
     /// A VO source over this recording (its own cursor).
     pub fn vo_source(&self) -> SampleCursor<'_, VoPose> {
-        SampleCursor::new(self, &self.vo)
+        SampleCursor::new(self, &self.vo).arriving_at(&self.vo_received_ns)
     }
 
     /// All three sources in one value, for code that wants a single device.
@@ -965,14 +1010,17 @@ impl Timed for VoPose {
     }
 }
 
-/// Replays one sample channel by `until_ns` polls: the next sample with `t_ns <= until_ns`,
-/// oldest first; `Ok(None)` while the next one is later. Once the channel is exhausted: `Ok(None)`
+/// Replays one sample channel by `until_ns` polls: the next sample that had reached the device
+/// by `until_ns` (IMU: `t_ns <= until_ns`; VO: its arrival time, image time plus latency), in
+/// arrival order; `Ok(None)` while the next one is later. Once the channel is exhausted: `Ok(None)`
 /// for a clean file, the damage error (every call) for a damaged one, since samples may have
 /// been lost with the damage.
 #[derive(Clone, Debug)]
 pub struct SampleCursor<'r, T> {
     rec: &'r Recording,
     samples: &'r [T],
+    /// When each sample becomes available (None: at its own `t_ns`).
+    arrival_ns: Option<&'r [i64]>,
     next: usize,
 }
 
@@ -981,8 +1029,15 @@ impl<'r, T: Timed> SampleCursor<'r, T> {
         SampleCursor {
             rec,
             samples,
+            arrival_ns: None,
             next: 0,
         }
+    }
+
+    fn arriving_at(mut self, arrival_ns: &'r [i64]) -> Self {
+        debug_assert_eq!(arrival_ns.len(), self.samples.len());
+        self.arrival_ns = Some(arrival_ns);
+        self
     }
 
     /// Samples not yet delivered.
@@ -991,8 +1046,9 @@ impl<'r, T: Timed> SampleCursor<'r, T> {
     }
 
     fn poll(&mut self, until_ns: i64) -> Result<Option<T>, RecordingError> {
+        let available = |i: usize, s: &T| self.arrival_ns.map_or(s.t_ns(), |a| a[i]);
         match self.samples.get(self.next) {
-            Some(s) if s.t_ns() <= until_ns => {
+            Some(s) if available(self.next, s) <= until_ns => {
                 self.next += 1;
                 Ok(Some(*s))
             }

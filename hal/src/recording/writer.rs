@@ -182,7 +182,19 @@ impl<W: Write + Seek> RecordingWriter<W> {
     }
 
     fn emit(&mut self, s: Stream, t_ns: i64, sequence: Option<u64>) -> Result<(), RecordingError> {
-        let log_time = t_ns as u64;
+        self.emit_at(s, t_ns, t_ns, sequence)
+    }
+
+    /// Writes the scratch payload with `log_time` = `received_ns` (arrival, the channel's order)
+    /// and `publish_time` = `t_ns` (measurement).
+    fn emit_at(
+        &mut self,
+        s: Stream,
+        received_ns: i64,
+        t_ns: i64,
+        sequence: Option<u64>,
+    ) -> Result<(), RecordingError> {
+        let log_time = received_ns as u64;
         let i = s.index();
         let sequence = match sequence {
             // MCAP's sequence is 32 bits; the full number is in the payload.
@@ -193,13 +205,13 @@ impl<W: Write + Seek> RecordingWriter<W> {
             channel_id: self.channel_ids[i],
             sequence,
             log_time,
-            publish_time: log_time,
+            publish_time: t_ns as u64,
         };
         self.mcap
             .write_to_known_channel(&header, &self.scratch)
             .map_err(|e| RecordingError::mcap(format!("writing a {} message", s.topic()), e))?;
         self.counters[i] = self.counters[i].wrapping_add(1);
-        self.last_t_ns[i] = Some(t_ns);
+        self.last_t_ns[i] = Some(received_ns);
         Ok(())
     }
 
@@ -248,11 +260,38 @@ impl<W: Write + Seek> RecordingWriter<W> {
         self.emit(s, imu.t_ns, None)
     }
 
-    /// Writes one visual-odometry pose (`/vo`). Non-finite values are refused, also for a Lost
-    /// pose (it repeats the last valid one, which is finite).
+    /// Writes one visual-odometry pose (`/vo`) that reached the device at its image time (no
+    /// latency). Non-finite values are refused, also for a Lost pose (it repeats the last valid
+    /// one, which is finite).
     pub fn write_vo(&mut self, vo: &VoPose) -> Result<(), RecordingError> {
+        self.write_vo_received(vo, vo.t_ns)
+    }
+
+    /// Writes one visual-odometry pose that reached the device at `received_ns`, after its image
+    /// time `vo.t_ns` (the VO's latency). The MCAP `log_time` is the arrival and `publish_time`
+    /// the image time, so a replay hands the pose over when the device would have had it. The
+    /// channel must be written in arrival order.
+    pub fn write_vo_received(
+        &mut self,
+        vo: &VoPose,
+        received_ns: i64,
+    ) -> Result<(), RecordingError> {
         let s = Stream::Vo;
-        self.check_time(s, vo.t_ns)?;
+        if vo.t_ns < 0 {
+            return Err(Self::refuse(format!(
+                "{}: t_ns {} is negative; MCAP times are unsigned",
+                s.topic(),
+                vo.t_ns
+            )));
+        }
+        if received_ns < vo.t_ns {
+            return Err(Self::refuse(format!(
+                "{}: pose of image time {} received at {received_ns}, before it was taken",
+                s.topic(),
+                vo.t_ns
+            )));
+        }
+        self.check_time(s, received_ns)?;
         layout::check_finite(
             &format!("{} t_ns {}", s.topic(), vo.t_ns),
             &[("p_map_cam", &vo.p_map_cam), ("q_map_cam", &vo.q_map_cam)],
@@ -260,7 +299,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
         .map_err(Self::refuse)?;
         self.scratch.clear();
         layout::encode_vo(vo, &mut self.scratch);
-        self.emit(s, vo.t_ns, None)
+        self.emit_at(s, received_ns, vo.t_ns, None)
     }
 
     /// Writes one ground-truth sample (`/ground_truth`).
