@@ -69,4 +69,6 @@ pub mod matv5;
 #[cfg(feature = "std")]
 pub mod mocap;
 #[cfg(feature = "std")]
+pub mod sim;
+#[cfg(feature = "std")]
 pub mod viz;

@@ -1,0 +1,495 @@
+//! `egopose render`: the renderer's visual checks and the training-set writer.
+//!
+//! - `render sheet CLIP --out PNG`: a contact sheet (4 x 4 by default) of frames rendered from a
+//!   mocap clip, each with its ground-truth joints drawn on it, coloured by visibility (green
+//!   visible, yellow occluded by the body, magenta occluded by a room object, red outside the
+//!   image circle, drawn where it falls on the canvas), with the bones in thin cyan.
+//! - `render compare --real JPG --calib FILE --out PNG`: the real frame's image-circle crop
+//!   resized to S x S (grey, bilinear, with the same [`CropMap`] the model's preprocessing uses)
+//!   beside a render of the standing mean pose (`MEAN3D_CAM`) through the same calibration, and
+//!   the render's part ids in false colour (room grey).
+//! - `render dataset CLIP... --out DIR`: the training set of [`egopose::sim::dataset`]
+//!   (documented in `docs/dataset.md`), with a progress bar; resumable.
+use anyhow::{Context, bail};
+use egopose::camera::{Calibration, CropMap};
+use egopose::mocap::{ImportOptions, import_path};
+use egopose::sim::clip_id;
+use egopose::sim::dataset::{self, DatasetConfig};
+use egopose::sim::render::{
+    Aux, FrameLabels, ID_OUTSIDE, ID_ROOM, Renderer, SIDE, Visibility, standing_pose_from_cam,
+};
+use egopose::sim::scene::{Scene, trajectory_extent};
+use egopose::skeleton::{BONES, MEAN3D_CAM};
+use egopose::viz::{Canvas, Rgb, colour};
+use glam::Vec2;
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+
+const HELP: &str = "\
+usage: egopose render <sheet|compare|dataset> [options]
+
+  render sheet CLIP --out PNG [--seed N] [--grid G] [--side S] [--calib FILE] [--scale K]
+      G x G frames (default 4) evenly spread over CLIP (BVH or DeepMimic JSON), rendered with
+      the scene of (seed, clip), joints drawn by visibility: green visible, yellow occluded by
+      the body, magenta occluded by an object, red outside the image circle.
+  render compare --real JPG --calib FILE --out PNG [--seed N] [--side S] [--scale K]
+      the real frame's circle crop (grey, S x S) beside a render of the standing mean pose
+      through the same calibration (nominal subject, clean sensor).
+  render dataset CLIP... --out DIR [--seed N] [--frames-per-clip K] [--variants V]
+                 [--side S] [--calib FILE] [--threads T] [--val F] [--test F]
+      the local model's training set (docs/dataset.md): one shard per clip and variant;
+      shards already complete are kept, so an interrupted run resumes.
+
+  --calib FILE   calibration (default: the shipped EgoWholeMocap 01_12)
+  --side S       crop side in pixels (default 256)
+  --seed N       seed (default 0)
+  --scale K      integer zoom of the PNG (default 2 for sheet, 2 for compare)
+";
+
+/// Entry point of `egopose render`.
+pub fn run(args: Vec<OsString>) -> anyhow::Result<()> {
+    let mut it = args.into_iter();
+    let Some(sub) = it.next() else {
+        bail!("render: which one? sheet, compare or dataset\n\n{HELP}");
+    };
+    let rest: Vec<OsString> = it.collect();
+    match sub.to_str() {
+        Some("sheet") => sheet(rest),
+        Some("compare") => compare(rest),
+        Some("dataset") => dataset_cmd(rest),
+        Some("-h" | "--help" | "help") => {
+            print!("{HELP}");
+            Ok(())
+        }
+        _ => bail!("render: unknown subcommand {sub:?}\n\n{HELP}"),
+    }
+}
+
+/// Options shared by the subcommands.
+struct Common {
+    calib: Calibration,
+    side: u32,
+    seed: u64,
+    scale: u32,
+    out: Option<PathBuf>,
+}
+
+impl Common {
+    fn new() -> Common {
+        Common {
+            calib: Calibration::default_egowholemocap(),
+            side: SIDE,
+            seed: 0,
+            scale: 2,
+            out: None,
+        }
+    }
+
+    /// Whether `--name` is one of the common options.
+    fn is_common(name: &str) -> bool {
+        matches!(name, "calib" | "side" | "seed" | "scale" | "out")
+    }
+
+    /// Reads the value of common option `--name`.
+    fn take(&mut self, name: &str, p: &mut lexopt::Parser) -> anyhow::Result<()> {
+        use lexopt::prelude::*;
+        match name {
+            "calib" => {
+                let path: PathBuf = p.value()?.into();
+                self.calib = super::calib::load_calibration(&path)
+                    .with_context(|| format!("--calib {}", path.display()))?;
+            }
+            "side" => {
+                self.side = p.value()?.parse()?;
+                if !(16..=2048).contains(&self.side) {
+                    bail!("--side must be within 16..=2048, got {}", self.side);
+                }
+            }
+            "seed" => self.seed = p.value()?.parse()?,
+            "scale" => {
+                self.scale = p.value()?.parse()?;
+                if !(1..=8).contains(&self.scale) {
+                    bail!("--scale must be within 1..=8, got {}", self.scale);
+                }
+            }
+            "out" => self.out = Some(p.value()?.into()),
+            other => bail!("--{other} is not a common option"),
+        }
+        Ok(())
+    }
+}
+
+fn vis_colour(v: Visibility) -> Rgb {
+    match v {
+        Visibility::Visible => colour::GREEN,
+        Visibility::OccludedByBody => colour::YELLOW,
+        Visibility::OccludedByScene => colour::MAGENTA,
+        Visibility::OutsideImage => colour::RED,
+    }
+}
+
+/// Draws the labels (scaled by `k`, offset by `(ox, oy)`) onto `canvas`.
+fn draw_labels(canvas: &mut Canvas, l: &FrameLabels, k: f32, ox: f32, oy: f32) {
+    // Pixel centres are at integers in crop coordinates; on a k-times canvas the centre of
+    // crop pixel c is at k c + (k - 1) / 2.
+    let at = |p: [f32; 2]| {
+        [
+            ox + k * p[0] + 0.5 * (k - 1.0),
+            oy + k * p[1] + 0.5 * (k - 1.0),
+        ]
+    };
+    for &(a, b) in BONES.iter() {
+        let (pa, pb) = (l.joints_px[a], l.joints_px[b]);
+        if pa.iter().chain(pb.iter()).all(|x| x.is_finite()) {
+            canvas.line(at(pa), at(pb), 1.0, colour::CYAN);
+        }
+    }
+    for (j, p) in l.joints_px.iter().enumerate() {
+        if p.iter().all(|x| x.is_finite()) {
+            let q = at(*p);
+            canvas.disc(q[0], q[1], 2.5 + 0.5 * k, colour::BLACK);
+            canvas.disc(q[0], q[1], 1.5 + 0.5 * k, vis_colour(l.visibility[j]));
+        }
+    }
+}
+
+/// Copies a grey `side x side` image into `canvas` at `(x0, y0)`, zoomed `k` times.
+fn blit_grey(canvas: &mut Canvas, grey: &[u8], side: u32, k: u32, x0: u32, y0: u32) {
+    for row in 0..side * k {
+        for col in 0..side * k {
+            let g = grey[((row / k) * side + col / k) as usize];
+            canvas.put((x0 + col) as i64, (y0 + row) as i64, [g, g, g]);
+        }
+    }
+}
+
+fn sheet(args: Vec<OsString>) -> anyhow::Result<()> {
+    use lexopt::prelude::*;
+    let mut p = lexopt::Parser::from_args(args);
+    let mut c = Common::new();
+    let mut clip_path: Option<PathBuf> = None;
+    let mut grid: u32 = 4;
+    while let Some(arg) = p.next()? {
+        match arg {
+            Long(n) if Common::is_common(n) => {
+                let n = n.to_string();
+                c.take(&n, &mut p)?;
+            }
+            Long("grid") => {
+                grid = p.value()?.parse()?;
+                if !(1..=16).contains(&grid) {
+                    bail!("--grid must be within 1..=16, got {grid}");
+                }
+            }
+            Short('h') | Long("help") => {
+                print!("{HELP}");
+                return Ok(());
+            }
+            Value(v) if clip_path.is_none() => clip_path = Some(v.into()),
+            _ => return Err(arg.unexpected().into()),
+        }
+    }
+    let (Some(clip_path), Some(out)) = (clip_path, c.out.clone()) else {
+        bail!("render sheet needs CLIP and --out PNG\n\n{HELP}");
+    };
+    let clip =
+        import_path(&clip_path, &ImportOptions::default()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let id = clip_id(&clip.name);
+    let (lo, hi) = trajectory_extent(clip.frames.iter().map(|f| {
+        let t = f.t_world_cam.translation;
+        [t.x as f32, t.y as f32, t.z as f32]
+    }));
+    let scene = Scene::sample(c.seed, id, lo, hi);
+    let mut r = Renderer::new(&c.calib, c.side);
+    let (s, k) = (c.side, c.scale);
+    let gap = 4;
+    let cell = s * k + gap;
+    let mut canvas = Canvas::new(grid * cell + gap, grid * cell + gap, [40, 40, 60]);
+    let mut grey = vec![0u8; (s * s) as usize];
+    let n = clip.frames.len();
+    let count = (grid * grid) as usize;
+    let mut counts = [0usize; 4];
+    for i in 0..count.min(n) {
+        let f = ((2 * i + 1) * n) / (2 * count.min(n));
+        let fr = &clip.frames[f];
+        let labels = r.render(
+            &scene,
+            &fr.joints_world,
+            &fr.t_world_cam,
+            f as u64,
+            &mut grey,
+        )?;
+        for v in labels.visibility {
+            counts[v.code() as usize] += 1;
+        }
+        let (x0, y0) = (
+            gap + (i as u32 % grid) * cell,
+            gap + (i as u32 / grid) * cell,
+        );
+        blit_grey(&mut canvas, &grey, s, k, x0, y0);
+        draw_labels(&mut canvas, &labels, k as f32, x0 as f32, y0 as f32);
+    }
+    write_png(&canvas, &out)?;
+    println!(
+        "{}: {} frames of {} -> {} (joints: {} visible, {} occluded by body, {} outside, {} occluded by objects)",
+        clip.name,
+        count.min(n),
+        n,
+        out.display(),
+        counts[0],
+        counts[1],
+        counts[2],
+        counts[3]
+    );
+    Ok(())
+}
+
+fn write_png(canvas: &Canvas, out: &Path) -> anyhow::Result<()> {
+    if let Some(d) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    canvas
+        .write_png(out)
+        .with_context(|| format!("writing {}", out.display()))
+}
+
+/// Decodes a JPEG to grey (BT.601 luma).
+fn decode_grey(path: &Path) -> anyhow::Result<(u32, u32, Vec<u8>)> {
+    let f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let mut dec = jpeg_decoder::Decoder::new(std::io::BufReader::new(f));
+    let px = dec
+        .decode()
+        .with_context(|| format!("decoding {}", path.display()))?;
+    let info = dec
+        .info()
+        .with_context(|| format!("{}: JPEG without header", path.display()))?;
+    let (w, h) = (info.width as u32, info.height as u32);
+    let grey = match info.pixel_format {
+        jpeg_decoder::PixelFormat::RGB24 => px
+            .chunks_exact(3)
+            .map(|c| {
+                (0.299 * c[0] as f32 + 0.587 * c[1] as f32 + 0.114 * c[2] as f32).round() as u8
+            })
+            .collect(),
+        jpeg_decoder::PixelFormat::L8 => px,
+        other => bail!(
+            "{}: unsupported JPEG pixel format {other:?}",
+            path.display()
+        ),
+    };
+    if grey.len() != (w * h) as usize {
+        bail!("{}: decoded size mismatch", path.display());
+    }
+    Ok((w, h, grey))
+}
+
+/// The calibration as it applies to a `w x h` image: itself, or shifted for a symmetric
+/// horizontal centre crop (SceneEgo's 1024 x 1024 frames of the 1280 x 1024 sensor).
+fn fit_to_image(calib: &Calibration, w: u32, h: u32) -> anyhow::Result<Calibration> {
+    let p = *calib.params();
+    if (p.width, p.height) == (w, h) {
+        return Ok(*calib);
+    }
+    if p.height == h && w < p.width && (p.width - w).is_multiple_of(2) {
+        let mut q = p;
+        q.width = w;
+        q.centre[0] -= ((p.width - w) / 2) as f64;
+        return Calibration::new(&q).map_err(|e| anyhow::anyhow!("{e}"));
+    }
+    bail!("image is {w}x{h}, calibration {}x{}", p.width, p.height)
+}
+
+/// The image-circle crop of a grey image, `side x side`, bilinear through `CropMap`, black
+/// outside the circle.
+fn crop_grey(calib: &Calibration, w: u32, h: u32, grey: &[u8], side: u32) -> Vec<u8> {
+    let cm = CropMap::new(calib, side);
+    let mut out = vec![0u8; (side * side) as usize];
+    let get = |c: i64, r: i64| -> f32 {
+        if c < 0 || r < 0 || c >= w as i64 || r >= h as i64 {
+            0.0
+        } else {
+            grey[(r as u32 * w + c as u32) as usize] as f32
+        }
+    };
+    for row in 0..side {
+        for col in 0..side {
+            let px = cm.to_image(Vec2::new(col as f32, row as f32));
+            if !calib.is_inside_image_circle(px) {
+                continue;
+            }
+            // Box-filter the footprint of a crop pixel (several image pixels wide) with a
+            // 3 x 3 grid of bilinear samples, so the reduction does not alias.
+            let step = 1.0 / cm.scale() / 3.0;
+            let mut acc = 0.0;
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let (u, v) = (px.x + dx as f32 * step, px.y + dy as f32 * step);
+                    let (u0, v0) = (u.floor(), v.floor());
+                    let (fu, fv) = (u - u0, v - v0);
+                    let (c0, r0) = (u0 as i64, v0 as i64);
+                    acc += (1.0 - fu) * (1.0 - fv) * get(c0, r0)
+                        + fu * (1.0 - fv) * get(c0 + 1, r0)
+                        + (1.0 - fu) * fv * get(c0, r0 + 1)
+                        + fu * fv * get(c0 + 1, r0 + 1);
+                }
+            }
+            out[(row * side + col) as usize] = (acc / 9.0).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+    out
+}
+
+fn compare(args: Vec<OsString>) -> anyhow::Result<()> {
+    use lexopt::prelude::*;
+    let mut p = lexopt::Parser::from_args(args);
+    let mut c = Common::new();
+    let mut real: Option<PathBuf> = None;
+    while let Some(arg) = p.next()? {
+        match arg {
+            Long(n) if Common::is_common(n) => {
+                let n = n.to_string();
+                c.take(&n, &mut p)?;
+            }
+            Long("real") => real = Some(p.value()?.into()),
+            Short('h') | Long("help") => {
+                print!("{HELP}");
+                return Ok(());
+            }
+            _ => return Err(arg.unexpected().into()),
+        }
+    }
+    let (Some(real), Some(out)) = (real, c.out.clone()) else {
+        bail!("render compare needs --real JPG and --out PNG\n\n{HELP}");
+    };
+    let (w, h, grey) = decode_grey(&real)?;
+    let calib = fit_to_image(&c.calib, w, h)
+        .with_context(|| format!("{}: calibration does not fit the image", real.display()))?;
+    let (s, k) = (c.side, c.scale);
+    let real_crop = crop_grey(&calib, w, h, &grey, s);
+    let mut r = Renderer::new(&calib, s);
+    let (joints_world, t_world_cam) = standing_pose_from_cam(&MEAN3D_CAM);
+    let scene = Scene::nominal(c.seed);
+    let mut sim = vec![0u8; (s * s) as usize];
+    let mut ids = vec![0u8; (s * s) as usize];
+    let labels = r.render_aux(
+        &scene,
+        &joints_world,
+        &t_world_cam,
+        0,
+        &mut sim,
+        Aux {
+            ids: Some(&mut ids),
+            depth_m: None,
+        },
+    )?;
+    let gap = 4;
+    let mut canvas = Canvas::new(3 * s * k + 4 * gap, s * k + 2 * gap, [40, 40, 60]);
+    blit_grey(&mut canvas, &real_crop, s, k, gap, gap);
+    blit_grey(&mut canvas, &sim, s, k, 2 * gap + s * k, gap);
+    // The part ids, false colour (room grey, outside black).
+    for row in 0..s * k {
+        for col in 0..s * k {
+            let id = ids[((row / k) * s + col / k) as usize];
+            let c = match id {
+                ID_ROOM => [90, 90, 90],
+                ID_OUTSIDE => [0, 0, 0],
+                _ => {
+                    let h = (id as u32).wrapping_mul(2_654_435_761);
+                    [
+                        (h >> 24) as u8 | 64,
+                        (h >> 16) as u8 | 64,
+                        (h >> 8) as u8 | 64,
+                    ]
+                }
+            };
+            canvas.put((3 * gap + 2 * s * k + col) as i64, (gap + row) as i64, c);
+        }
+    }
+    draw_labels(
+        &mut canvas,
+        &labels,
+        k as f32,
+        (2 * gap + s * k) as f32,
+        gap as f32,
+    );
+    write_png(&canvas, &out)?;
+    println!(
+        "{} (real, left) beside the standing mean pose (render, right) -> {}",
+        real.display(),
+        out.display()
+    );
+    Ok(())
+}
+
+fn dataset_cmd(args: Vec<OsString>) -> anyhow::Result<()> {
+    use lexopt::prelude::*;
+    let mut p = lexopt::Parser::from_args(args);
+    let mut c = Common::new();
+    let mut cfg = DatasetConfig::default();
+    let mut clips: Vec<PathBuf> = Vec::new();
+    while let Some(arg) = p.next()? {
+        match arg {
+            Long(n) if Common::is_common(n) => {
+                let n = n.to_string();
+                c.take(&n, &mut p)?;
+            }
+            Long("frames-per-clip") => cfg.frames_per_clip = p.value()?.parse()?,
+            Long("variants") => cfg.variants = p.value()?.parse()?,
+            Long("threads") => cfg.threads = p.value()?.parse()?,
+            Long("val") => cfg.val_fraction = p.value()?.parse()?,
+            Long("test") => cfg.test_fraction = p.value()?.parse()?,
+            Short('h') | Long("help") => {
+                print!("{HELP}");
+                return Ok(());
+            }
+            Value(v) => clips.push(v.into()),
+            _ => return Err(arg.unexpected().into()),
+        }
+    }
+    let Some(out) = c.out.clone() else {
+        bail!("render dataset needs --out DIR\n\n{HELP}");
+    };
+    if clips.is_empty() {
+        bail!("render dataset needs at least one CLIP\n\n{HELP}");
+    }
+    cfg.seed = c.seed;
+    cfg.side = c.side;
+    cfg.calib = c.calib;
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{msg:30!} [{bar:30}] {pos}/{len} frames {per_sec} eta {eta}",
+        )?
+        .progress_chars("=> "),
+    );
+    let t0 = std::time::Instant::now();
+    let shards = dataset::write_dataset(
+        &clips,
+        &out,
+        &cfg,
+        &mut |name, frames| {
+            bar.inc_length(frames as u64);
+            bar.set_message(name.rsplit(['/', '\\']).next().unwrap_or(name).to_string());
+        },
+        &|| bar.inc(1),
+    )?;
+    bar.finish_and_clear();
+    let (mut written, mut kept, mut frames) = (0, 0, 0);
+    for s in &shards {
+        if s.skipped {
+            kept += 1;
+        } else {
+            written += 1;
+            frames += s.frames;
+        }
+    }
+    let dt = t0.elapsed().as_secs_f64();
+    println!(
+        "{}: {} shards ({written} written, {kept} already complete), {frames} frames rendered in {dt:.1} s ({:.0} frames/s, {} threads)",
+        out.display(),
+        shards.len(),
+        frames as f64 / dt.max(1e-9),
+        cfg.threads
+    );
+    Ok(())
+}

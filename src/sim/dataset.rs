@@ -1,0 +1,473 @@
+//! The local model's training set: rendered frames and their labels, one shard of `.npy` files
+//! per clip and variant, readable with nothing but `numpy.load`. The format is documented in
+//! `docs/dataset.md`; the essentials:
+//!
+//! ```text
+//! DIR/dataset.json                  index: format version, seed, side, joints, shards + splits
+//! DIR/<shard>/images.npy            uint8   (K, S, S)   GREY8 crops
+//! DIR/<shard>/joints_px.npy         float32 (K, 15, 2)  crop pixels (u column, v row), NaN if
+//!                                                       the joint does not project
+//! DIR/<shard>/visibility.npy        uint8   (K, 15)     0 visible, 1 occluded by the body,
+//!                                                       2 outside the image, 3 occluded by an object
+//! DIR/<shard>/depth_m.npy           float32 (K, 15)     distance from the camera centre, metres
+//! DIR/<shard>/joints_cam.npy        float32 (K, 15, 3)  camera frame, metres
+//! DIR/<shard>/frame_index.npy       int32   (K,)        frame of the imported clip (25 fps)
+//! DIR/<shard>/meta.json             written last: a shard is complete iff it exists and matches
+//! ```
+//!
+//! **Determinism and resuming.** A shard's content depends only on (clip file name, variant,
+//! seed, side, frames per clip, calibration, format version): the scene comes from
+//! `(seed, clip id of the shard)` and each frame's noise from its frame index (see
+//! [`super`]), whatever the number of threads. `meta.json` is written after the arrays, so an
+//! interrupted shard lacks it and is rewritten on the next run; complete shards whose
+//! `meta.json` matches the request are skipped.
+//!
+//! **Splits** are by clip, from the clip id alone (not the seed), so a clip stays in the same
+//! split across seeds and variants: `u = (clip_id >> 11) / 2^53`; test if `u < test`, val if
+//! `u < test + val`, else train.
+use super::clip_id;
+use super::render::{FrameLabels, Renderer};
+use super::scene::{Scene, trajectory_extent};
+use crate::camera::Calibration;
+use crate::mocap::{Clip, ImportOptions, import_path};
+use crate::skeleton::{NAMES, NUM_JOINTS};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Version of the on-disk format (bump on any change of layout or meaning).
+pub const FORMAT_VERSION: u32 = 1;
+
+/// What to write.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DatasetConfig {
+    /// Seed of every random choice.
+    pub seed: u64,
+    /// Crop side `S`, pixels.
+    pub side: u32,
+    /// Frames per shard (evenly spread over the clip; all frames if the clip is shorter).
+    pub frames_per_clip: usize,
+    /// Renderings of each clip with different subjects, rooms and sensors.
+    pub variants: u32,
+    /// Rendering threads.
+    pub threads: usize,
+    /// Fraction of clips in the validation split.
+    pub val_fraction: f64,
+    /// Fraction of clips in the test split.
+    pub test_fraction: f64,
+    /// The camera.
+    pub calib: Calibration,
+}
+
+impl Default for DatasetConfig {
+    fn default() -> Self {
+        DatasetConfig {
+            seed: 0,
+            side: super::render::SIDE,
+            frames_per_clip: 100,
+            variants: 1,
+            threads: 2,
+            val_fraction: 0.1,
+            test_fraction: 0.1,
+            calib: Calibration::default_egowholemocap(),
+        }
+    }
+}
+
+/// A split of the clips.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Split {
+    /// Training.
+    Train,
+    /// Validation.
+    Val,
+    /// Test.
+    Test,
+}
+
+impl Split {
+    /// Its name in the files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::Val => "val",
+            Split::Test => "test",
+        }
+    }
+}
+
+/// The split of a clip (see the module doc).
+pub fn split_of(clip_name: &str, val_fraction: f64, test_fraction: f64) -> Split {
+    let u = (clip_id(clip_name) >> 11) as f64 / (1u64 << 53) as f64;
+    if u < test_fraction {
+        Split::Test
+    } else if u < test_fraction + val_fraction {
+        Split::Val
+    } else {
+        Split::Train
+    }
+}
+
+/// The clip id of variant `variant` of a clip: the clip's id for variant 0, else mixed with the
+/// variant (so `egopose render sheet` shows variant 0 of a dataset's clip).
+pub fn variant_clip_id(clip_name: &str, variant: u32) -> u64 {
+    clip_id(clip_name) ^ (variant as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+}
+
+/// The `k` frames a shard takes of an `n`-frame clip: frame `floor((2i + 1) n / 2k)` for
+/// `i < k` (evenly spread, centred), or every frame when `k >= n`.
+pub fn frame_indices(n: usize, k: usize) -> Vec<usize> {
+    if k >= n {
+        return (0..n).collect();
+    }
+    (0..k).map(|i| ((2 * i + 1) * n) / (2 * k)).collect()
+}
+
+/// Writes a `.npy` file (format 1.0): `descr` is the numpy type string (`|u1`, `<f4`, `<i4`),
+/// `data` the little-endian bytes in C order.
+pub fn write_npy(path: &Path, descr: &str, shape: &[usize], data: &[u8]) -> std::io::Result<()> {
+    let shape_str = match shape {
+        [n] => format!("({n},)"),
+        _ => format!(
+            "({})",
+            shape
+                .iter()
+                .map(|d| d.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    };
+    let mut header =
+        format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape_str}, }}");
+    // Magic (6) + version (2) + length (2) + header + '\n' is a multiple of 64.
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    f.write_all(b"\x93NUMPY\x01\x00")?;
+    f.write_all(&(header.len() as u16).to_le_bytes())?;
+    f.write_all(header.as_bytes())?;
+    f.write_all(data)?;
+    f.into_inner().map_err(|e| e.into_error())?.sync_all()
+}
+
+fn f32_bytes(v: impl Iterator<Item = f32>) -> Vec<u8> {
+    v.flat_map(f32::to_le_bytes).collect()
+}
+
+/// The result of one shard.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ShardInfo {
+    /// Directory name below the dataset directory.
+    pub dir: String,
+    /// The clip's file name.
+    pub clip: String,
+    /// The variant.
+    pub variant: u32,
+    /// The split.
+    pub split: Split,
+    /// Frames written.
+    pub frames: usize,
+    /// Whether it was already complete and kept.
+    pub skipped: bool,
+}
+
+/// The shard directory name of a clip's variant: the file stem with characters other than
+/// ASCII letters, digits, `-` and `_` replaced by `_`, then `_v<variant>`.
+pub fn shard_name(clip_name: &str, variant: u32) -> String {
+    let base = clip_name.rsplit(['/', '\\']).next().unwrap_or(clip_name);
+    let stem = base.rsplit_once('.').map(|(s, _)| s).unwrap_or(base);
+    let clean: String = stem
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    format!("{clean}_v{variant}")
+}
+
+fn base_name(name: &str) -> &str {
+    name.rsplit(['/', '\\']).next().unwrap_or(name)
+}
+
+/// The `meta.json` a complete shard of this request has.
+fn meta_json(
+    clip: &Clip,
+    variant: u32,
+    cfg: &DatasetConfig,
+    split: Split,
+    frames: usize,
+) -> serde_json::Value {
+    let p = cfg.calib.params();
+    serde_json::json!({
+        "format_version": FORMAT_VERSION,
+        "clip": base_name(&clip.name),
+        "clip_id": format!("{:016x}", variant_clip_id(&clip.name, variant)),
+        "variant": variant,
+        "seed": cfg.seed,
+        "side": cfg.side,
+        "frames_per_clip": cfg.frames_per_clip,
+        "frames": frames,
+        "clip_frames": clip.frames.len(),
+        "fps": clip.fps,
+        "split": split.name(),
+        "calibration": {
+            "width": p.width,
+            "height": p.height,
+            "centre": p.centre,
+            "image_circle_radius": p.image_circle_radius,
+        },
+    })
+}
+
+/// Renders and writes one shard of `clip` (variant `variant`) under `out`, unless a complete
+/// shard of the same request is there. `on_frame` is called once per frame rendered (from the
+/// rendering threads).
+pub fn write_shard(
+    out: &Path,
+    clip: &Clip,
+    variant: u32,
+    cfg: &DatasetConfig,
+    on_frame: &(dyn Fn() + Sync),
+) -> anyhow::Result<ShardInfo> {
+    use anyhow::Context;
+    let dir_name = shard_name(&clip.name, variant);
+    let dir = out.join(&dir_name);
+    let split = split_of(base_name(&clip.name), cfg.val_fraction, cfg.test_fraction);
+    let idx = frame_indices(clip.frames.len(), cfg.frames_per_clip);
+    let meta = meta_json(clip, variant, cfg, split, idx.len());
+    let meta_path = dir.join("meta.json");
+    let info = ShardInfo {
+        dir: dir_name,
+        clip: base_name(&clip.name).to_string(),
+        variant,
+        split,
+        frames: idx.len(),
+        skipped: false,
+    };
+    if let Ok(text) = std::fs::read_to_string(&meta_path)
+        && serde_json::from_str::<serde_json::Value>(&text)
+            .ok()
+            .as_ref()
+            == Some(&meta)
+    {
+        return Ok(ShardInfo {
+            skipped: true,
+            ..info
+        });
+    }
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    // An earlier, different or interrupted shard: its meta goes first.
+    let _ = std::fs::remove_file(&meta_path);
+    let id = variant_clip_id(&clip.name, variant);
+    let (lo, hi) = trajectory_extent(clip.frames.iter().map(|f| {
+        let t = f.t_world_cam.translation;
+        [t.x as f32, t.y as f32, t.z as f32]
+    }));
+    let scene = Scene::sample(cfg.seed, id, lo, hi);
+    let s2 = (cfg.side * cfg.side) as usize;
+    let k = idx.len();
+    let mut images = vec![0u8; k * s2];
+    let mut labels: Vec<Option<FrameLabels>> = vec![None; k];
+    let threads = cfg.threads.clamp(1, 64);
+    let per = k.div_ceil(threads).max(1);
+    let proto = Renderer::new(&cfg.calib, cfg.side);
+    std::thread::scope(|sc| -> anyhow::Result<()> {
+        let mut handles = Vec::new();
+        for ((img_chunk, lab_chunk), idx_chunk) in images
+            .chunks_mut(per * s2)
+            .zip(labels.chunks_mut(per))
+            .zip(idx.chunks(per))
+        {
+            let mut r = proto.clone();
+            let scene = &scene;
+            handles.push(sc.spawn(move || -> anyhow::Result<()> {
+                for ((img, lab), &f) in img_chunk
+                    .chunks_mut(s2)
+                    .zip(lab_chunk.iter_mut())
+                    .zip(idx_chunk)
+                {
+                    let fr = &clip.frames[f];
+                    let l = r
+                        .render(scene, &fr.joints_world, &fr.t_world_cam, f as u64, img)
+                        .with_context(|| format!("{}: frame {f}", clip.name))?;
+                    *lab = Some(l);
+                    on_frame();
+                }
+                Ok(())
+            }));
+        }
+        for h in handles {
+            h.join()
+                .map_err(|_| anyhow::anyhow!("a rendering thread panicked"))??;
+        }
+        Ok(())
+    })?;
+    let labels: Vec<FrameLabels> = labels.into_iter().map(|l| l.expect("rendered")).collect();
+    let w = |name: &str, descr: &str, shape: &[usize], data: &[u8]| {
+        let p = dir.join(name);
+        write_npy(&p, descr, shape, data).with_context(|| format!("writing {}", p.display()))
+    };
+    let (s, j) = (cfg.side as usize, NUM_JOINTS);
+    w("images.npy", "|u1", &[k, s, s], &images)?;
+    w(
+        "joints_px.npy",
+        "<f4",
+        &[k, j, 2],
+        &f32_bytes(
+            labels
+                .iter()
+                .flat_map(|l| l.joints_px.into_iter().flatten()),
+        ),
+    )?;
+    let vis: Vec<u8> = labels
+        .iter()
+        .flat_map(|l| l.visibility.map(|v| v.code()))
+        .collect();
+    w("visibility.npy", "|u1", &[k, j], &vis)?;
+    w(
+        "depth_m.npy",
+        "<f4",
+        &[k, j],
+        &f32_bytes(labels.iter().flat_map(|l| l.depth_m)),
+    )?;
+    w(
+        "joints_cam.npy",
+        "<f4",
+        &[k, j, 3],
+        &f32_bytes(
+            labels
+                .iter()
+                .flat_map(|l| l.joints_cam.into_iter().flatten()),
+        ),
+    )?;
+    let fi: Vec<u8> = idx.iter().flat_map(|&f| (f as i32).to_le_bytes()).collect();
+    w("frame_index.npy", "<i4", &[k], &fi)?;
+    let tmp = dir.join("meta.json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&meta)? + "\n")
+        .with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, &meta_path)
+        .with_context(|| format!("renaming {} to meta.json", tmp.display()))?;
+    Ok(info)
+}
+
+/// Imports each clip, writes its `variants` shards, then `dataset.json`. `on_frame` is called
+/// per frame rendered; `on_clip` once a clip is imported, with its name and the number of
+/// frames its shards will hold (for a progress bar).
+pub fn write_dataset(
+    clips: &[PathBuf],
+    out: &Path,
+    cfg: &DatasetConfig,
+    on_clip: &mut dyn FnMut(&str, usize),
+    on_frame: &(dyn Fn() + Sync),
+) -> anyhow::Result<Vec<ShardInfo>> {
+    use anyhow::Context;
+    if cfg.frames_per_clip == 0 {
+        anyhow::bail!("frames per clip must be at least 1");
+    }
+    if cfg.variants == 0 {
+        anyhow::bail!("variants must be at least 1");
+    }
+    if !(cfg.val_fraction >= 0.0 && cfg.test_fraction >= 0.0)
+        || cfg.val_fraction + cfg.test_fraction > 1.0
+    {
+        anyhow::bail!(
+            "val fraction {} and test fraction {} must be non-negative and sum to at most 1",
+            cfg.val_fraction,
+            cfg.test_fraction
+        );
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut shards = Vec::new();
+    let mut seen = std::collections::HashSet::new();
+    for path in clips {
+        let clip =
+            import_path(path, &ImportOptions::default()).map_err(|e| anyhow::anyhow!("{e}"))?;
+        if !seen.insert(shard_name(&clip.name, 0)) {
+            anyhow::bail!(
+                "{}: another clip has the same file name; shards are named by it",
+                path.display()
+            );
+        }
+        let k = frame_indices(clip.frames.len(), cfg.frames_per_clip).len();
+        on_clip(&clip.name, k * cfg.variants as usize);
+        for v in 0..cfg.variants {
+            shards.push(write_shard(out, &clip, v, cfg, on_frame)?);
+        }
+    }
+    let index = serde_json::json!({
+        "format_version": FORMAT_VERSION,
+        "seed": cfg.seed,
+        "side": cfg.side,
+        "frames_per_clip": cfg.frames_per_clip,
+        "variants": cfg.variants,
+        "joints": NAMES,
+        "visibility_codes": {"0": "visible", "1": "occluded_by_body", "2": "outside_image", "3": "occluded_by_object"},
+        "shards": shards.iter().map(|s| serde_json::json!({
+            "dir": s.dir, "clip": s.clip, "variant": s.variant, "split": s.split.name(), "frames": s.frames,
+        })).collect::<Vec<_>>(),
+    });
+    let p = out.join("dataset.json");
+    std::fs::write(&p, serde_json::to_string_pretty(&index)? + "\n")
+        .with_context(|| format!("writing {}", p.display()))?;
+    Ok(shards)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frame_indices_spread_and_cover() {
+        assert_eq!(frame_indices(10, 5), vec![1, 3, 5, 7, 9]);
+        assert_eq!(frame_indices(3, 5), vec![0, 1, 2]);
+        assert_eq!(frame_indices(0, 5), Vec::<usize>::new());
+        assert_eq!(frame_indices(100, 1), vec![50]);
+    }
+
+    #[test]
+    fn npy_header_is_aligned_and_parsable() {
+        let dir = std::env::temp_dir().join(format!("egopose_npy_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("a.npy");
+        write_npy(&p, "<f4", &[2, 3], &f32_bytes((0..6).map(|x| x as f32))).unwrap();
+        let b = std::fs::read(&p).unwrap();
+        assert_eq!(&b[..8], b"\x93NUMPY\x01\x00");
+        let hl = u16::from_le_bytes([b[8], b[9]]) as usize;
+        assert_eq!((10 + hl) % 64, 0);
+        let h = std::str::from_utf8(&b[10..10 + hl]).unwrap();
+        assert!(h.contains("'shape': (2, 3)") && h.ends_with('\n'), "{h}");
+        assert_eq!(b.len(), 10 + hl + 24);
+        assert_eq!(&b[10 + hl + 4..10 + hl + 8], &1f32.to_le_bytes());
+        write_npy(&p, "<i4", &[7], &[0; 28]).unwrap();
+        let b = std::fs::read(&p).unwrap();
+        assert!(
+            std::str::from_utf8(&b[10..])
+                .unwrap()
+                .contains("'shape': (7,)")
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn splits_follow_the_fractions_and_ignore_directories() {
+        let names: Vec<String> = (0..2000).map(|i| format!("clip_{i}.bvh")).collect();
+        let count = |s: Split| names.iter().filter(|n| split_of(n, 0.1, 0.2) == s).count();
+        let (test, val) = (count(Split::Test), count(Split::Val));
+        assert!((test as f64 / 2000.0 - 0.2).abs() < 0.03, "{test}");
+        assert!((val as f64 / 2000.0 - 0.1).abs() < 0.03, "{val}");
+        assert_eq!(split_of("a/b/x.bvh", 0.1, 0.2), split_of("x.bvh", 0.1, 0.2));
+        assert_eq!(split_of("x.bvh", 0.0, 0.0), Split::Train);
+        assert_eq!(split_of("x.bvh", 0.0, 1.0), Split::Test);
+    }
+
+    #[test]
+    fn shard_names_are_safe() {
+        assert_eq!(shard_name("dir/cmu 01.01.bvh", 2), "cmu_01_01_v2");
+        assert_eq!(shard_name("humanoid3d_walk.txt", 0), "humanoid3d_walk_v0");
+    }
+}
