@@ -327,8 +327,17 @@ pub struct Renderer {
     tiles_x: usize,
     /// Unit ray per crop pixel (camera frame); zero outside the image circle.
     rays: Vec<Vec3>,
+    /// 1 inside the image circle, 0 outside.
+    inside: Vec<u8>,
     /// Squared radius from the circle's centre, as a fraction of the circle's radius.
     r2: Vec<f32>,
+    /// Reciprocal weights of the horizontal and vertical 3-tap blur (renormalised at the
+    /// circle's edge).
+    blur_wh: Vec<f32>,
+    blur_wv: Vec<f32>,
+    /// Vignetting factor per pixel, for `vig_for`'s (strength, rim).
+    vig: Vec<f32>,
+    vig_for: (f32, f32),
     tiles: Vec<TileCone>,
     masks: Vec<u32>,
     prims: [Prim; MAX_PRIMS],
@@ -364,6 +373,21 @@ impl Renderer {
                 {
                     rays[i] = ray;
                 }
+            }
+        }
+        let inside: Vec<u8> = rays.iter().map(|r| (*r != Vec3::ZERO) as u8).collect();
+        let m = |i: usize| inside[i] as f32;
+        let mut blur_wh = vec![0.0f32; n * n];
+        let mut blur_wv = vec![0.0f32; n * n];
+        for row in 0..n {
+            for col in 0..n {
+                let i = row * n + col;
+                let l = if col > 0 { m(i - 1) } else { 0.0 };
+                let r = if col + 1 < n { m(i + 1) } else { 0.0 };
+                let u = if row > 0 { m(i - n) } else { 0.0 };
+                let d = if row + 1 < n { m(i + n) } else { 0.0 };
+                blur_wh[i] = m(i) / (2.0 + l + r);
+                blur_wv[i] = m(i) / (2.0 + u + d);
             }
         }
         let tiles_x = n.div_ceil(TILE);
@@ -402,7 +426,12 @@ impl Renderer {
             side: n,
             tiles_x,
             rays,
+            inside,
             r2,
+            blur_wh,
+            blur_wv,
+            vig: vec![0.0; n * n],
+            vig_for: (f32::NAN, f32::NAN),
             tiles,
             masks: vec![0; num_tiles],
             prims: [EMPTY_PRIM; MAX_PRIMS],
@@ -741,8 +770,7 @@ impl Renderer {
             let trow = (row / TILE) * self.tiles_x;
             for col in 0..n {
                 let i = row * n + col;
-                let d = self.rays[i];
-                if d == Vec3::ZERO {
+                if self.inside[i] == 0 {
                     self.lin[i] = 0.0;
                     if let Some(ids) = aux.ids.as_deref_mut() {
                         ids[i] = ID_OUTSIDE;
@@ -752,6 +780,7 @@ impl Renderer {
                     }
                     continue;
                 }
+                let d = self.rays[i];
                 let dw = r_wc * d;
                 let inv = dw.recip();
                 // The room's exit: the camera is inside the room box.
@@ -832,7 +861,21 @@ impl Renderer {
         let sensor = &scene.sensor;
         let n = self.side;
         if sensor.blur {
-            blur3(&mut self.lin, &mut self.tmp, n, &self.rays);
+            blur3(
+                &mut self.lin,
+                &mut self.tmp,
+                n,
+                &self.blur_wh,
+                &self.blur_wv,
+            );
+        }
+        if self.vig_for != (sensor.vignetting, sensor.rim) {
+            let rim = sensor.rim.max(1e-6);
+            for (v, &r2) in self.vig.iter_mut().zip(&self.r2) {
+                let edge = ((1.0 - r2.sqrt()) / rim).clamp(0.0, 1.0);
+                *v = (1.0 - sensor.vignetting * r2 * r2) * (edge * (2.0 - edge));
+            }
+            self.vig_for = (sensor.vignetting, sensor.rim);
         }
         if self.lut_gamma != sensor.gamma {
             let g = 1.0 / sensor.gamma;
@@ -844,7 +887,6 @@ impl Renderer {
         }
         let noisy = sensor.read_noise > 0.0 || sensor.shot_noise > 0.0;
         let mut r = rng(scene.seed, scene.clip_id, frame_index, Stream::PixelNoise);
-        let rim = sensor.rim.max(1e-6);
         let read2 = sensor.read_noise * sensor.read_noise;
         for row in 0..n {
             if noisy {
@@ -853,15 +895,11 @@ impl Renderer {
             }
             for col in 0..n {
                 let i = row * n + col;
-                if self.rays[i] == Vec3::ZERO {
+                if self.inside[i] == 0 {
                     grey[i] = 0;
                     continue;
                 }
-                let r2 = self.r2[i];
-                let rr = r2.sqrt();
-                let edge = ((1.0 - rr) / rim).clamp(0.0, 1.0);
-                let vig = (1.0 - sensor.vignetting * r2 * r2) * (edge * (2.0 - edge));
-                let mut v = self.lin[i] * vig;
+                let mut v = self.lin[i] * self.vig[i];
                 if noisy {
                     let z: f32 = r.sample(StandardNormal);
                     v += z * (read2 + sensor.shot_noise * v.max(0.0)).sqrt();
@@ -1230,46 +1268,25 @@ fn wall_albedo(scene: &Scene, wall: usize, along: f32) -> f32 {
     room.wall_albedo[wall] * (1.0 - room.wall_fold_contrast * tri(along / room.wall_fold_m))
 }
 
-/// `[1 2 1] / 4` in both directions over the pixels inside the circle (outside pixels are 0
-/// and are not spread into: weights are renormalised).
-fn blur3(lin: &mut [f32], tmp: &mut [f32], n: usize, rays: &[Vec3]) {
-    let inside = |i: usize| rays[i] != Vec3::ZERO;
+/// `[1 2 1] / 4` in both directions over the pixels inside the circle; the outside pixels are 0
+/// and the weights `wh`, `wv` (reciprocal sums, 0 outside) renormalise at the edge, so the
+/// black outside does not bleed in.
+fn blur3(lin: &mut [f32], tmp: &mut [f32], n: usize, wh: &[f32], wv: &[f32]) {
     for row in 0..n {
+        let o = row * n;
         for col in 0..n {
-            let i = row * n + col;
-            if !inside(i) {
-                tmp[i] = 0.0;
-                continue;
-            }
-            let (mut s, mut w) = (2.0 * lin[i], 2.0);
-            if col > 0 && inside(i - 1) {
-                s += lin[i - 1];
-                w += 1.0;
-            }
-            if col + 1 < n && inside(i + 1) {
-                s += lin[i + 1];
-                w += 1.0;
-            }
-            tmp[i] = s / w;
+            let i = o + col;
+            let l = if col > 0 { lin[i - 1] } else { 0.0 };
+            let r = if col + 1 < n { lin[i + 1] } else { 0.0 };
+            tmp[i] = (2.0 * lin[i] + l + r) * wh[i];
         }
     }
     for row in 0..n {
         for col in 0..n {
             let i = row * n + col;
-            if !inside(i) {
-                lin[i] = 0.0;
-                continue;
-            }
-            let (mut s, mut w) = (2.0 * tmp[i], 2.0);
-            if row > 0 && inside(i - n) {
-                s += tmp[i - n];
-                w += 1.0;
-            }
-            if row + 1 < n && inside(i + n) {
-                s += tmp[i + n];
-                w += 1.0;
-            }
-            lin[i] = s / w;
+            let u = if row > 0 { tmp[i - n] } else { 0.0 };
+            let d = if row + 1 < n { tmp[i + n] } else { 0.0 };
+            lin[i] = (2.0 * tmp[i] + u + d) * wv[i];
         }
     }
 }
