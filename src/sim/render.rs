@@ -29,7 +29,16 @@
 //! its axis, so a long thigh does not claim half the image) give cones seen from the camera; a
 //! tile keeps a bit mask of the primitives whose cones meet its own. A pixel then tests only the
 //! primitives of its tile's mask, plus the room's box (three divisions). No allocation per
-//! frame: all buffers are owned by the [`Renderer`] and sized at construction.
+//! frame: all buffers are owned by the [`Renderer`] and sized at construction. A test renders
+//! with culling off and checks the images, ids and depths are identical.
+//!
+//! Measured (`cargo bench --bench render`, 256 x 256, CMU 01_01 with its seed-0 scene, on the
+//! shared 2-core development machine under a load average of 9-11 from other jobs): one
+//! thread 4.8 ms per frame median (207 frames/s; 3.6 ms, 280 frames/s, in a quieter minute);
+//! two threads with a renderer each 197 frames/s (no gain over one thread while the cores were
+//! that busy). `egopose render dataset` with import and `.npy` writing ran at 207-225 frames/s.
+//! Parallelism is per frame (each thread owns a clone of the renderer; frames are independent
+//! by construction), not per row, so no synchronisation is needed inside a frame.
 //!
 //! # Shading and the sensor
 //!
