@@ -83,6 +83,22 @@ fn dataset_writes_then_keeps_its_shards() {
 }
 
 #[test]
+fn bench_reports_throughput() {
+    let o = bin()
+        .args(["render", "bench"])
+        .arg(data("humanoid3d_walk.txt"))
+        .args(["--frames", "6", "--threads", "2", "--side", "32"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.starts_with("6 frames of 32x32 on 2 thread(s)") && text.contains("frames/s"),
+        "{text}"
+    );
+}
+
+#[test]
 fn bad_usage_names_the_problem() {
     let err = |args: &[&str]| {
         let o = bin().arg("render").args(args).output().unwrap();

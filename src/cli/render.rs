@@ -8,6 +8,8 @@
 //!   resized to S x S (grey, bilinear, with the same [`CropMap`] the model's preprocessing uses)
 //!   beside a render of the standing mean pose (`MEAN3D_CAM`) through the same calibration, and
 //!   the render's part ids in false colour (room grey).
+//! - `render bench CLIP`: renderer throughput in frames per second of wall time and per CPU
+//!   second (a shared machine's other jobs slow the wall clock, not the CPU time).
 //! - `render dataset CLIP... --out DIR`: the training set of [`egopose::sim::dataset`]
 //!   (documented in `docs/dataset.md`), with a progress bar; resumable.
 use anyhow::{Context, bail};
@@ -40,6 +42,11 @@ usage: egopose render <sheet|compare|dataset> [options]
       the local model's training set (docs/dataset.md): one shard per clip and variant;
       shards already complete are kept, so an interrupted run resumes.
 
+  render bench CLIP [--frames N] [--threads T] [--seed N] [--side S]
+      renders N frames (default 400) of CLIP on T threads (default 1), each with its own
+      renderer, and prints frames/s of wall time and per CPU-second of the process (from
+      /proc/self/stat; on a shared machine the CPU figure is the one other jobs do not skew).
+
   --calib FILE   calibration (default: the shipped EgoWholeMocap 01_12)
   --side S       crop side in pixels (default 256)
   --seed N       seed (default 0)
@@ -57,6 +64,7 @@ pub fn run(args: Vec<OsString>) -> anyhow::Result<()> {
         Some("sheet") => sheet(rest),
         Some("compare") => compare(rest),
         Some("dataset") => dataset_cmd(rest),
+        Some("bench") => bench(rest),
         Some("-h" | "--help" | "help") => {
             print!("{HELP}");
             Ok(())
@@ -491,5 +499,107 @@ fn dataset_cmd(args: Vec<OsString>) -> anyhow::Result<()> {
         frames as f64 / dt.max(1e-9),
         cfg.threads
     );
+    Ok(())
+}
+
+/// CPU time of this process (all threads), seconds, from `/proc/self/stat` (user + system, in
+/// clock ticks of 100 Hz, the Linux `USER_HZ`); `None` where there is no such file.
+fn process_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the command name (which is in parentheses and may hold spaces).
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    // utime and stime are fields 14 and 15 of the line, 12 and 13 after the name.
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
+fn bench(args: Vec<OsString>) -> anyhow::Result<()> {
+    use lexopt::prelude::*;
+    let mut p = lexopt::Parser::from_args(args);
+    let mut c = Common::new();
+    let mut clip_path: Option<PathBuf> = None;
+    let (mut frames, mut threads) = (400usize, 1usize);
+    while let Some(arg) = p.next()? {
+        match arg {
+            Long(n) if Common::is_common(n) => {
+                let n = n.to_string();
+                c.take(&n, &mut p)?;
+            }
+            Long("frames") => frames = p.value()?.parse()?,
+            Long("threads") => {
+                threads = p.value()?.parse()?;
+                if !(1..=64).contains(&threads) {
+                    bail!("--threads must be within 1..=64, got {threads}");
+                }
+            }
+            Short('h') | Long("help") => {
+                print!("{HELP}");
+                return Ok(());
+            }
+            Value(v) if clip_path.is_none() => clip_path = Some(v.into()),
+            _ => return Err(arg.unexpected().into()),
+        }
+    }
+    let Some(clip_path) = clip_path else {
+        bail!("render bench needs CLIP\n\n{HELP}");
+    };
+    let clip =
+        import_path(&clip_path, &ImportOptions::default()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (lo, hi) = trajectory_extent(clip.frames.iter().map(|f| {
+        let t = f.t_world_cam.translation;
+        [t.x as f32, t.y as f32, t.z as f32]
+    }));
+    let scene = Scene::sample(c.seed, clip_id(&clip.name), lo, hi);
+    let proto = Renderer::new(&c.calib, c.side);
+    let n = clip.frames.len();
+    let s2 = (c.side * c.side) as usize;
+    let cpu0 = process_cpu_s();
+    let t0 = std::time::Instant::now();
+    std::thread::scope(|sc| -> anyhow::Result<()> {
+        let handles: Vec<_> = (0..threads)
+            .map(|t| {
+                let mut r = proto.clone();
+                let (clip, scene) = (&clip, &scene);
+                sc.spawn(move || -> anyhow::Result<()> {
+                    let mut grey = vec![0u8; s2];
+                    for k in (t..frames).step_by(threads) {
+                        let f = (k * 7) % n;
+                        let fr = &clip.frames[f];
+                        r.render(
+                            scene,
+                            &fr.joints_world,
+                            &fr.t_world_cam,
+                            f as u64,
+                            &mut grey,
+                        )?;
+                    }
+                    Ok(())
+                })
+            })
+            .collect();
+        for h in handles {
+            h.join()
+                .map_err(|_| anyhow::anyhow!("a thread panicked"))??;
+        }
+        Ok(())
+    })?;
+    let wall = t0.elapsed().as_secs_f64();
+    let cpu = process_cpu_s().zip(cpu0).map(|(a, b)| a - b);
+    print!(
+        "{} frames of {}x{} on {threads} thread(s): {wall:.2} s wall, {:.0} frames/s",
+        frames,
+        c.side,
+        c.side,
+        frames as f64 / wall
+    );
+    match cpu {
+        Some(cpu) if cpu > 0.0 => println!(
+            "; {cpu:.2} CPU-s, {:.0} frames per CPU-second ({:.0} frames/s on {threads} free core(s))",
+            frames as f64 / cpu,
+            frames as f64 / cpu * threads as f64
+        ),
+        _ => println!(),
+    }
     Ok(())
 }

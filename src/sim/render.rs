@@ -32,11 +32,14 @@
 //! frame: all buffers are owned by the [`Renderer`] and sized at construction. A test renders
 //! with culling off and checks the images, ids and depths are identical.
 //!
-//! Measured (`cargo bench --bench render`, 256 x 256, CMU 01_01 with its seed-0 scene, on the
-//! shared 2-core development machine under a load average of 9-11 from other jobs): one
-//! thread 4.8 ms per frame median (207 frames/s; 3.6 ms, 280 frames/s, in a quieter minute);
-//! two threads with a renderer each 197 frames/s (no gain over one thread while the cores were
-//! that busy). `egopose render dataset` with import and `.npy` writing ran at 207-225 frames/s.
+//! Measured at 256 x 256 on CMU 01_01 with its seed-0 scene, on the shared 2-core development
+//! machine while other jobs kept its load average at 5-13, so wall-clock figures vary by 2x
+//! between runs: `cargo bench --bench render` median one thread 4.8-7.7 ms per frame (207-129
+//! frames/s), two threads with a renderer each 197-115 frames/s (no gain over one thread while
+//! the cores were that busy). CPU time, which other jobs do not shorten: `egopose render bench
+//! CLIP --frames 600 --threads 1` (or 2) takes 2.6 ms of CPU per frame, 380-392 frames per
+//! CPU-second on each thread, so about 760 frames/s on two free cores. `egopose render
+//! dataset` with import and `.npy` writing ran at 207-225 frames/s of wall time.
 //! Parallelism is per frame (each thread owns a clone of the renderer; frames are independent
 //! by construction), not per row, so no synchronisation is needed inside a frame.
 //!
