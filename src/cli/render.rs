@@ -15,12 +15,11 @@
 use anyhow::{Context, bail};
 use egopose::camera::{Calibration, CropMap};
 use egopose::mocap::{ImportOptions, import_path};
-use egopose::sim::clip_id;
 use egopose::sim::dataset::{self, DatasetConfig};
 use egopose::sim::render::{
     Aux, FrameLabels, ID_OUTSIDE, ID_ROOM, Renderer, SIDE, Visibility, standing_pose_from_cam,
 };
-use egopose::sim::scene::{Scene, trajectory_extent};
+use egopose::sim::scene::Scene;
 use egopose::skeleton::{BONES, MEAN3D_CAM};
 use egopose::viz::{Canvas, Rgb, colour};
 use glam::Vec2;
@@ -202,12 +201,7 @@ fn sheet(args: Vec<OsString>) -> anyhow::Result<()> {
     };
     let clip =
         import_path(&clip_path, &ImportOptions::default()).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let id = clip_id(&clip.name);
-    let (lo, hi) = trajectory_extent(clip.frames.iter().map(|f| {
-        let t = f.t_world_cam.translation;
-        [t.x as f32, t.y as f32, t.z as f32]
-    }));
-    let scene = Scene::sample(c.seed, id, lo, hi);
+    let scene = Scene::for_clip(c.seed, &clip, 0);
     let mut r = Renderer::new(&c.calib, c.side);
     let (s, k) = (c.side, c.scale);
     let gap = 4;
@@ -546,11 +540,7 @@ fn bench(args: Vec<OsString>) -> anyhow::Result<()> {
     };
     let clip =
         import_path(&clip_path, &ImportOptions::default()).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let (lo, hi) = trajectory_extent(clip.frames.iter().map(|f| {
-        let t = f.t_world_cam.translation;
-        [t.x as f32, t.y as f32, t.z as f32]
-    }));
-    let scene = Scene::sample(c.seed, clip_id(&clip.name), lo, hi);
+    let scene = Scene::for_clip(c.seed, &clip, 0);
     let proto = Renderer::new(&c.calib, c.side);
     let n = clip.frames.len();
     let s2 = (c.side * c.side) as usize;

@@ -27,7 +27,7 @@
 //! `u < test + val`, else train.
 use super::clip_id;
 use super::render::{FrameLabels, Renderer};
-use super::scene::{Scene, trajectory_extent};
+use super::scene::Scene;
 use crate::camera::Calibration;
 use crate::mocap::{Clip, ImportOptions, import_path};
 use crate::skeleton::{NAMES, NUM_JOINTS};
@@ -263,12 +263,7 @@ pub fn write_shard(
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     // An earlier, different or interrupted shard: its meta goes first.
     let _ = std::fs::remove_file(&meta_path);
-    let id = variant_clip_id(&clip.name, variant);
-    let (lo, hi) = trajectory_extent(clip.frames.iter().map(|f| {
-        let t = f.t_world_cam.translation;
-        [t.x as f32, t.y as f32, t.z as f32]
-    }));
-    let scene = Scene::sample(cfg.seed, id, lo, hi);
+    let scene = Scene::for_clip(cfg.seed, clip, variant);
     let s2 = (cfg.side * cfg.side) as usize;
     let k = idx.len();
     let mut images = vec![0u8; k * s2];

@@ -476,6 +476,22 @@ impl Scene {
         }
     }
 
+    /// The scene of variant `variant` of an imported clip: [`Scene::sample`] with the clip id of
+    /// [`super::dataset::variant_clip_id`] (the clip's own id for variant 0) and the extent of
+    /// the clip's camera trajectory. What `egopose render sheet` and the dataset writer use.
+    pub fn for_clip(seed: u64, clip: &crate::mocap::Clip, variant: u32) -> Scene {
+        let (lo, hi) = trajectory_extent(clip.frames.iter().map(|f| {
+            let t = f.t_world_cam.translation;
+            [t.x as f32, t.y as f32, t.z as f32]
+        }));
+        Scene::sample(
+            seed,
+            super::dataset::variant_clip_id(&clip.name, variant),
+            lo,
+            hi,
+        )
+    }
+
     /// A fixed, plain scene (nominal subject, a 3 m room around the origin, clean sensor, no
     /// mount offset): for tests and side-by-side comparisons.
     pub fn nominal(seed: u64) -> Scene {
