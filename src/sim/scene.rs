@@ -30,9 +30,9 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 /// Nominal centre of the wearer's head in the camera frame, metres: behind the camera towards
-/// the body (+y) and above it (−z), so that the chin's front lies about 80-110 degrees off the
-/// optical axis, at the lower edge of the image circle (checked against the real frames with
-/// `egopose render compare`).
+/// the body (+y) and a little above it (−z), so that the chin fills the lower edge of the image
+/// circle from about 0.6 of the radius below the centre outwards, as on the real MPI frames
+/// (tuned by eye with `egopose render compare` on `ego_images/`).
 pub const HEAD_CENTRE_CAM: [f32; 3] = [0.0, 0.17, -0.03];
 /// Nominal semi-axes of the head ellipsoid along the camera's x, y, z, metres.
 pub const HEAD_SEMI_AXES: [f32; 3] = [0.062, 0.10, 0.12];
