@@ -19,8 +19,10 @@ commands (no command runs `demo`):
   eval          metrics of a pose CSV against ground truth (Global/PA/BA-MPJPE, jitter, skate)
   mean3d        read GlobalEgoMocap's mean3D.mat and check it against the skeleton constants
   record        inspect, check and benchmark MCAP session recordings (info, dump, bench)
+  sim           a recorded session (frames, IMU, VO, ground truth) from a mocap clip
   mocap         import BVH / DeepMimic mocap to 15-joint world poses and a camera path
   imu           IMU noise tools (imu allan: Allan deviation of real or simulated static runs)
+  render        simulated fisheye views: contact sheet, real-vs-sim comparison, training set
 ";
 
 fn main() -> ExitCode {
@@ -42,7 +44,9 @@ fn main() -> ExitCode {
         Some("mean3d") => cli::mean3d::run(rest),
         Some("record") => cli::record::run(rest),
         Some("mocap") => cli::mocap::run(rest),
+        Some("sim") => cli::sim::run(rest),
         Some("imu") => cli::imu::run(rest),
+        Some("render") => cli::render::run(rest),
         Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),
     };
     match result {

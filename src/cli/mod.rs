@@ -7,3 +7,5 @@ pub mod mean3d;
 pub mod mocap;
 pub mod overlay;
 pub mod record;
+pub mod render;
+pub mod sim;
