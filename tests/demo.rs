@@ -16,10 +16,11 @@ fn the_main_job_runs_on_the_bundled_data() {
         "demo failed:\n{stdout}\n{}",
         String::from_utf8_lossy(&run.stderr)
     );
-    for step in ["[1/5]", "[2/5]", "[3/5]", "[4/5]", "[5/5]"] {
+    for step in ["[1/6]", "[2/6]", "[3/6]", "[4/6]", "[5/6]", "[6/6]"] {
         assert!(stdout.contains(step), "missing step {step}:\n{stdout}");
     }
     assert!(stdout.contains("bit-identical"));
+    assert!(stdout.contains("byte-identical"));
     // The cross-rig table: the two retargets of one take agree to a few centimetres once aligned
     // (see tests/mocap_cross_rig.rs for why not better).
     let pa: f64 = stdout
@@ -35,6 +36,8 @@ fn the_main_job_runs_on_the_bundled_data() {
         "cc3_01_01_aligned.csv",
         "camera_view.png",
         "trajectory_top.png",
+        "session.mcap",
+        "session_frames.png",
     ] {
         let meta = std::fs::metadata(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
         assert!(meta.len() > 0, "{f} is empty");

@@ -12,7 +12,10 @@
 //! 4. the CC3 retarget is scored against the cgspeed one with the paper's metrics (after one
 //!    rigid alignment of the whole trajectory, since the two rigs use different world origins):
 //!    the size of the cross-rig disagreement every later accuracy claim sits on top of;
-//! 5. PNGs: the projected skeletons on the fisheye image circle, and the trajectories from above.
+//! 5. PNGs: the projected skeletons on the fisheye image circle, and the trajectories from above;
+//! 6. a simulated session of the bundled CMU 131_01 walk (rendered fisheye frames, 400 Hz IMU,
+//!    monocular VO, ground truth) is written twice from one seed and compared byte for byte,
+//!    with a contact sheet of its frames.
 //!
 //! Later stages (simulated frames, local model, priors, fusion) extend this job as they land.
 
@@ -61,7 +64,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     let calib = Calibration::default_egowholemocap();
     let (rt_px, rt_radius) = calib.validated_roundtrip_px();
     println!(
-        "[1/5] calibration: EgoWholeMocap 01_12 (shipped, models/calib/), {}x{}, centre ({:.1}, \
+        "[1/6] calibration: EgoWholeMocap 01_12 (shipped, models/calib/), {}x{}, centre ({:.1}, \
          {:.1}), image circle {:.0} px, field of view {:.1} deg; worst project/unproject round \
          trip {rt_px:.4} px (at radius {rt_radius:.0} px)",
         calib.width(),
@@ -76,7 +79,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     let opts = ImportOptions::default();
     let gt = import_path(&bundled("cmu_01_01_cgspeed_10s.bvh"), &opts)?;
     let cc3 = import_path(&bundled("cmu_001_01_cc3_10s.bvh"), &opts)?;
-    println!("[2/5] imported CMU 01_01 twice at {} fps:", opts.fps);
+    println!("[2/6] imported CMU 01_01 twice at {} fps:", opts.fps);
     for clip in [&gt, &cc3] {
         let view = CameraView::of(clip, &calib);
         println!(
@@ -128,7 +131,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         "recording read back differs from what was written"
     );
     println!(
-        "[3/5] wrote {} ({} ground-truth records, {} bytes) and read it back: bit-identical",
+        "[3/6] wrote {} ({} ground-truth records, {} bytes) and read it back: bit-identical",
         rec_path.display(),
         truth.len(),
         std::fs::metadata(&rec_path)?.len()
@@ -149,7 +152,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     let pred_csv = write("cc3_01_01_aligned.csv", &pred_rows)?;
     let report = evaluate(&pred_rows, gt_rows, &EvalOptions::default())?;
     println!(
-        "[4/5] CC3 retarget scored against cgspeed (same take, one rigid alignment; `egopose eval \
+        "[4/6] CC3 retarget scored against cgspeed (same take, one rigid alignment; `egopose eval \
          {} {}` gives the same):",
         pred_csv.display(),
         gt_csv.display()
@@ -162,12 +165,56 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     let top = out.join("trajectory_top.png");
     top_view(&gt, &pred_rows, &top)?;
     println!(
-        "[5/5] wrote {} (skeletons through the fisheye: cgspeed red/blue, CC3 grey) and {} \
+        "[5/6] wrote {} (skeletons through the fisheye: cgspeed red/blue, CC3 grey) and {} \
          (camera and neck paths from above)",
         sheet.display(),
         top.display()
     );
+
+    // 6. A simulated session, twice from one seed.
+    let walk = bundled("cmu_131_01_bvh11.bvh");
+    let first = super::sim::SimOptions::new(walk.clone(), out.join("session.mcap"));
+    let again = super::sim::SimOptions::new(walk, out.join("session_again.mcap"));
+    let summary = super::sim::write_session(&first)?;
+    super::sim::write_session(&again)?;
+    let same = std::fs::read(&first.out)? == std::fs::read(&again.out)?;
+    ensure!(same, "two simulations from seed {} differ", first.seed);
+    std::fs::remove_file(&again.out).ok();
+    let frames_png = out.join("session_frames.png");
+    session_sheet(&Recording::open(&first.out)?, &frames_png)?;
+    println!(
+        "[6/6] simulated session (seed {}; a second run from the same seed is byte-identical), \
+         frames in {}:\n{summary}",
+        first.seed,
+        frames_png.display()
+    );
     Ok(())
+}
+
+/// Eight frames of a recording side by side.
+fn session_sheet(rec: &Recording, path: &Path) -> Result<()> {
+    let n = rec.frame_count();
+    ensure!(n > 0, "the session has no frames");
+    let first = rec.frame(0).expect("frame 0");
+    let (w, h) = (first.width, first.height);
+    let (cols, rows) = (4u32, 2u32);
+    let mut c = Canvas::new(w * cols, h * rows, [0, 0, 0]);
+    for k in 0..(cols * rows) {
+        let f = rec
+            .frame((k as usize * (n - 1)) / (cols * rows - 1) as usize)
+            .expect("index below the count");
+        for y in 0..f.height.min(h) {
+            for (x, &g) in f.row(y).iter().enumerate().take(w as usize) {
+                c.put(
+                    i64::from(k % cols * w) + x as i64,
+                    i64::from(k / cols * h + y),
+                    [g, g, g],
+                );
+            }
+        }
+    }
+    c.write_png(path)
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 /// How the head-mounted camera sees a clip.

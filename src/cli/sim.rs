@@ -98,7 +98,83 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     if !(8..=4096).contains(&size) {
         bail!("--size {size}: the frame side must be 8..4096 pixels");
     }
-    let clip_path = clip_path.unwrap_or_else(default_clip);
+    let opts_all = SimOptions {
+        clip: clip_path.unwrap_or_else(default_clip),
+        out,
+        seed,
+        duration_s,
+        size,
+        calib: calib_path,
+        import: opts,
+        sensors: config,
+        frames: frames_on,
+        nominal_subject,
+    };
+    let summary = write_session(&opts_all)?;
+    println!("{summary}");
+    Ok(())
+}
+
+/// What `egopose sim` does, as options.
+#[derive(Clone, Debug)]
+pub struct SimOptions {
+    /// The mocap clip.
+    pub clip: PathBuf,
+    /// The recording to write.
+    pub out: PathBuf,
+    /// Seed of everything random.
+    pub seed: u64,
+    /// Simulate at most this many seconds (infinite: the whole clip).
+    pub duration_s: f64,
+    /// Frame side, pixels.
+    pub size: u32,
+    /// Calibration file (None: the shipped default).
+    pub calib: Option<PathBuf>,
+    /// How the clip is imported (at a high rate: the trajectory spline wants detail).
+    pub import: ImportOptions,
+    /// IMU, VO and frame-rate settings.
+    pub sensors: SensorConfig,
+    /// Render frames.
+    pub frames: bool,
+    /// The nominal body instead of one drawn from the seed.
+    pub nominal_subject: bool,
+}
+
+impl SimOptions {
+    /// The defaults of `egopose sim CLIP --out OUT`.
+    pub fn new(clip: PathBuf, out: PathBuf) -> SimOptions {
+        SimOptions {
+            clip,
+            out,
+            seed: 1,
+            duration_s: f64::INFINITY,
+            size: 256,
+            calib: None,
+            import: ImportOptions {
+                fps: 120.0,
+                ..ImportOptions::default()
+            },
+            sensors: SensorConfig::default(),
+            frames: true,
+            nominal_subject: false,
+        }
+    }
+}
+
+/// Writes the recording of `o` and says what it holds.
+pub fn write_session(o: &SimOptions) -> Result<String> {
+    let (clip_path, out, seed, duration_s, size, calib_path, opts, config, frames_on) = (
+        &o.clip,
+        &o.out,
+        o.seed,
+        o.duration_s,
+        o.size,
+        &o.calib,
+        &o.import,
+        &o.sensors,
+        o.frames,
+    );
+    let nominal_subject = o.nominal_subject;
     let calib = match &calib_path {
         Some(p) => egopose::camera::load::load(p)?.calibration,
         None => Calibration::default_egowholemocap(),
@@ -211,16 +287,16 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         .filter(|w| w[1].1.map_id != w[0].1.map_id)
         .count();
     let lost = vo.iter().filter(|(_, p)| p.state == VoState::Lost).count();
-    println!(
-        "{}: {} ({:.2} s at {} fps) -> {}",
+    let mut text = format!(
+        "{}: {} ({:.2} s at {} fps) -> {}\n",
         clip_path.display(),
         file_name(&clip.name),
         secs,
         config.frame_fps,
         out.display()
     );
-    println!(
-        "  frames {} ({}), IMU {} @ {} Hz, VO {} (lost {lost}, resets {resets}), ground truth {}",
+    text += &format!(
+        "  frames {} ({}), IMU {} @ {} Hz, VO {} (lost {lost}, resets {resets}), ground truth {}\n",
         if frames_on { sim.frames.len() } else { 0 },
         if frames_on {
             format!("{size}x{size} GREY8")
@@ -232,7 +308,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         vo.len(),
         sim.frames.len()
     );
-    println!(
+    text += &format!(
         "  {} bytes, {:.0} bytes per second of session; {:.1} s wall{}",
         bytes,
         bytes as f64 / secs.max(1e-9),
@@ -246,7 +322,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             String::new()
         }
     );
-    Ok(())
+    Ok(text)
 }
 
 fn file_name(name: &str) -> String {
