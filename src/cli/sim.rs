@@ -163,18 +163,8 @@ impl SimOptions {
 
 /// Writes the recording of `o` and says what it holds.
 pub fn write_session(o: &SimOptions) -> Result<String> {
-    let (clip_path, out, seed, duration_s, size, calib_path, opts, config, frames_on) = (
-        &o.clip,
-        &o.out,
-        o.seed,
-        o.duration_s,
-        o.size,
-        &o.calib,
-        &o.import,
-        &o.sensors,
-        o.frames,
-    );
-    let nominal_subject = o.nominal_subject;
+    let (clip_path, out, seed, size, config) = (&o.clip, &o.out, o.seed, o.size, &o.sensors);
+    let (duration_s, calib_path, frames_on) = (o.duration_s, &o.calib, o.frames);
     let calib = match &calib_path {
         Some(p) => egopose::camera::load::load(p)?.calibration,
         None => Calibration::default_egowholemocap(),
@@ -189,12 +179,12 @@ pub fn write_session(o: &SimOptions) -> Result<String> {
     if duration_s.is_nan() || duration_s <= 0.0 {
         bail!("--duration {duration_s}: must be a positive number of seconds");
     }
-    let mut clip = import_path(&clip_path, &opts)?;
+    let mut clip = import_path(clip_path, &o.import)?;
     if duration_s.is_finite() {
         let keep = ((duration_s * clip.fps).floor() as usize + 1).min(clip.frames.len());
         clip.frames.truncate(keep);
     }
-    let sim = SensorSim::new(&clip, &config, seed)
+    let sim = SensorSim::new(&clip, config, seed)
         .map_err(|e| anyhow::anyhow!("{}: {}", clip_path.display(), e.message))?;
 
     let clip_id = egopose::sim::clip_id(&clip.name);
@@ -204,7 +194,7 @@ pub fn write_session(o: &SimOptions) -> Result<String> {
     }));
     let mut scene = Scene::sample(seed, clip_id, lo, hi);
     scene.mount = Quat::IDENTITY;
-    if nominal_subject {
+    if o.nominal_subject {
         scene.subject = egopose::sim::scene::Subject::nominal();
     }
     let mut renderer = Renderer::new(&calib, size);
@@ -230,7 +220,7 @@ pub fn write_session(o: &SimOptions) -> Result<String> {
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let mut w = RecordingWriter::create(&out, &info)?;
+    let mut w = RecordingWriter::create(out, &info)?;
 
     let bar = ProgressBar::new(sim.frames.len() as u64);
     bar.set_style(
@@ -280,7 +270,7 @@ pub fn write_session(o: &SimOptions) -> Result<String> {
     w.finish()?;
     bar.finish_and_clear();
 
-    let bytes = std::fs::metadata(&out)?.len();
+    let bytes = std::fs::metadata(out)?.len();
     let secs = sim.frames.len().saturating_sub(1) as f64 / config.frame_fps;
     let resets = vo
         .windows(2)
