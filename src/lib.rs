@@ -24,6 +24,7 @@
 //!   its bone lengths).
 //! - [`geometry`]: small fixed-size geometry shared by the layers (rigid and similarity
 //!   alignment by Umeyama).
+//! - [`prior`]: the sequence-VAE motion priors (local and global 10-frame windows).
 //! - [`metrics`]: the paper's metrics (MPJPE, PA-, BA-, Global MPJPE) plus jitter and foot skate.
 //! - `mocap` (std): real motion capture (BVH, DeepMimic) to 15-joint world trajectories and the
 //!   head-mounted camera's pose.
@@ -60,6 +61,7 @@ pub mod camera;
 pub mod geometry;
 pub mod manifest;
 pub mod metrics;
+pub mod prior;
 pub mod skeleton;
 
 #[cfg(feature = "std")]
