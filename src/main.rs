@@ -23,6 +23,7 @@ commands (no command runs `demo`):
   mocap         import BVH / DeepMimic mocap to 15-joint world poses and a camera path
   imu           IMU noise tools (imu allan: Allan deviation of real or simulated static runs)
   render        simulated fisheye views: contact sheet, real-vs-sim comparison, training set
+  prior         export the motion priors' training windows (prior windows --out DIR)
 ";
 
 fn main() -> ExitCode {
@@ -47,6 +48,7 @@ fn main() -> ExitCode {
         Some("sim") => cli::sim::run(rest),
         Some("imu") => cli::imu::run(rest),
         Some("render") => cli::render::run(rest),
+        Some("prior") => cli::prior::run(rest),
         Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),
     };
     match result {

@@ -9,3 +9,5 @@ pub mod overlay;
 pub mod record;
 pub mod render;
 pub mod sim;
+pub mod prior;
+pub mod record;
