@@ -122,3 +122,28 @@ fn bad_clips_are_refused_naming_the_file_and_the_problem() {
     );
     assert!(!out.exists() || std::fs::metadata(&out).unwrap().len() == 0);
 }
+
+#[test]
+fn dataset_mode_writes_the_training_set() {
+    let dir = tmp("dataset");
+    let clip = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mocap/humanoid3d_walk.txt");
+    let o = Command::new(env!("CARGO_BIN_EXE_egopose"))
+        .args(["sim", "--dataset"])
+        .arg(&dir)
+        .arg(&clip)
+        .args(["--frames-per-clip", "3", "--seed", "4"])
+        .output()
+        .expect("run egopose sim --dataset");
+    ok(&o);
+    let index: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("dataset.json")).unwrap()).unwrap();
+    assert!(index.to_string().contains("humanoid3d_walk"), "{index}");
+    let images = std::fs::read(dir.join("humanoid3d_walk_v0/images.npy")).unwrap();
+    // NPY header, then 3 frames of 256 x 256 bytes.
+    assert!(images.starts_with(b"\x93NUMPY"));
+    let header_len = u16::from_le_bytes([images[8], images[9]]) as usize;
+    assert_eq!(images.len() - 10 - header_len, 3 * 256 * 256);
+    let no_dir = sim(&["--dataset"], &tmp("unused.mcap"));
+    assert!(!no_dir.status.success());
+    assert!(String::from_utf8_lossy(&no_dir.stderr).contains("--dataset needs a directory"));
+}

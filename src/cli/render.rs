@@ -423,7 +423,8 @@ fn compare(args: Vec<OsString>) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn dataset_cmd(args: Vec<OsString>) -> anyhow::Result<()> {
+/// `render dataset` (also reached as `egopose sim --dataset DIR`).
+pub fn dataset_cmd(args: Vec<OsString>) -> anyhow::Result<()> {
     use lexopt::prelude::*;
     let mut p = lexopt::Parser::from_args(args);
     let mut c = Common::new();

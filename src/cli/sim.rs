@@ -46,7 +46,10 @@ usage: egopose sim [CLIP] [options]
   --no-frames           write IMU, VO and ground truth only
   --no-imu-noise        an ideal IMU (no white noise, bias or bias walk)
   --no-vo-errors        an ideal VO (metric scale in the world frame, no drift, noise, latency or loss)
-  --no-vo-loss          VO never loses tracking";
+  --no-vo-loss          VO never loses tracking
+
+usage: egopose sim --dataset DIR CLIP... [--seed N] [--side S] [--frames-per-clip K] ...
+  writes the local model's training set (docs/dataset.md); the options of `egopose render dataset`";
 
 /// The bundled default clip.
 fn default_clip() -> PathBuf {
@@ -56,6 +59,20 @@ fn default_clip() -> PathBuf {
 /// Runs `egopose sim`.
 pub fn run(args: Vec<OsString>) -> Result<()> {
     use lexopt::prelude::*;
+    // `--dataset DIR CLIP...`: the local model's training set instead of a recording, written by
+    // the renderer's dataset writer (`egopose render dataset`, options there).
+    if let Some(i) = args.iter().position(|a| a == "--dataset") {
+        let Some(dir) = args
+            .get(i + 1)
+            .filter(|d| !d.to_string_lossy().starts_with('-'))
+            .cloned()
+        else {
+            bail!("--dataset needs a directory\n{USAGE}");
+        };
+        let mut rest: Vec<OsString> = vec!["--out".into(), dir];
+        rest.extend(args[..i].iter().chain(&args[i + 2..]).cloned());
+        return super::render::dataset_cmd(rest);
+    }
     let mut clip_path = None;
     let mut out = PathBuf::from("out/sim/session.mcap");
     let mut seed = 1u64;
