@@ -25,6 +25,9 @@
 //! - [`geometry`]: small fixed-size geometry shared by the layers (rigid and similarity
 //!   alignment by Umeyama).
 //! - [`metrics`]: the paper's metrics (MPJPE, PA-, BA-, Global MPJPE) plus jitter and foot skate.
+//! - [`prior`]: the local and global sequence-VAE motion priors (encoder mean, decoder and its
+//!   forward-mode Jacobian), weights embedded by `build.rs`.
+//! - [`solve`]: the fixed-iteration Levenberg-Marquardt segment solver over a prior's latent.
 //! - `mocap` (std): real motion capture (BVH, DeepMimic) to 15-joint world trajectories and the
 //!   head-mounted camera's pose.
 //! - `csv` (std): the pose CSV of the evaluation contract.
@@ -60,7 +63,9 @@ pub mod camera;
 pub mod geometry;
 pub mod manifest;
 pub mod metrics;
+pub mod prior;
 pub mod skeleton;
+pub mod solve;
 
 #[cfg(feature = "std")]
 pub mod csv;

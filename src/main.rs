@@ -19,6 +19,7 @@ commands:
   mean3d        read GlobalEgoMocap's mean3D.mat and check it against the skeleton constants
   record        inspect, check and benchmark MCAP session recordings (info, dump, bench)
   mocap         import BVH / DeepMimic mocap to 15-joint world poses and a camera path
+  solve         evaluate the motion-prior segment solver on noisy validation clips (solve eval)
 ";
 
 fn main() -> ExitCode {
@@ -39,6 +40,7 @@ fn main() -> ExitCode {
         Some("mean3d") => cli::mean3d::run(rest),
         Some("record") => cli::record::run(rest),
         Some("mocap") => cli::mocap::run(rest),
+        Some("solve") => cli::solve::run(rest),
         Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),
         None => Err(anyhow::anyhow!("no command given\n\n{USAGE}")),
     };

@@ -1,7 +1,8 @@
 //! Subcommands of the `egopose` binary, one file each.
 pub mod calib;
-pub mod overlay;
 pub mod eval;
 pub mod mean3d;
-pub mod record;
 pub mod mocap;
+pub mod overlay;
+pub mod record;
+pub mod solve;

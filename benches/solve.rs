@@ -1,0 +1,108 @@
+//! One 10-frame segment through the prior and the solver, on one core:
+//! `taskset -c 0 cargo bench --bench solve`.
+//!
+//! Measures encode, decode, the decoder Jacobian, a local solve (heatmaps, 64 × 64 per joint)
+//! and a global solve with the shipped weights, and prints the solver's state size and the
+//! FLOP count of the decoder Jacobian (divide by the measured time for GFLOP/s).
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use egopose::camera::{Calibration, CropMap};
+use egopose::prior::net::{decoder_macs, jacobian_macs};
+use egopose::prior::{self, C, J, Scratch, Segment, SeqVae, T};
+use egopose::skeleton::MEAN3D_CAM;
+use egopose::solve::{Config, HeatmapView, Observation, Solver};
+use glam::Vec3;
+
+const SIDE: usize = 64;
+
+fn segment() -> Segment {
+    let mut seg = [[[0.0f32; 3]; J]; T];
+    for (t, f) in seg.iter_mut().enumerate() {
+        for (j, p) in f.iter_mut().enumerate() {
+            for a in 0..3 {
+                let ph = (3 * j + a) as f32 * 0.7;
+                p[a] = MEAN3D_CAM[j][a] + 0.04 * (0.35 * t as f32 + ph).sin();
+            }
+        }
+    }
+    seg
+}
+
+fn heatmaps(calib: &Calibration, crop: CropMap, seg: &Segment) -> Vec<f32> {
+    let mut data = vec![0.0f32; T * J * SIDE * SIDE];
+    let view = HeatmapView::new(&data, SIDE, crop).unwrap();
+    let centres: Vec<_> = seg
+        .iter()
+        .flatten()
+        .map(|p| view.to_heatmap(calib.project(Vec3::from(*p)).unwrap()))
+        .collect();
+    for (k, c) in centres.iter().enumerate() {
+        for r in 0..SIDE {
+            for col in 0..SIDE {
+                let d2 = (col as f32 - c.x + 0.8).powi(2) + (r as f32 - c.y - 0.5).powi(2);
+                data[k * SIDE * SIDE + r * SIDE + col] = (-d2 / 8.0).exp();
+            }
+        }
+    }
+    data
+}
+
+fn bench_vae<const H: usize, const D: usize>(c: &mut Criterion, name: &str, vae: SeqVae<'_, H, D>) {
+    let seg = segment();
+    let mut s = Box::new(Scratch::<H, D>::new());
+    let mut out = [[[0.0f32; 3]; J]; T];
+    let mut jac = Box::new([[[0.0f32; D]; C]; T]);
+    let z = vae.encode(&seg, &mut s);
+    c.bench_function(&format!("{name}/encode"), |b| {
+        b.iter(|| vae.encode(black_box(&seg), &mut s))
+    });
+    c.bench_function(&format!("{name}/decode"), |b| {
+        b.iter(|| vae.decode(black_box(&z), &mut s, &mut out))
+    });
+    c.bench_function(&format!("{name}/decode_with_jacobian"), |b| {
+        b.iter(|| vae.decode_with_jacobian(black_box(&z), &mut s, &mut out, &mut jac))
+    });
+    println!(
+        "{name}: H = {H}, D = {D}; decoder {} MAC, Jacobian {} MAC ({:.2} MFLOP); solver state {} bytes",
+        decoder_macs(H, D),
+        jacobian_macs(H, D),
+        2.0 * jacobian_macs(H, D) as f64 * 1e-6,
+        std::mem::size_of::<Solver<SeqVae<'static, H, D>, D>>()
+    );
+}
+
+fn benches(c: &mut Criterion) {
+    bench_vae(c, "local", prior::LOCAL);
+    bench_vae(c, "global", prior::GLOBAL);
+    let calib = Calibration::default_egowholemocap();
+    let crop = CropMap::new(&calib, 4 * SIDE as u32);
+    let seg = segment();
+    let maps = heatmaps(&calib, crop, &seg);
+    let obs = Observation::Heatmaps {
+        calib: &calib,
+        maps: HeatmapView::new(&maps, SIDE, crop).unwrap(),
+    };
+    let cfg = Config::DEFAULT;
+    let mut local = Box::new(Solver::new(prior::LOCAL));
+    let mut global = Box::new(Solver::new(prior::GLOBAL));
+    let mut out = [[[0.0f32; 3]; J]; T];
+    let world = egopose::solve::from_canonical(&seg, 0.3, [0.5, 1.0, 1.6]);
+    c.bench_function("solve/local", |b| {
+        b.iter(|| local.solve(black_box(&seg), &obs, &cfg, &mut out))
+    });
+    c.bench_function("solve/global", |b| {
+        b.iter(|| global.solve_global(black_box(&world), 0.3, [0.5, 1.0, 1.6], &cfg, &mut out))
+    });
+    c.bench_function("solve/local+global", |b| {
+        b.iter(|| {
+            local.solve(black_box(&seg), &obs, &cfg, &mut out);
+            global.solve_global(black_box(&world), 0.3, [0.5, 1.0, 1.6], &cfg, &mut out)
+        })
+    });
+    println!("iterations per solve: {}", cfg.iterations);
+}
+
+criterion_group!(solve, benches);
+criterion_main!(solve);

@@ -1,0 +1,785 @@
+//! The segment solver: Levenberg-Marquardt over a motion prior's latent, fixed in time and
+//! memory, deterministic (the paper's local and global optimisation, Sec. 4, rebuilt for a
+//! device).
+//!
+//! # Problem
+//! For a 10-frame segment with detected joints `P̃` (initial estimate), find the latent `z`
+//! (`D` numbers) whose decoded segment `P = dec(z)` minimises a sum of squared residuals
+//! `E(z) = Σ r(z)²`, each block scaled by the square root of its weight:
+//!
+//! | block | residual | units of `r/√λ` | weight (default = paper) |
+//! |---|---|---|---|
+//! | heatmap `E_R` | `1 − HM_tj(Π(P_tj))` per frame and joint | unit-peak heatmap value | `λR` 0.01 |
+//! | keypoint (ablation) | `Π(P_tj) − k_tj` (2 per joint) | image pixels | `λK` 1e-4 |
+//! | pose `E_J` | `P_tj − P̃_tj` (3 per joint) | metres | `λJ` 0.01 |
+//! | acceleration `E_T` | `P_t − 2P_{t−1} + P_{t−2}` | metres per frame² (25 fps) | `λT` 1 |
+//! | bone `E_B` | `L_b(P_t) − mean_s L_b(P_s)` per bone | metres | `λB` 0.01 |
+//! | latent | `z_d` (the VAE's `N(0, I)` prior) | latent units | 0 (off) |
+//!
+//! **The heatmap term as least squares.** The paper's `E_R = −Σ ‖HM(Π(P))‖²` rewards heatmap
+//! value and is not a sum of squares. egopose uses `r = √λR · (1 − h(u))` with `h` the heatmap
+//! bilinearly sampled at the joint's projection `u` (the local model is trained on unit-peak
+//! Gaussians, so 1 is the peak value). Both energies are stationary exactly where `∇h = 0` at
+//! the peak and both pull along `∇h`; ours has the Gauss-Newton form, and a weak (uncertain)
+//! heatmap has a proportionally small gradient, which keeps the paper's point of using the
+//! heatmap's uncertainty instead of its argmax. The Jacobian is the chain
+//! `∂r/∂z = −√λR · ∇h · (∂h/∂pixel) · ∂Π/∂p · ∂P_tj/∂z`: bilinear gradient (heatmap cells),
+//! the crop's scale ([`HeatmapView::scale`]), the OCam projection Jacobian
+//! ([`Calibration::project_with_jacobian`]), and the decoder Jacobian (3 rows of `D`). A joint
+//! projecting outside the field of view or the heatmap sees `h = 0` and no gradient (the same
+//! constant residual in every evaluation, so costs stay comparable).
+//!
+//! # Algorithm
+//! Start at the encoder mean `z₀ = μ(P̃)`. Each of `iterations` steps: solve the damped normal
+//! equations `(JᵀJ + λ·(diag JᵀJ + ε)) δ = −Jᵀr` by Cholesky (f64, [`cholesky`]); when a pivot
+//! is not positive, multiply `λ` by 10 and retry (at most `max_damping_retries` times), then
+//! keep the current iterate and stop. Evaluate the cost at `z + δ`; accept and divide `λ` by 3
+//! if it decreased, else reject and multiply `λ` by 4. Work per segment is bounded by
+//! `iterations` decoder Jacobians and `iterations` plain decodes; there is no data-dependent
+//! loop, no allocation, no threading, so the same input gives the same bits.
+//!
+//! # Global variant
+//! [`Solver::solve_global`] takes a world-frame segment and the canonical frame of its first
+//! camera (`yaw₀`, `c₀` from `prior::window::global_frame`, the prior contract's formula),
+//! maps it in (`p = R_z(−yaw₀)(p_world − c₀)`), solves pose, acceleration and bone terms over
+//! the global VAE's latent (no reprojection), and maps the result back.
+//!
+//! # Ablations
+//! - No prior: [`NoPrior`] is the identity "decoder" over the `T·C = 450` coordinates; the same
+//!   machinery then solves a 450 × 450 normal system (≈ 4.3 MB of solver state, so it is a tool
+//!   and test configuration, not a device one).
+//! - Keypoint reprojection: [`Observation::Keypoints`] instead of [`Observation::Heatmaps`].
+//!
+//! # Bad input
+//! Never NaN out, never a panic: non-finite joints, a degenerate (collapsed) segment, all
+//! heatmaps empty, or a numerical failure give a [`Status`] other than [`Status::Solved`] and
+//! the initial estimate copied to the output.
+
+// The residual blocks index several parallel arrays by (frame, joint, axis); index loops say
+// that more plainly than zipped iterators.
+#![allow(clippy::needless_range_loop)]
+
+pub mod cholesky;
+pub mod heatmap;
+
+pub use heatmap::{HeatmapError, HeatmapView, bilinear};
+
+use crate::camera::Calibration;
+use crate::prior::net::{Scratch, SegmentJacobian, SeqVae};
+use crate::prior::{C, J, Segment, T};
+use crate::skeleton::{BONES, NUM_BONES};
+use glam::{Vec2, Vec3};
+
+/// A motion prior as the solver sees it: an encoder mean and a decoder with its Jacobian.
+pub trait Prior<const D: usize> {
+    /// Working memory of the prior's kernels.
+    type Scratch;
+    /// Fresh working memory.
+    fn new_scratch(&self) -> Self::Scratch;
+    /// Encoder mean of a segment.
+    fn encode(&self, seg: &Segment, s: &mut Self::Scratch) -> [f32; D];
+    /// Decoded segment.
+    fn decode(&self, z: &[f32; D], s: &mut Self::Scratch, out: &mut Segment);
+    /// Decoded segment and `∂P/∂z`.
+    fn decode_with_jacobian(
+        &self,
+        z: &[f32; D],
+        s: &mut Self::Scratch,
+        out: &mut Segment,
+        jac: &mut SegmentJacobian<D>,
+    );
+}
+
+impl<const H: usize, const D: usize> Prior<D> for SeqVae<'_, H, D> {
+    type Scratch = Scratch<H, D>;
+    fn new_scratch(&self) -> Scratch<H, D> {
+        Scratch::new()
+    }
+    fn encode(&self, seg: &Segment, s: &mut Scratch<H, D>) -> [f32; D] {
+        SeqVae::encode(self, seg, s)
+    }
+    fn decode(&self, z: &[f32; D], s: &mut Scratch<H, D>, out: &mut Segment) {
+        SeqVae::decode(self, z, s, out)
+    }
+    fn decode_with_jacobian(
+        &self,
+        z: &[f32; D],
+        s: &mut Scratch<H, D>,
+        out: &mut Segment,
+        jac: &mut SegmentJacobian<D>,
+    ) {
+        SeqVae::decode_with_jacobian(self, z, s, out, jac)
+    }
+}
+
+/// Unknowns of the no-prior ablation: every coordinate of the segment.
+pub const NO_PRIOR_DIM: usize = T * C;
+
+/// The no-prior ablation: `z` is the segment itself (`z[t·C + c] = P[t][c]`).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NoPrior;
+
+impl Prior<NO_PRIOR_DIM> for NoPrior {
+    type Scratch = ();
+    fn new_scratch(&self) {}
+    fn encode(&self, seg: &Segment, _: &mut ()) -> [f32; NO_PRIOR_DIM] {
+        let mut z = [0.0; NO_PRIOR_DIM];
+        for (t, f) in seg.iter().enumerate() {
+            for (j, p) in f.iter().enumerate() {
+                z[t * C + 3 * j..t * C + 3 * j + 3].copy_from_slice(p);
+            }
+        }
+        z
+    }
+    fn decode(&self, z: &[f32; NO_PRIOR_DIM], _: &mut (), out: &mut Segment) {
+        for (t, f) in out.iter_mut().enumerate() {
+            for (j, p) in f.iter_mut().enumerate() {
+                p.copy_from_slice(&z[t * C + 3 * j..t * C + 3 * j + 3]);
+            }
+        }
+    }
+    fn decode_with_jacobian(
+        &self,
+        z: &[f32; NO_PRIOR_DIM],
+        s: &mut (),
+        out: &mut Segment,
+        jac: &mut SegmentJacobian<NO_PRIOR_DIM>,
+    ) {
+        self.decode(z, s, out);
+        for (t, rows) in jac.iter_mut().enumerate() {
+            for (c, row) in rows.iter_mut().enumerate() {
+                row.fill(0.0);
+                row[t * C + c] = 1.0;
+            }
+        }
+    }
+}
+
+/// Block weights `λ` (units in the module doc's table).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Weights {
+    /// `λR`, per (unit-peak heatmap value)².
+    pub heatmap: f32,
+    /// `λK`, per pixel² (keypoint ablation).
+    pub keypoint: f32,
+    /// `λJ`, per m².
+    pub pose: f32,
+    /// `λT`, per (m / frame²)².
+    pub accel: f32,
+    /// `λB`, per m².
+    pub bone: f32,
+    /// Latent `N(0, I)` prior, per latent unit².
+    pub latent: f32,
+}
+
+impl Weights {
+    /// The paper's weights (lR = 0.01, lJ = 0.01, lT = 1, lB = 0.01); the keypoint weight is
+    /// chosen so that a 10 px error costs what a fully missed heatmap does (0.01).
+    pub const PAPER: Weights = Weights {
+        heatmap: 0.01,
+        keypoint: 1e-4,
+        pose: 0.01,
+        accel: 1.0,
+        bone: 0.01,
+        latent: 0.0,
+    };
+}
+
+/// Solver settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Config {
+    /// Block weights.
+    pub weights: Weights,
+    /// Levenberg-Marquardt steps (fixed; each costs one decoder Jacobian and one decode).
+    pub iterations: u32,
+    /// Initial damping `λ`.
+    pub lambda_init: f64,
+    /// How many times a failed factorisation may raise the damping (×10) before giving up.
+    pub max_damping_retries: u32,
+}
+
+impl Config {
+    /// Default settings for the local and global solves.
+    pub const DEFAULT: Config = Config {
+        weights: Weights::PAPER,
+        iterations: 5,
+        lambda_init: 1e-3,
+        max_damping_retries: 4,
+    };
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+/// What the local solve reprojects against.
+#[derive(Clone, Copy, Debug)]
+pub enum Observation<'a> {
+    /// No image term (the global variant, or a pose-only solve).
+    None,
+    /// The local model's heatmaps (the paper's `E_R`).
+    Heatmaps {
+        /// The camera model.
+        calib: &'a Calibration,
+        /// The heatmaps of the segment.
+        maps: HeatmapView<'a>,
+    },
+    /// Detected 2D keypoints, image pixels (ablation); non-finite keypoints are left out.
+    Keypoints {
+        /// The camera model.
+        calib: &'a Calibration,
+        /// `[frame][joint] = (u, v)`.
+        pixels: &'a [[[f32; 2]; J]; T],
+    },
+}
+
+/// Outcome of a solve. Anything but `Solved` comes with the initial estimate as the output.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    /// Solved (possibly with no accepted step: the output is then the decoded encoder mean).
+    Solved,
+    /// A joint of the initial estimate (or the global frame) is NaN or infinite.
+    NonFiniteInput,
+    /// A frame of the initial estimate has collapsed (joints within 2 cm RMS of their mean).
+    DegenerateSegment,
+    /// Every heatmap of the segment is all zero: nothing to reproject against.
+    EmptyHeatmaps,
+    /// The encoder or decoder produced a non-finite value.
+    NumericalFailure,
+}
+
+/// What a solve did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Report {
+    /// Outcome.
+    pub status: Status,
+    /// Cost at the encoder mean `z₀`.
+    pub cost_initial: f64,
+    /// Cost at the returned latent.
+    pub cost_final: f64,
+    /// Accepted steps.
+    pub accepted: u32,
+    /// Rejected steps.
+    pub rejected: u32,
+    /// Factorisations that failed (each raised the damping).
+    pub factor_failures: u32,
+    /// Heatmap samples that hit a non-finite value (treated as 0), summed over evaluations.
+    pub bad_samples: u32,
+}
+
+impl Report {
+    fn flagged(status: Status) -> Report {
+        Report {
+            status,
+            cost_initial: 0.0,
+            cost_final: 0.0,
+            accepted: 0,
+            rejected: 0,
+            factor_failures: 0,
+            bad_samples: 0,
+        }
+    }
+}
+
+/// Damped normal equations `JᵀJ` (lower triangle) and `Jᵀr`, f64.
+#[derive(Clone, Debug)]
+struct Normal<const D: usize> {
+    jtj: [[f64; D]; D],
+    jtr: [f64; D],
+}
+
+impl<const D: usize> Normal<D> {
+    fn clear(&mut self) {
+        for r in self.jtj.iter_mut() {
+            r.fill(0.0);
+        }
+        self.jtr.fill(0.0);
+    }
+
+    #[inline]
+    fn add(&mut self, r: f32, row: &[f32; D]) {
+        let r = r as f64;
+        let mut rd = [0.0f64; D];
+        for (o, v) in rd.iter_mut().zip(row) {
+            *o = *v as f64;
+        }
+        for a in 0..D {
+            let ra = rd[a];
+            if ra == 0.0 {
+                continue;
+            }
+            self.jtr[a] += ra * r;
+            for (o, rb) in self.jtj[a][..=a].iter_mut().zip(&rd[..=a]) {
+                *o += ra * rb;
+            }
+        }
+    }
+}
+
+/// The solver and all its working memory (fixed size; see the benches for `size_of`).
+pub struct Solver<P: Prior<D>, const D: usize> {
+    prior: P,
+    scratch: P::Scratch,
+    seg: Segment,
+    cand: Segment,
+    jac: SegmentJacobian<D>,
+    bone_g: [[[f32; D]; NUM_BONES]; T],
+    normal: Normal<D>,
+    l: [[f64; D]; D],
+}
+
+/// Everything the residual blocks read, besides the decoded segment.
+struct Inputs<'a> {
+    detected: &'a Segment,
+    obs: Observation<'a>,
+    nonzero: [[bool; J]; T],
+    w: Weights,
+}
+
+impl<P: Prior<D>, const D: usize> Solver<P, D> {
+    /// A solver over `prior`, its memory zeroed.
+    pub fn new(prior: P) -> Self {
+        let scratch = prior.new_scratch();
+        Solver {
+            prior,
+            scratch,
+            seg: [[[0.0; 3]; J]; T],
+            cand: [[[0.0; 3]; J]; T],
+            jac: [[[0.0; D]; C]; T],
+            bone_g: [[[0.0; D]; NUM_BONES]; T],
+            normal: Normal {
+                jtj: [[0.0; D]; D],
+                jtr: [0.0; D],
+            },
+            l: [[0.0; D]; D],
+        }
+    }
+
+    /// The prior.
+    pub fn prior(&self) -> &P {
+        &self.prior
+    }
+
+    /// Local solve (camera frame): `detected` is the initial estimate, `obs` the image term.
+    /// `out` always receives a finite segment (the initial estimate when flagged).
+    pub fn solve(
+        &mut self,
+        detected: &Segment,
+        obs: &Observation<'_>,
+        cfg: &Config,
+        out: &mut Segment,
+    ) -> Report {
+        *out = *detected;
+        if !is_finite(detected) {
+            return Report::flagged(Status::NonFiniteInput);
+        }
+        if is_degenerate(detected) {
+            return Report::flagged(Status::DegenerateSegment);
+        }
+        let mut nonzero = [[true; J]; T];
+        if let Observation::Heatmaps { maps, .. } = obs {
+            let mut any = false;
+            for (t, row) in nonzero.iter_mut().enumerate() {
+                for (j, nz) in row.iter_mut().enumerate() {
+                    *nz = maps.is_nonzero(t, j);
+                    any |= *nz;
+                }
+            }
+            if !any {
+                return Report::flagged(Status::EmptyHeatmaps);
+            }
+        }
+        let inputs = Inputs {
+            detected,
+            obs: *obs,
+            nonzero,
+            w: cfg.weights,
+        };
+        let report = self.run(&inputs, cfg);
+        if report.status == Status::Solved {
+            *out = self.seg;
+        }
+        report
+    }
+
+    /// Global solve: `detected_world` (world frame) is mapped into the canonical frame of its
+    /// first camera (`yaw0_rad`, `c0_world`), solved without reprojection, and mapped back.
+    pub fn solve_global(
+        &mut self,
+        detected_world: &Segment,
+        yaw0_rad: f32,
+        c0_world: [f32; 3],
+        cfg: &Config,
+        out: &mut Segment,
+    ) -> Report {
+        *out = *detected_world;
+        if !is_finite(detected_world)
+            || !yaw0_rad.is_finite()
+            || !c0_world.iter().all(|v| v.is_finite())
+        {
+            return Report::flagged(Status::NonFiniteInput);
+        }
+        let canon = to_canonical(detected_world, yaw0_rad, c0_world);
+        let mut solved = canon;
+        let report = self.solve(&canon, &Observation::None, cfg, &mut solved);
+        if report.status == Status::Solved {
+            *out = from_canonical(&solved, yaw0_rad, c0_world);
+            if !is_finite(out) {
+                *out = *detected_world;
+                return Report::flagged(Status::NumericalFailure);
+            }
+        }
+        report
+    }
+
+    fn run(&mut self, inp: &Inputs<'_>, cfg: &Config) -> Report {
+        let mut rep = Report::flagged(Status::Solved);
+        let mut z = self.prior.encode(inp.detected, &mut self.scratch);
+        if !z.iter().all(|v| v.is_finite()) {
+            return Report::flagged(Status::NumericalFailure);
+        }
+        self.prior
+            .decode_with_jacobian(&z, &mut self.scratch, &mut self.seg, &mut self.jac);
+        if !is_finite(&self.seg) {
+            return Report::flagged(Status::NumericalFailure);
+        }
+        self.normal.clear();
+        let mut cost = residuals(
+            inp,
+            &z,
+            &self.seg,
+            Some(Lin {
+                jac: &self.jac,
+                bone_g: &mut self.bone_g,
+                normal: &mut self.normal,
+            }),
+            &mut rep.bad_samples,
+        );
+        rep.cost_initial = cost;
+        let mut lambda = cfg.lambda_init;
+        for it in 0..cfg.iterations {
+            // Damped factorisation, raising the damping on failure.
+            let mut ok = false;
+            for _ in 0..=cfg.max_damping_retries {
+                let mut a = self.normal.jtj;
+                for (i, row) in a.iter_mut().enumerate() {
+                    row[i] += lambda * (self.normal.jtj[i][i] + 1e-9);
+                }
+                if cholesky::factor(&a, &mut self.l) {
+                    ok = true;
+                    break;
+                }
+                rep.factor_failures += 1;
+                lambda *= 10.0;
+            }
+            if !ok {
+                break;
+            }
+            let mut step = self.normal.jtr;
+            cholesky::solve(&self.l, &mut step);
+            let mut zc = z;
+            for (v, s) in zc.iter_mut().zip(&step) {
+                *v -= *s as f32;
+            }
+            if !zc.iter().all(|v| v.is_finite()) {
+                rep.rejected += 1;
+                lambda *= 4.0;
+                continue;
+            }
+            self.prior.decode(&zc, &mut self.scratch, &mut self.cand);
+            let cost_c = if is_finite(&self.cand) {
+                residuals(inp, &zc, &self.cand, None, &mut rep.bad_samples)
+            } else {
+                f64::INFINITY
+            };
+            if cost_c < cost {
+                z = zc;
+                cost = cost_c;
+                rep.accepted += 1;
+                lambda = (lambda / 3.0).max(1e-12);
+                if it + 1 < cfg.iterations {
+                    self.prior.decode_with_jacobian(
+                        &z,
+                        &mut self.scratch,
+                        &mut self.seg,
+                        &mut self.jac,
+                    );
+                    self.normal.clear();
+                    residuals(
+                        inp,
+                        &z,
+                        &self.seg,
+                        Some(Lin {
+                            jac: &self.jac,
+                            bone_g: &mut self.bone_g,
+                            normal: &mut self.normal,
+                        }),
+                        &mut rep.bad_samples,
+                    );
+                } else {
+                    self.seg = self.cand;
+                }
+            } else {
+                rep.rejected += 1;
+                lambda *= 4.0;
+            }
+        }
+        rep.cost_final = cost;
+        if !is_finite(&self.seg) {
+            return Report::flagged(Status::NumericalFailure);
+        }
+        rep
+    }
+}
+
+/// The linearisation outputs of [`residuals`]: the decoder Jacobian in, the normal equations
+/// (cleared by the caller) and the bone-length gradients out.
+struct Lin<'a, const D: usize> {
+    jac: &'a SegmentJacobian<D>,
+    bone_g: &'a mut [[[f32; D]; NUM_BONES]; T],
+    normal: &'a mut Normal<D>,
+}
+
+#[inline]
+fn push<const D: usize>(
+    cost: &mut f64,
+    r: f32,
+    row: &[f32; D],
+    normal: &mut Option<&mut Normal<D>>,
+) {
+    *cost += (r as f64) * (r as f64);
+    if let Some(n) = normal {
+        n.add(r, row);
+    }
+}
+
+/// Residual blocks at `seg = dec(z)`: returns the cost; with `lin`, also accumulates the normal
+/// equations.
+fn residuals<const D: usize>(
+    inp: &Inputs<'_>,
+    z: &[f32; D],
+    seg: &Segment,
+    lin: Option<Lin<'_, D>>,
+    bad_samples: &mut u32,
+) -> f64 {
+    let w = &inp.w;
+    let mut cost = 0.0f64;
+    let mut row = [0.0f32; D];
+    let (jac, mut bone_g, mut normal) = match lin {
+        Some(l) => (Some(l.jac), Some(l.bone_g), Some(l.normal)),
+        None => (None, None, None),
+    };
+
+    // Pose term E_J.
+    if w.pose > 0.0 {
+        let s = libm::sqrtf(w.pose);
+        for t in 0..T {
+            for j in 0..J {
+                for a in 0..3 {
+                    let r = s * (seg[t][j][a] - inp.detected[t][j][a]);
+                    if let Some(jac) = jac {
+                        for (o, v) in row.iter_mut().zip(&jac[t][3 * j + a]) {
+                            *o = s * v;
+                        }
+                    }
+                    push(&mut cost, r, &row, &mut normal);
+                }
+            }
+        }
+    }
+
+    // Acceleration term E_T.
+    if w.accel > 0.0 {
+        let s = libm::sqrtf(w.accel);
+        for t in 2..T {
+            for c in 0..C {
+                let (j, a) = (c / 3, c % 3);
+                let r = s * (seg[t][j][a] - 2.0 * seg[t - 1][j][a] + seg[t - 2][j][a]);
+                if let Some(jac) = jac {
+                    let (j0, j1, j2) = (&jac[t - 2][c], &jac[t - 1][c], &jac[t][c]);
+                    for d in 0..D {
+                        row[d] = s * (j2[d] - 2.0 * j1[d] + j0[d]);
+                    }
+                }
+                push(&mut cost, r, &row, &mut normal);
+            }
+        }
+    }
+
+    // Bone term E_B: each bone's length against its mean over the segment.
+    if w.bone > 0.0 {
+        let s = libm::sqrtf(w.bone);
+        let mut len = [[0.0f32; NUM_BONES]; T];
+        let mut mean = [0.0f32; NUM_BONES];
+        for t in 0..T {
+            for (b, &(p, c)) in BONES.iter().enumerate() {
+                let d = Vec3::from(seg[t][c]) - Vec3::from(seg[t][p]);
+                let l = d.length();
+                len[t][b] = l;
+                mean[b] += l / T as f32;
+                if let (Some(jac), Some(g)) = (jac, bone_g.as_deref_mut()) {
+                    let u = if l > 1e-9 { d / l } else { Vec3::ZERO };
+                    let gb = &mut g[t][b];
+                    gb.fill(0.0);
+                    for a in 0..3 {
+                        let (jc, jp) = (&jac[t][3 * c + a], &jac[t][3 * p + a]);
+                        for k in 0..D {
+                            gb[k] += u[a] * (jc[k] - jp[k]);
+                        }
+                    }
+                }
+            }
+        }
+        let mut gmean = [[0.0f32; D]; NUM_BONES];
+        if let Some(g) = bone_g.as_deref() {
+            for gt in g.iter() {
+                for (m, gb) in gmean.iter_mut().zip(gt) {
+                    for (mv, v) in m.iter_mut().zip(gb) {
+                        *mv += v / T as f32;
+                    }
+                }
+            }
+        }
+        for t in 0..T {
+            for b in 0..NUM_BONES {
+                let r = s * (len[t][b] - mean[b]);
+                if let Some(g) = bone_g.as_deref() {
+                    for d in 0..D {
+                        row[d] = s * (g[t][b][d] - gmean[b][d]);
+                    }
+                }
+                push(&mut cost, r, &row, &mut normal);
+            }
+        }
+    }
+
+    // Image terms.
+    match inp.obs {
+        Observation::None => {}
+        Observation::Heatmaps { calib, maps } if w.heatmap > 0.0 => {
+            let s = libm::sqrtf(w.heatmap);
+            for t in 0..T {
+                for j in 0..J {
+                    if !inp.nonzero[t][j] {
+                        continue;
+                    }
+                    let p = Vec3::from(seg[t][j]);
+                    let (h, dr_dp) = match calib.project_with_jacobian(p) {
+                        Some((px, jp)) => {
+                            let q = maps.to_heatmap(px);
+                            match bilinear(maps.map(t, j), maps.side(), q) {
+                                Some((h, hx, hy)) => {
+                                    let g = -s * maps.scale() * Vec2::new(hx, hy);
+                                    (h, g.x * jp[0] + g.y * jp[1])
+                                }
+                                None => {
+                                    *bad_samples += 1;
+                                    (0.0, Vec3::ZERO)
+                                }
+                            }
+                        }
+                        None => (0.0, Vec3::ZERO),
+                    };
+                    let r = s * (1.0 - h);
+                    if let Some(jac) = jac {
+                        point_row(&mut row, dr_dp, jac, t, j);
+                    }
+                    push(&mut cost, r, &row, &mut normal);
+                }
+            }
+        }
+        Observation::Keypoints { calib, pixels } if w.keypoint > 0.0 => {
+            let s = libm::sqrtf(w.keypoint);
+            for t in 0..T {
+                for j in 0..J {
+                    let k = Vec2::from(pixels[t][j]);
+                    if !k.is_finite() {
+                        continue;
+                    }
+                    // Outside the field of view: a fixed penalty of one image radius per axis.
+                    let (e, jp) = match calib.project_with_jacobian(Vec3::from(seg[t][j])) {
+                        Some((px, jp)) => (px - k, jp),
+                        None => (Vec2::splat(calib.radius()), [Vec3::ZERO; 2]),
+                    };
+                    for (a, ea) in [e.x, e.y].into_iter().enumerate() {
+                        if let Some(jac) = jac {
+                            point_row(&mut row, s * jp[a], jac, t, j);
+                        }
+                        push(&mut cost, s * ea, &row, &mut normal);
+                    }
+                }
+            }
+        }
+        _ => {}
+    }
+
+    // Latent prior.
+    if w.latent > 0.0 {
+        let s = libm::sqrtf(w.latent);
+        for d in 0..D {
+            row.fill(0.0);
+            row[d] = s;
+            push(&mut cost, s * z[d], &row, &mut normal);
+        }
+    }
+    cost
+}
+
+/// `row = g · ∂P_tj/∂z` for a 3-vector `g = ∂r/∂P_tj`.
+fn point_row<const D: usize>(
+    row: &mut [f32; D],
+    g: Vec3,
+    jac: &SegmentJacobian<D>,
+    t: usize,
+    j: usize,
+) {
+    let (jx, jy, jz) = (&jac[t][3 * j], &jac[t][3 * j + 1], &jac[t][3 * j + 2]);
+    for d in 0..D {
+        row[d] = g.x * jx[d] + g.y * jy[d] + g.z * jz[d];
+    }
+}
+
+fn is_finite(seg: &Segment) -> bool {
+    seg.iter().flatten().flatten().all(|v| v.is_finite())
+}
+
+/// A frame whose joints lie within 2 cm RMS of their centroid has no usable pose.
+fn is_degenerate(seg: &Segment) -> bool {
+    seg.iter().any(|f| {
+        let c = f.iter().map(|p| Vec3::from(*p)).sum::<Vec3>() / J as f32;
+        let ms = f
+            .iter()
+            .map(|p| (Vec3::from(*p) - c).length_squared())
+            .sum::<f32>()
+            / J as f32;
+        ms < 0.02 * 0.02
+    })
+}
+
+/// World segment into the canonical frame of `(yaw0_rad, c0_world)`: `R_z(−yaw₀)(p − c₀)`.
+pub fn to_canonical(seg_world: &Segment, yaw0_rad: f32, c0_world: [f32; 3]) -> Segment {
+    let (s, c) = libm::sincosf(yaw0_rad);
+    let c0 = Vec3::from(c0_world);
+    seg_world.map(|f| {
+        f.map(|p| {
+            let d = Vec3::from(p) - c0;
+            [c * d.x + s * d.y, -s * d.x + c * d.y, d.z]
+        })
+    })
+}
+
+/// Inverse of [`to_canonical`]: `R_z(yaw₀) p + c₀`.
+pub fn from_canonical(seg: &Segment, yaw0_rad: f32, c0_world: [f32; 3]) -> Segment {
+    let (s, c) = libm::sincosf(yaw0_rad);
+    seg.map(|f| {
+        f.map(|p| {
+            [
+                c * p[0] - s * p[1] + c0_world[0],
+                s * p[0] + c * p[1] + c0_world[1],
+                p[2] + c0_world[2],
+            ]
+        })
+    })
+}

@@ -1,0 +1,97 @@
+//! Zero heap allocations inside encode, decode, the decoder Jacobian and the local and global
+//! solves: a counting global allocator wraps `System`, and the counter must not move across
+//! the calls (the solver and its inputs are set up before the count starts).
+
+mod prior_support;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use egopose::camera::{Calibration, CropMap};
+use egopose::prior::{C, J, Scratch, SeqVae, T};
+use egopose::solve::{Config, HeatmapView, Observation, Solver, Status};
+use prior_support::{Net, moving_mean_segment};
+
+struct Counting;
+
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: every method forwards to `System` with the caller's arguments unchanged, so `System`'s
+// guarantees hold; the only addition is an atomic counter, which cannot affect memory safety.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: same contract as `GlobalAlloc::alloc`, forwarded.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: forwarded.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: forwarded.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: forwarded.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+const H: usize = 16;
+const D: usize = 8;
+const SIDE: usize = 64;
+
+fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
+    let before = ALLOCS.load(Ordering::SeqCst);
+    let r = f();
+    (r, ALLOCS.load(Ordering::SeqCst) - before)
+}
+
+/// One test function only: the harness runs tests on threads, and another test's setup would
+/// allocate inside this one's window.
+#[test]
+fn encode_decode_jacobian_and_solves_allocate_nothing() {
+    let net = Net::random(H, D, 0.2, 3);
+    let vae: SeqVae<'_, H, D> = net.vae();
+    let seg = moving_mean_segment(1, 0.04);
+    let calib = Calibration::default_egowholemocap();
+    let crop = CropMap::new(&calib, 4 * SIDE as u32);
+    let maps = vec![0.25f32; T * J * SIDE * SIDE];
+    let view = HeatmapView::new(&maps, SIDE, crop).unwrap();
+    let obs = Observation::Heatmaps {
+        calib: &calib,
+        maps: view,
+    };
+    let mut scratch = Box::new(Scratch::<H, D>::new());
+    let mut jac = Box::new([[[0.0f32; D]; C]; T]);
+    let mut solver = Box::new(Solver::new(vae));
+    let mut out = [[[0.0f32; 3]; J]; T];
+    let cfg = Config::DEFAULT;
+    // Warm-up outside the count (nothing here should allocate either, but lazy statics of the
+    // test harness might).
+    solver.solve(&seg, &obs, &cfg, &mut out);
+
+    let (z, n) = count(|| vae.encode(&seg, &mut scratch));
+    assert_eq!(n, 0, "encode allocated");
+    let (_, n) = count(|| vae.decode(&z, &mut scratch, &mut out));
+    assert_eq!(n, 0, "decode allocated");
+    let (_, n) = count(|| vae.decode_with_jacobian(&z, &mut scratch, &mut out, &mut jac));
+    assert_eq!(n, 0, "decoder Jacobian allocated");
+    let (r, n) = count(|| solver.solve(&seg, &obs, &cfg, &mut out));
+    assert_eq!(n, 0, "local solve allocated");
+    assert_eq!(r.status, Status::Solved);
+    let (r, n) = count(|| solver.solve_global(&seg, 0.7, [0.1, 0.2, 1.6], &cfg, &mut out));
+    assert_eq!(n, 0, "global solve allocated");
+    assert_eq!(r.status, Status::Solved);
+    println!(
+        "solver state: {} bytes (H = {H}, D = {D}); scratch {} bytes",
+        std::mem::size_of::<Solver<SeqVae<'static, H, D>, D>>(),
+        std::mem::size_of::<Scratch<H, D>>()
+    );
+}

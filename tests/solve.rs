@@ -1,0 +1,380 @@
+//! The segment solver on seeded random priors (plausible camera-frame poses around `mean3D`):
+//! recovery from synthetic heatmaps and keypoints, determinism, the global frame round trip,
+//! the no-prior ablation, the Cholesky fallback, and every flagged bad input.
+#![allow(clippy::needless_range_loop)] // (frame, joint, axis) index math reads plainer
+
+mod prior_support;
+
+use egopose::camera::{Calibration, CropMap};
+use egopose::prior::{C, J, Scratch, Segment, SegmentJacobian, SeqVae, T};
+use egopose::solve::{
+    Config, HeatmapError, HeatmapView, NO_PRIOR_DIM, NoPrior, Observation, Prior, Solver, Status,
+    Weights, from_canonical, to_canonical,
+};
+use glam::Vec3;
+use prior_support::{Lcg, Net};
+
+const H: usize = 8;
+const D: usize = 6;
+const SIDE: usize = 64;
+
+fn mean_err(a: &Segment, b: &Segment) -> f32 {
+    let mut s = 0.0;
+    for (fa, fb) in a.iter().zip(b) {
+        for (pa, pb) in fa.iter().zip(fb) {
+            s += (Vec3::from(*pa) - Vec3::from(*pb)).length();
+        }
+    }
+    s / (T * J) as f32
+}
+
+fn noisy(seg: &Segment, amp: f32, seed: u64) -> Segment {
+    let mut g = Lcg(seed);
+    seg.map(|f| f.map(|p| p.map(|v| v + amp * g.next())))
+}
+
+/// Unit-peak Gaussian heatmaps (sigma in heatmap cells) around the projections of `seg`.
+fn heatmaps(calib: &Calibration, crop: CropMap, seg: &Segment, sigma: f32) -> Vec<f32> {
+    let mut data = vec![0.0f32; T * J * SIDE * SIDE];
+    let view = HeatmapView::new(&data, SIDE, crop).unwrap();
+    let mut centres = Vec::new();
+    for f in seg {
+        for p in f {
+            let px = calib.project(Vec3::from(*p)).expect("in view");
+            centres.push(view.to_heatmap(px));
+        }
+    }
+    for (k, c) in centres.iter().enumerate() {
+        let m = &mut data[k * SIDE * SIDE..(k + 1) * SIDE * SIDE];
+        for r in 0..SIDE {
+            for col in 0..SIDE {
+                let d2 = (col as f32 - c.x).powi(2) + (r as f32 - c.y).powi(2);
+                m[r * SIDE + col] = (-d2 / (2.0 * sigma * sigma)).exp();
+            }
+        }
+    }
+    data
+}
+
+struct Setup {
+    net: Net,
+    truth: Segment,
+    detected: Segment,
+}
+
+fn setup(seed: u64) -> Setup {
+    let net = Net::random(H, D, 0.2, seed);
+    let vae: SeqVae<'_, H, D> = net.vae();
+    let mut g = Lcg(seed + 1);
+    let z: [f32; D] = core::array::from_fn(|_| g.next());
+    let mut truth = [[[0.0; 3]; J]; T];
+    vae.decode(&z, &mut Scratch::new(), &mut truth);
+    let detected = noisy(&truth, 0.05, seed + 2);
+    Setup {
+        net,
+        truth,
+        detected,
+    }
+}
+
+fn cfg(w: Weights, iterations: u32) -> Config {
+    Config {
+        weights: w,
+        iterations,
+        ..Config::DEFAULT
+    }
+}
+
+#[test]
+fn heatmap_solve_recovers_a_segment_in_the_prior() {
+    let calib = Calibration::default_egowholemocap();
+    let crop = CropMap::new(&calib, 4 * SIDE as u32);
+    for seed in [1u64, 2, 3] {
+        let s = setup(seed);
+        let maps = heatmaps(&calib, crop, &s.truth, 1.5);
+        let obs = Observation::Heatmaps {
+            calib: &calib,
+            maps: HeatmapView::new(&maps, SIDE, crop).unwrap(),
+        };
+        let mut solver = Solver::new(s.net.vae::<H, D>());
+        let mut out = [[[0.0; 3]; J]; T];
+        let rep = solver.solve(&s.detected, &obs, &cfg(Weights::PAPER, 10), &mut out);
+        assert_eq!(rep.status, Status::Solved);
+        assert!(
+            rep.accepted > 0 && rep.cost_final < rep.cost_initial,
+            "{rep:?}"
+        );
+        let (before, after) = (mean_err(&s.detected, &s.truth), mean_err(&out, &s.truth));
+        assert!(
+            after < 0.5 * before,
+            "seed {seed}: {before} m -> {after} m ({rep:?})"
+        );
+    }
+}
+
+#[test]
+fn keypoint_ablation_recovers_a_segment_in_the_prior() {
+    let calib = Calibration::default_egowholemocap();
+    let s = setup(4);
+    let kp: [[[f32; 2]; J]; T] = s
+        .truth
+        .map(|f| f.map(|p| calib.project(Vec3::from(p)).unwrap().to_array()));
+    let obs = Observation::Keypoints {
+        calib: &calib,
+        pixels: &kp,
+    };
+    let mut solver = Solver::new(s.net.vae::<H, D>());
+    let mut out = [[[0.0; 3]; J]; T];
+    let rep = solver.solve(&s.detected, &obs, &cfg(Weights::PAPER, 10), &mut out);
+    assert_eq!(rep.status, Status::Solved);
+    let (before, after) = (mean_err(&s.detected, &s.truth), mean_err(&out, &s.truth));
+    assert!(after < 0.3 * before, "{before} m -> {after} m ({rep:?})");
+}
+
+#[test]
+fn same_input_gives_bit_identical_output() {
+    let calib = Calibration::default_egowholemocap();
+    let crop = CropMap::new(&calib, 4 * SIDE as u32);
+    let s = setup(5);
+    let maps = heatmaps(&calib, crop, &s.truth, 2.0);
+    let obs = Observation::Heatmaps {
+        calib: &calib,
+        maps: HeatmapView::new(&maps, SIDE, crop).unwrap(),
+    };
+    let run = |solver: &mut Solver<SeqVae<'_, H, D>, D>| {
+        let mut out = [[[0.0; 3]; J]; T];
+        let rep = solver.solve(&s.detected, &obs, &Config::DEFAULT, &mut out);
+        (rep, out)
+    };
+    let mut a = Solver::new(s.net.vae::<H, D>());
+    let (ra, oa) = run(&mut a);
+    // The same solver again (state left from the first run) and a fresh one.
+    let (rb, ob) = run(&mut a);
+    let (rc, oc) = run(&mut Solver::new(s.net.vae::<H, D>()));
+    let bits = |o: &Segment| {
+        o.iter()
+            .flatten()
+            .flatten()
+            .map(|v| v.to_bits())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(bits(&oa), bits(&ob));
+    assert_eq!(bits(&oa), bits(&oc));
+    assert_eq!(ra.cost_final.to_bits(), rb.cost_final.to_bits());
+    assert_eq!(ra, rc);
+}
+
+#[test]
+fn global_solve_maps_in_and_out_of_the_canonical_frame() {
+    let s = setup(6);
+    let (yaw, c0) = (2.4f32, [1.5f32, -3.0, 0.2]);
+    let back = from_canonical(&to_canonical(&s.detected, yaw, c0), yaw, c0);
+    assert!(mean_err(&back, &s.detected) < 1e-5);
+    // A world segment that is the canonical one placed at (yaw, c0) solves to the canonical
+    // solution placed the same way.
+    let world = from_canonical(&s.detected, yaw, c0);
+    let mut solver = Solver::new(s.net.vae::<H, D>());
+    let (mut canon_out, mut world_out) = ([[[0.0; 3]; J]; T], [[[0.0; 3]; J]; T]);
+    let cfg = Config::DEFAULT;
+    let r1 = solver.solve(&s.detected, &Observation::None, &cfg, &mut canon_out);
+    let r2 = solver.solve_global(&world, yaw, c0, &cfg, &mut world_out);
+    assert_eq!((r1.status, r2.status), (Status::Solved, Status::Solved));
+    let expect = from_canonical(&canon_out, yaw, c0);
+    assert!(
+        mean_err(&world_out, &expect) < 1e-4,
+        "{}",
+        mean_err(&world_out, &expect)
+    );
+    // Pose, acceleration and bone terms only: the solve moves towards the truth.
+    assert!(mean_err(&canon_out, &s.truth) < mean_err(&s.detected, &s.truth));
+    // A non-finite frame is flagged, the input comes back.
+    let r = solver.solve_global(&world, f32::NAN, c0, &cfg, &mut world_out);
+    assert_eq!(r.status, Status::NonFiniteInput);
+    assert_eq!(world_out, world);
+}
+
+#[test]
+fn no_prior_ablation_smooths_the_joints_directly() {
+    // 450 unknowns: ~4.3 MB of solver state, so a thread with room for it.
+    std::thread::Builder::new()
+        .stack_size(64 << 20)
+        .spawn(|| {
+            let s = setup(7);
+            let mut solver = Box::new(Solver::new(NoPrior));
+            let mut out = [[[0.0; 3]; J]; T];
+            let w = Weights {
+                accel: 1.0,
+                ..Weights::PAPER
+            };
+            let rep = solver.solve(&s.detected, &Observation::None, &cfg(w, 3), &mut out);
+            assert_eq!(rep.status, Status::Solved);
+            // Encoder = identity: the start is the detection itself (cost 0 of E_J).
+            let accel = |seg: &Segment| {
+                let mut a = 0.0;
+                for t in 2..T {
+                    for j in 0..J {
+                        a += (Vec3::from(seg[t][j]) - 2.0 * Vec3::from(seg[t - 1][j])
+                            + Vec3::from(seg[t - 2][j]))
+                        .length();
+                    }
+                }
+                a
+            };
+            assert!(accel(&out) < 0.5 * accel(&s.detected), "{rep:?}");
+            assert!(rep.cost_final < rep.cost_initial);
+            assert_eq!(NO_PRIOR_DIM, T * C);
+        })
+        .unwrap()
+        .join()
+        .unwrap();
+}
+
+#[test]
+fn bad_inputs_are_flagged_and_return_the_initial_estimate() {
+    let calib = Calibration::default_egowholemocap();
+    let crop = CropMap::new(&calib, 4 * SIDE as u32);
+    let s = setup(8);
+    let mut solver = Solver::new(s.net.vae::<H, D>());
+    let mut out = [[[9.0; 3]; J]; T];
+    let good = heatmaps(&calib, crop, &s.truth, 1.5);
+    let obs_good = Observation::Heatmaps {
+        calib: &calib,
+        maps: HeatmapView::new(&good, SIDE, crop).unwrap(),
+    };
+
+    // NaN joint.
+    let mut nan = s.detected;
+    nan[3][7][1] = f32::NAN;
+    let r = solver.solve(&nan, &obs_good, &Config::DEFAULT, &mut out);
+    assert_eq!(r.status, Status::NonFiniteInput);
+    assert_eq!(out[0], nan[0]);
+    assert!(out[3][7][1].is_nan() && out[3][7][0] == nan[3][7][0]);
+
+    // Infinite joint.
+    let mut inf = s.detected;
+    inf[9][14][2] = f32::INFINITY;
+    assert_eq!(
+        solver
+            .solve(&inf, &obs_good, &Config::DEFAULT, &mut out)
+            .status,
+        Status::NonFiniteInput
+    );
+
+    // Degenerate: one frame collapsed to a point (all zero), and all frames at one point.
+    let mut collapsed = s.detected;
+    collapsed[5] = [[0.0; 3]; J];
+    let r = solver.solve(&collapsed, &obs_good, &Config::DEFAULT, &mut out);
+    assert_eq!(r.status, Status::DegenerateSegment);
+    assert_eq!(out, collapsed);
+    let point = [[[0.1, 0.2, 0.3]; J]; T];
+    assert_eq!(
+        solver
+            .solve(&point, &obs_good, &Config::DEFAULT, &mut out)
+            .status,
+        Status::DegenerateSegment
+    );
+
+    // All heatmaps empty.
+    let zeros = vec![0.0f32; T * J * SIDE * SIDE];
+    let obs0 = Observation::Heatmaps {
+        calib: &calib,
+        maps: HeatmapView::new(&zeros, SIDE, crop).unwrap(),
+    };
+    let r = solver.solve(&s.detected, &obs0, &Config::DEFAULT, &mut out);
+    assert_eq!(r.status, Status::EmptyHeatmaps);
+    assert_eq!(out, s.detected);
+
+    // Wrong heatmap size is refused before any solve.
+    assert_eq!(
+        HeatmapView::new(&zeros[1..], SIDE, crop).unwrap_err(),
+        HeatmapError::BadLength {
+            found: T * J * SIDE * SIDE - 1,
+            expected: T * J * SIDE * SIDE
+        }
+    );
+    assert!(HeatmapView::new(&[], 0, crop).is_err());
+
+    // NaN cells inside the heatmaps: sampled as 0, counted, output finite.
+    let mut poisoned = good.clone();
+    for v in poisoned.iter_mut().step_by(3) {
+        *v = f32::NAN;
+    }
+    let obsn = Observation::Heatmaps {
+        calib: &calib,
+        maps: HeatmapView::new(&poisoned, SIDE, crop).unwrap(),
+    };
+    let r = solver.solve(&s.detected, &obsn, &Config::DEFAULT, &mut out);
+    assert_eq!(r.status, Status::Solved);
+    assert!(r.bad_samples > 0);
+    assert!(out.iter().flatten().flatten().all(|v| v.is_finite()));
+
+    // Joints behind the camera (no projection): a constant residual, still finite.
+    let behind = s.detected.map(|f| f.map(|p| [p[0], p[1], -p[2]]));
+    let r = solver.solve(&behind, &obs_good, &Config::DEFAULT, &mut out);
+    assert_eq!(r.status, Status::Solved);
+    assert!(out.iter().flatten().flatten().all(|v| v.is_finite()));
+}
+
+/// A prior whose decoder works but whose Jacobian is NaN (every factorisation fails), or whose
+/// decoder itself returns NaN.
+struct Broken<'a> {
+    inner: SeqVae<'a, H, D>,
+    nan_value: bool,
+}
+
+impl Prior<D> for Broken<'_> {
+    type Scratch = Scratch<H, D>;
+    fn new_scratch(&self) -> Self::Scratch {
+        Scratch::new()
+    }
+    fn encode(&self, seg: &Segment, s: &mut Self::Scratch) -> [f32; D] {
+        self.inner.encode(seg, s)
+    }
+    fn decode(&self, z: &[f32; D], s: &mut Self::Scratch, out: &mut Segment) {
+        self.inner.decode(z, s, out);
+        if self.nan_value {
+            out[0][0][0] = f32::NAN;
+        }
+    }
+    fn decode_with_jacobian(
+        &self,
+        z: &[f32; D],
+        s: &mut Self::Scratch,
+        out: &mut Segment,
+        jac: &mut SegmentJacobian<D>,
+    ) {
+        self.decode(z, s, out);
+        *jac = [[[f32::NAN; D]; C]; T];
+    }
+}
+
+#[test]
+fn failed_factorisations_raise_damping_then_keep_the_iterate() {
+    let s = setup(9);
+    let cfg = Config {
+        max_damping_retries: 3,
+        ..Config::DEFAULT
+    };
+    let mut solver = Solver::new(Broken {
+        inner: s.net.vae(),
+        nan_value: false,
+    });
+    let mut out = [[[0.0; 3]; J]; T];
+    let r = solver.solve(&s.detected, &Observation::None, &cfg, &mut out);
+    assert_eq!(r.status, Status::Solved);
+    assert_eq!((r.factor_failures, r.accepted), (4, 0));
+    // The kept iterate is the decoded encoder mean.
+    let vae: SeqVae<'_, H, D> = s.net.vae();
+    let mut sc = Scratch::new();
+    let mut expect = [[[0.0; 3]; J]; T];
+    vae.decode(&vae.encode(&s.detected, &mut sc), &mut sc, &mut expect);
+    assert_eq!(out, expect);
+
+    let mut solver = Solver::new(Broken {
+        inner: s.net.vae(),
+        nan_value: true,
+    });
+    let r = solver.solve(&s.detected, &Observation::None, &cfg, &mut out);
+    assert_eq!(r.status, Status::NumericalFailure);
+    assert_eq!(out, s.detected);
+}
