@@ -4,6 +4,11 @@
 //! Measures encode, decode, the decoder Jacobian, a local solve (heatmaps, 64 × 64 per joint)
 //! and a global solve with the shipped weights, and prints the solver's state size and the
 //! FLOP count of the decoder Jacobian (divide by the measured time for GFLOP/s).
+//!
+//! The build machine is shared (load often several times its 2 cores), so wall-clock medians
+//! include time spent waiting for a core. The bench therefore also prints the CPU time the
+//! thread actually ran per call, from `/proc/thread-self/schedstat` (ns; Linux only), over a
+//! fixed number of calls: that is the one-core cost.
 
 use std::hint::black_box;
 
@@ -73,6 +78,22 @@ fn bench_vae<const H: usize, const D: usize>(c: &mut Criterion, name: &str, vae:
     );
 }
 
+/// Nanoseconds this thread has run on a CPU (Linux schedstat), if available.
+fn cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
+/// CPU time per call of `f` over `n` calls, microseconds.
+fn cpu_us(n: u32, mut f: impl FnMut()) -> Option<f64> {
+    f();
+    let t0 = cpu_ns()?;
+    for _ in 0..n {
+        f();
+    }
+    Some((cpu_ns()? - t0) as f64 / n as f64 * 1e-3)
+}
+
 fn benches(c: &mut Criterion) {
     bench_vae(c, "local", prior::LOCAL);
     bench_vae(c, "global", prior::GLOBAL);
@@ -102,6 +123,51 @@ fn benches(c: &mut Criterion) {
         })
     });
     println!("iterations per solve: {}", cfg.iterations);
+    let n = 2000;
+    let mut zl = [0.0f32; prior::LOCAL_LATENT];
+    let mut sl = Box::new(Scratch::new());
+    let mut jl = Box::new([[[0.0f32; prior::LOCAL_LATENT]; C]; T]);
+    let cpu = [
+        (
+            "local decode_with_jacobian",
+            cpu_us(n, || {
+                zl[0] += 1e-3;
+                prior::LOCAL.decode_with_jacobian(black_box(&zl), &mut sl, &mut out, &mut jl)
+            }),
+        ),
+        (
+            "local solve",
+            cpu_us(n, || {
+                black_box(local.solve(black_box(&seg), &obs, &cfg, &mut out));
+            }),
+        ),
+        (
+            "global solve",
+            cpu_us(n, || {
+                black_box(global.solve_global(
+                    black_box(&world),
+                    0.3,
+                    [0.5, 1.0, 1.6],
+                    &cfg,
+                    &mut out,
+                ));
+            }),
+        ),
+    ];
+    for (name, us) in cpu {
+        match us {
+            Some(us) => println!("CPU time per call (schedstat, {n} calls): {name}: {us:.1} us"),
+            None => println!("CPU time per call: /proc/thread-self/schedstat not readable"),
+        }
+    }
+    let flop = 2.0 * jacobian_macs(prior::LOCAL_HIDDEN, prior::LOCAL_LATENT) as f64;
+    if let Some((_, Some(us))) = cpu.first() {
+        println!(
+            "decoder Jacobian: {:.2} MFLOP in {us:.1} us CPU = {:.2} GFLOP/s",
+            flop * 1e-6,
+            flop / (us * 1e3)
+        );
+    }
 }
 
 criterion_group!(solve, benches);

@@ -8,7 +8,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use egopose::camera::{Calibration, CropMap};
-use egopose::prior::{C, J, Scratch, SeqVae, T};
+use egopose::prior::{self, C, J, Scratch, SeqVae, T};
 use egopose::solve::{Config, HeatmapView, Observation, Solver, Status};
 use prior_support::{Net, moving_mean_segment};
 
@@ -93,5 +93,31 @@ fn encode_decode_jacobian_and_solves_allocate_nothing() {
         "solver state: {} bytes (H = {H}, D = {D}); scratch {} bytes",
         std::mem::size_of::<Solver<SeqVae<'static, H, D>, D>>(),
         std::mem::size_of::<Scratch<H, D>>()
+    );
+
+    // The shipped priors, local and global.
+    let mut local = Box::new(Solver::new(prior::LOCAL));
+    let mut global = Box::new(Solver::new(prior::GLOBAL));
+    local.solve(&seg, &obs, &cfg, &mut out);
+    let (r, n) = count(|| local.solve(&seg, &obs, &cfg, &mut out));
+    assert_eq!(
+        (n, r.status),
+        (0, Status::Solved),
+        "shipped local solve allocated"
+    );
+    let (r, n) = count(|| global.solve_global(&seg, -2.0, [3.0, 1.0, 1.7], &cfg, &mut out));
+    assert_eq!(
+        (n, r.status),
+        (0, Status::Solved),
+        "shipped global solve allocated"
+    );
+    println!(
+        "shipped solver state: local {} bytes (H = {}, D = {}), global {} bytes (H = {}, D = {})",
+        std::mem::size_of_val(&*local),
+        prior::LOCAL_HIDDEN,
+        prior::LOCAL_LATENT,
+        std::mem::size_of_val(&*global),
+        prior::GLOBAL_HIDDEN,
+        prior::GLOBAL_LATENT
     );
 }

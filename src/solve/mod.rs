@@ -7,14 +7,20 @@
 //! (`D` numbers) whose decoded segment `P = dec(z)` minimises a sum of squared residuals
 //! `E(z) = Σ r(z)²`, each block scaled by the square root of its weight:
 //!
-//! | block | residual | units of `r/√λ` | weight (default = paper) |
-//! |---|---|---|---|
-//! | heatmap `E_R` | `1 − HM_tj(Π(P_tj))` per frame and joint | unit-peak heatmap value | `λR` 0.01 |
-//! | keypoint (ablation) | `Π(P_tj) − k_tj` (2 per joint) | image pixels | `λK` 1e-4 |
-//! | pose `E_J` | `P_tj − P̃_tj` (3 per joint) | metres | `λJ` 0.01 |
-//! | acceleration `E_T` | `P_t − 2P_{t−1} + P_{t−2}` | metres per frame² (25 fps) | `λT` 1 |
-//! | bone `E_B` | `L_b(P_t) − mean_s L_b(P_s)` per bone | metres | `λB` 0.01 |
-//! | latent | `z_d` (the VAE's `N(0, I)` prior) | latent units | 0 (off) |
+//! | block | residual | units of `r/√λ` | paper | default |
+//! |---|---|---|---|---|
+//! | heatmap `E_R` | `1 − HM_tj(Π(P_tj))` per frame and joint | unit-peak heatmap value | `λR` 0.01 | 0.01 |
+//! | keypoint (ablation) | `Π(P_tj) − k_tj` (2 per joint) | image pixels | — | 1e-4 |
+//! | pose `E_J` | `P_tj − P̃_tj` (3 per joint) | metres | `λJ` 0.01 | 1 |
+//! | acceleration `E_T` | `P_t − 2P_{t−1} + P_{t−2}` | metres per frame² (25 fps) | `λT` 1 | 1 |
+//! | bone `E_B` | `L_b(P_t) − mean_s L_b(P_s)` per bone | metres | `λB` 0.01 | 0.01 |
+//! | latent | `z_d` (the VAE's `N(0, I)` prior) | latent units | — | 0 (off) |
+//!
+//! The defaults ([`Weights::TUNED`]) were chosen with `egopose solve eval --part tune` (the
+//! even-numbered validation clips only; the odd ones are reported): against the paper's
+//! weights only `λJ` moved (0.01 → 1 per m²; with our unit-peak heatmaps and metres the
+//! paper's value let the prior's reconstruction bias through), and 3 iterations reach the
+//! same result as 5 or 10.
 //!
 //! **The heatmap term as least squares.** The paper's `E_R = −Σ ‖HM(Π(P))‖²` rewards heatmap
 //! value and is not a sum of squares. egopose uses `r = √λR · (1 − h(u))` with `h` the heatmap
@@ -183,6 +189,13 @@ impl Weights {
         bone: 0.01,
         latent: 0.0,
     };
+
+    /// The defaults: the paper's with `λJ` = 1 per m² (tuned on the validation clips' tune
+    /// half; see the module doc).
+    pub const TUNED: Weights = Weights {
+        pose: 1.0,
+        ..Weights::PAPER
+    };
 }
 
 /// Solver settings.
@@ -201,8 +214,8 @@ pub struct Config {
 impl Config {
     /// Default settings for the local and global solves.
     pub const DEFAULT: Config = Config {
-        weights: Weights::PAPER,
-        iterations: 5,
+        weights: Weights::TUNED,
+        iterations: 3,
         lambda_init: 1e-3,
         max_damping_retries: 4,
     };
