@@ -683,6 +683,9 @@ fn residuals<const D: usize>(
                         Some((px, jp)) => {
                             let q = maps.to_heatmap(px);
                             match bilinear(maps.map(t, j), maps.side(), q) {
+                                // A far tail (h < 1e-8) pulls with nothing useful, and its
+                                // gradient can be an f32 subnormal (slow to multiply): drop it.
+                                Some((h, _, _)) if h.abs() < 1e-8 => (h, Vec3::ZERO),
                                 Some((h, hx, hy)) => {
                                     let g = -s * maps.scale() * Vec2::new(hx, hy);
                                     (h, g.x * jp[0] + g.y * jp[1])
