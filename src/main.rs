@@ -24,6 +24,7 @@ commands (no command runs `demo`):
   imu           IMU noise tools (imu allan: Allan deviation of real or simulated static runs)
   render        simulated fisheye views: contact sheet, real-vs-sim comparison, training set
   prior         export the motion priors' training windows (prior windows --out DIR)
+  solve         evaluate the motion-prior segment solver on noisy validation clips (solve eval)
 ";
 
 fn main() -> ExitCode {
@@ -49,6 +50,7 @@ fn main() -> ExitCode {
         Some("imu") => cli::imu::run(rest),
         Some("render") => cli::render::run(rest),
         Some("prior") => cli::prior::run(rest),
+        Some("solve") => cli::solve::run(rest),
         Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),
     };
     match result {

@@ -10,3 +10,4 @@ pub mod prior;
 pub mod record;
 pub mod render;
 pub mod sim;
+pub mod solve;
