@@ -5,7 +5,7 @@
 mod prior_support;
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use egopose::camera::{Calibration, CropMap};
 use egopose::prior::{self, C, J, Scratch, SeqVae, T};
@@ -14,23 +14,33 @@ use prior_support::{Net, moving_mean_segment};
 
 struct Counting;
 
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    /// Allocations made by this thread. Per thread, because the test harness's own threads
+    /// allocate whenever they like (a process-wide counter made this test flaky).
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn bump() {
+    // `try_with`: the slot may already be gone while a thread is being torn down.
+    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+}
 
 // SAFETY: every method forwards to `System` with the caller's arguments unchanged, so `System`'s
-// guarantees hold; the only addition is an atomic counter, which cannot affect memory safety.
+// guarantees hold; the only addition is a thread-local counter (a const-initialised `Cell`, which
+// itself never allocates), which cannot affect memory safety.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        bump();
         // SAFETY: same contract as `GlobalAlloc::alloc`, forwarded.
         unsafe { System.alloc(layout) }
     }
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        bump();
         // SAFETY: forwarded.
         unsafe { System.alloc_zeroed(layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        bump();
         // SAFETY: forwarded.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -48,9 +58,9 @@ const D: usize = 8;
 const SIDE: usize = 64;
 
 fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
-    let before = ALLOCS.load(Ordering::SeqCst);
+    let before = ALLOCS.with(Cell::get);
     let r = f();
-    (r, ALLOCS.load(Ordering::SeqCst) - before)
+    (r, ALLOCS.with(Cell::get) - before)
 }
 
 /// One test function only: the harness runs tests on threads, and another test's setup would
@@ -76,6 +86,14 @@ fn encode_decode_jacobian_and_solves_allocate_nothing() {
     // Warm-up outside the count (nothing here should allocate either, but lazy statics of the
     // test harness might).
     solver.solve(&seg, &obs, &cfg, &mut out);
+
+    // The counter sees this thread's allocations (so a zero below means something).
+    let (v, n) = count(|| std::hint::black_box(vec![1u8; 64]));
+    assert_eq!(
+        (v.len(), n),
+        (64, 1),
+        "the counting allocator missed an allocation"
+    );
 
     let (z, n) = count(|| vae.encode(&seg, &mut scratch));
     assert_eq!(n, 0, "encode allocated");
