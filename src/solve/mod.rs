@@ -456,29 +456,37 @@ impl<P: Prior<D>, const D: usize> Solver<P, D> {
         report
     }
 
-    fn run(&mut self, inp: &Inputs<'_>, cfg: &Config) -> Report {
-        let mut rep = Report::flagged(Status::Solved);
-        let mut z = self.prior.encode(inp.detected, &mut self.scratch);
-        if !z.iter().all(|v| v.is_finite()) {
-            return Report::flagged(Status::NumericalFailure);
-        }
+    /// Decodes `z` with its Jacobian into `self.seg` and rebuilds the normal equations from it;
+    /// the cost at `z`, or `None` when the decoded segment is not finite.
+    fn linearize(&mut self, inp: &Inputs<'_>, z: &[f32; D], bad_samples: &mut u32) -> Option<f64> {
         self.prior
-            .decode_with_jacobian(&z, &mut self.scratch, &mut self.seg, &mut self.jac);
+            .decode_with_jacobian(z, &mut self.scratch, &mut self.seg, &mut self.jac);
         if !is_finite(&self.seg) {
-            return Report::flagged(Status::NumericalFailure);
+            return None;
         }
         self.normal.clear();
-        let mut cost = residuals(
+        Some(residuals(
             inp,
-            &z,
+            z,
             &self.seg,
             Some(Lin {
                 jac: &self.jac,
                 bone_g: &mut self.bone_g,
                 normal: &mut self.normal,
             }),
-            &mut rep.bad_samples,
-        );
+            bad_samples,
+        ))
+    }
+
+    fn run(&mut self, inp: &Inputs<'_>, cfg: &Config) -> Report {
+        let mut rep = Report::flagged(Status::Solved);
+        let mut z = self.prior.encode(inp.detected, &mut self.scratch);
+        if !z.iter().all(|v| v.is_finite()) {
+            return Report::flagged(Status::NumericalFailure);
+        }
+        let Some(mut cost) = self.linearize(inp, &z, &mut rep.bad_samples) else {
+            return Report::flagged(Status::NumericalFailure);
+        };
         rep.cost_initial = cost;
         let mut lambda = cfg.lambda_init;
         for it in 0..cfg.iterations {
@@ -522,24 +530,10 @@ impl<P: Prior<D>, const D: usize> Solver<P, D> {
                 rep.accepted += 1;
                 lambda = (lambda / 3.0).max(1e-12);
                 if it + 1 < cfg.iterations {
-                    self.prior.decode_with_jacobian(
-                        &z,
-                        &mut self.scratch,
-                        &mut self.seg,
-                        &mut self.jac,
-                    );
-                    self.normal.clear();
-                    residuals(
-                        inp,
-                        &z,
-                        &self.seg,
-                        Some(Lin {
-                            jac: &self.jac,
-                            bone_g: &mut self.bone_g,
-                            normal: &mut self.normal,
-                        }),
-                        &mut rep.bad_samples,
-                    );
+                    // `z` decoded to the finite `cand` just now, so this cannot fail in practice.
+                    if self.linearize(inp, &z, &mut rep.bad_samples).is_none() {
+                        return Report::flagged(Status::NumericalFailure);
+                    }
                 } else {
                     self.seg = self.cand;
                 }
