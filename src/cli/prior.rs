@@ -88,6 +88,18 @@ fn list(root: &Path, dir: &str, ext: &str) -> Result<Vec<String>> {
     Ok(v)
 }
 
+/// The true source rate of `file` (a path relative to the data root, `folder/name`) when its
+/// header is wrong, as the windows export applies it; other tools import the same clips with it.
+pub fn source_fps_override(file: &str) -> Option<f64> {
+    SOURCES
+        .iter()
+        .find(|s| {
+            file.strip_prefix(s.name)
+                .is_some_and(|rest| rest.starts_with('/'))
+        })
+        .and_then(|s| (s.source_fps)(file))
+}
+
 fn no_override(_: &str) -> Option<f64> {
     None
 }
@@ -496,6 +508,15 @@ mod tests {
             assert!(text.ends_with('\n'));
             assert!(text.contains(&format!("'shape': ({}, 10, 45)", shape[0])));
         }
+    }
+
+    #[test]
+    fn source_rate_overrides_are_found_by_folder() {
+        assert_eq!(source_fps_override("cmu_daz/60_01.bvh"), Some(60.0));
+        assert_eq!(source_fps_override("cmu_daz/94_04.bvh"), None);
+        assert_eq!(source_fps_override("cmu_jump/88_06.txt"), Some(15.0));
+        assert_eq!(source_fps_override("cmu_jump/02_01.txt"), None);
+        assert_eq!(source_fps_override("elsewhere/60_01.bvh"), None);
     }
 
     #[test]

@@ -155,19 +155,6 @@ fn split_clips(path: &std::path::Path) -> Result<Vec<String>> {
     Ok(v)
 }
 
-/// The frame-rate overrides `egopose prior windows` applies (file headers that are wrong).
-fn source_fps(file: &str) -> Option<f64> {
-    let n = file.rsplit('/').next().unwrap_or(file);
-    if file.starts_with("cmu_daz/") && (n.starts_with("60_") || n.starts_with("61_")) {
-        Some(60.0)
-    } else if file.starts_with("cmu_jump/") && ["88_06.txt", "88_08.txt", "88_09.txt"].contains(&n)
-    {
-        Some(15.0)
-    } else {
-        None
-    }
-}
-
 const SIDE: usize = 64;
 
 struct Noisy {
@@ -329,7 +316,7 @@ fn eval(o: &Opts) -> Result<()> {
     for file in &clips {
         let path = o.data.join(file);
         let opts = ImportOptions {
-            source_fps: source_fps(file),
+            source_fps: super::prior::source_fps_override(file),
             ..ImportOptions::default()
         };
         let clip = import_path(&path, &opts).map_err(|e| anyhow::anyhow!("{e}"))?;
