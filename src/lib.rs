@@ -70,6 +70,7 @@ pub use egopose_hal as hal;
 
 pub mod camera;
 pub mod geometry;
+pub mod local;
 pub mod manifest;
 pub mod metrics;
 pub mod prior;

@@ -1,0 +1,99 @@
+//! The local pose model's contract: what the pipeline hands a model and what it gets back.
+//!
+//! A local model sees one fisheye frame and returns, Mo2Cap2-style, 15 joint heatmaps at a
+//! quarter of the input side and 15 joint depths (distance from the camera centre, metres). The
+//! ONNX contract (ARCHITECTURE.md, Contracts): input `1 × 1 × S × S` grey in `[0, 1]` (the image
+//! circle's bounding square, [`crate::camera::CropMap`]; 0 outside the circle), outputs
+//! `heatmaps` `1 × 15 × S/4 × S/4` and `depth` `1 × 15`. Joint order: [`crate::skeleton::Joint`].
+//!
+//! The core never names the runtime: the pipeline calls [`LocalModel`], which the std edge
+//! implements with tract (the shipped CNN) and the simulator implements with a detector
+//! synthesised from ground truth (evaluation mode (b)). Buffers are the caller's: a
+//! [`LocalOutput`] is ~240 KiB, so make it once at start-up (boxed or static), never per frame.
+
+use crate::hal::Frame;
+
+/// Joints.
+pub const J: usize = crate::hal::NUM_JOINTS;
+/// Model input side `S`, pixels.
+pub const INPUT_SIDE: usize = 256;
+/// Heatmap side `S/4`, cells.
+pub const HEATMAP_SIDE: usize = INPUT_SIDE / 4;
+/// Elements of one frame's heatmaps, `J · (S/4)²`.
+pub const HEATMAP_LEN: usize = J * HEATMAP_SIDE * HEATMAP_SIDE;
+
+/// One frame's raw model output.
+///
+/// `heatmaps[(j · W + row) · W + col]`, `W` = [`HEATMAP_SIDE`], cell centres at integer
+/// coordinates; a crop pixel `q` maps to cell `(q + 0.5) / 4 − 0.5` (see
+/// [`crate::solve::heatmap`]). `depth_m[j]` is `|p_cam|` of joint `j`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LocalOutput {
+    /// Heatmaps, joint-major (layout above).
+    pub heatmaps: [f32; HEATMAP_LEN],
+    /// Joint distance from the camera centre, metres.
+    pub depth_m: [f32; J],
+}
+
+impl LocalOutput {
+    /// All zeros (no joint seen anywhere).
+    pub const fn zeroed() -> LocalOutput {
+        LocalOutput {
+            heatmaps: [0.0; HEATMAP_LEN],
+            depth_m: [0.0; J],
+        }
+    }
+
+    /// The heatmap of joint `j` (`W · W`, row-major). Panics if `j >= J`.
+    pub fn map(&self, j: usize) -> &[f32] {
+        let n = HEATMAP_SIDE * HEATMAP_SIDE;
+        &self.heatmaps[j * n..(j + 1) * n]
+    }
+
+    /// True when every heatmap cell and depth is finite.
+    pub fn is_finite(&self) -> bool {
+        self.heatmaps.iter().all(|v| v.is_finite()) && self.depth_m.iter().all(|v| v.is_finite())
+    }
+}
+
+/// Why a model produced no output for a frame. The pipeline turns each into an `invalid` record
+/// (`bad_frame` or `model_failure`); none is fatal.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LocalError {
+    /// The frame's size or pixel format is not one the model's preprocessing accepts.
+    BadFrame {
+        /// Frame width, pixels.
+        width: u32,
+        /// Frame height, pixels.
+        height: u32,
+        /// The pixel format's code ([`crate::hal::PixelFormat::code`]).
+        format: u8,
+    },
+    /// The runtime failed on this frame.
+    Runtime,
+    /// The output had a NaN or an infinity.
+    NonFinite,
+}
+
+impl core::fmt::Display for LocalError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            LocalError::BadFrame {
+                width,
+                height,
+                format,
+            } => write!(
+                f,
+                "frame {width} x {height} (pixel format code {format}) is not one the local model accepts"
+            ),
+            LocalError::Runtime => f.write_str("the local model's runtime failed on this frame"),
+            LocalError::NonFinite => f.write_str("the local model's output is not finite"),
+        }
+    }
+}
+
+/// A local pose model: one frame in, heatmaps and depths out, into the caller's buffer.
+pub trait LocalModel {
+    /// Runs the model on `frame`, writing every element of `out`. On error `out` is unspecified.
+    fn infer(&mut self, frame: &Frame<'_>, out: &mut LocalOutput) -> Result<(), LocalError>;
+}
