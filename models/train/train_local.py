@@ -1,0 +1,574 @@
+#!/usr/bin/env python3
+"""Train and export egopose's local pose model (ARCHITECTURE.md, Contracts; models/train/README.md).
+
+    train   --data DIR --run RUN --steps N --seed S [--batch 8] [--lr 2e-3]
+            trains on the simulated dataset written by `egopose render dataset` (docs/dataset.md),
+            logs progress, checkpoints RUN/ckpt.pkl every --ckpt-every steps and resumes from it
+            (same seed and data -> the same numbers: batches and augmentation are drawn from
+            numpy generators keyed by (seed, step)).
+    export  --data DIR --run RUN --out models/local [--goldens tests/data/local]
+            writes pose_f32.onnx (built node by node from the trained weights, opset 18),
+            pose_int8.onnx (onnxruntime static QOperator quantization of every Conv, Relu fused:
+            QLinearConv, standard ops only), parity goldens from onnxruntime, and RUN/export.json
+            (hashes, shapes, quantization parameters, validation numbers) for the manifest.
+    init    --out DIR   exports an untrained model with the final graph (for bring-up only).
+
+Splits (by clip, never by frame): the clips listed in models/train/split.toml (the motion
+priors' held-out clips) are the TEST split; the dataset's own `val` shards are validation; the
+rest is training. `egopose local eval` applies the same rule.
+
+Network (ReLU, no normalisation layers, dense convs, ~0.17 GMAC at 256 x 256; layer table
+LAYERS below): a stride-2 encoder 256 -> 8 (channels 16, 32, 48, 96, 128) and a decoder of
+1x1 lateral conv, nearest x2 upsampling, skip addition and a 3x3 conv back to 64 x 64, then
+    heads  1x1 16->15 heatmaps (64^2, linear), 1x1 16->15 depth maps (metres, + 0.8)
+    depth  depth_j = sum_p softmax(BETA * heatmap_j)_p * depthmap_j,p   (in the graph)
+Targets: unit-peak Gaussians (sigma 1.5 cells) at (px + 0.5)/4 - 0.5; zero where the joint does
+not project. Loss: per-sample sum of (1 + 9 target) x squared heatmap error / 15 + 10 * mean |depth error| (m),
+the depth read out at the TRUE location (normalised target Gaussian) so the depth maps learn
+around the joint; at inference the graph reads them at the predicted heatmap.
+"""
+import argparse
+import hashlib
+import json
+import os
+import pickle
+import sys
+import time
+
+import numpy as np
+
+J, S, W = 15, 256, 64
+SIGMA = 1.5
+BETA = 30.0
+DEPTH_OFFSET = 0.8
+FG_WEIGHT = 9.0
+RECIPE = "models/train/train_local.py"
+JOINTS = ["neck", "r_shoulder", "r_elbow", "r_wrist", "l_shoulder", "l_elbow", "l_wrist",
+          "r_hip", "r_knee", "r_ankle", "r_toe", "l_hip", "l_knee", "l_ankle", "l_toe"]
+
+
+def log(*a):
+    print(time.strftime("%H:%M:%S"), *a, flush=True)
+
+
+# ---------------------------------------------------------------- architecture
+# Each layer: (name, cin, cout, k, stride, output side). Dense convs only: XLA's CPU backward
+# of depthwise convs costs more than a dense 3x3 conv of 9x the MACs, and the training budget
+# (two CPU cores, about an hour) is the binding constraint.
+LAYERS = [
+    ("stem0", 1, 16, 3, 2, 128),
+    ("stem1", 16, 32, 3, 2, 64),
+    ("down32", 32, 48, 3, 2, 32),
+    ("e32", 48, 48, 3, 1, 32),
+    ("down16", 48, 96, 3, 2, 16),
+    ("down8", 96, 128, 3, 2, 8),
+    ("e8", 128, 128, 3, 1, 8),
+    ("lat8", 128, 96, 1, 1, 8),
+    ("d16", 96, 96, 3, 1, 16),
+    ("lat16", 96, 48, 1, 1, 16),
+    ("d32", 48, 48, 3, 1, 32),
+    ("lat32", 48, 32, 1, 1, 32),
+    ("d64", 32, 16, 3, 1, 64),
+    ("head_hm", 16, J, 1, 1, 64),
+    ("head_depth", 16, J, 1, 1, 64),
+]
+
+
+def macs():
+    return sum(side * side * k * k * ci * co for _, ci, co, k, _, side in LAYERS)
+
+
+def init_params(seed):
+    rng = np.random.default_rng([seed, 7])
+    p = {}
+    for n, ci, co, k, s, _ in LAYERS:
+        std = np.sqrt(2.0 / (k * k * ci))
+        if n.startswith("head"):
+            std *= 0.3
+        p[n + ".w"] = (rng.standard_normal((co, ci, k, k)) * std).astype(np.float32)  # OIHW
+        p[n + ".b"] = np.zeros((co,), np.float32)
+    return p
+
+
+def forward(p, x):
+    """x: [B,1,S,S] in [0,1] (NCHW, as the ONNX input). Returns heatmaps [B,J,W,W], depth [B,J],
+    depth maps [B,J,W,W]. Computed in NHWC (XLA's fast CPU layout); weights are stored OIHW."""
+    import jax
+    import jax.numpy as jnp
+
+    def conv(n, x, stride=1):
+        w = jnp.transpose(p[n + ".w"], (2, 3, 1, 0))  # OIHW -> HWIO
+        k = w.shape[0]
+        y = jax.lax.conv_general_dilated(x, w, (stride, stride), [(k // 2, k // 2)] * 2,
+                                         dimension_numbers=("NHWC", "HWIO", "NHWC"))
+        return y + p[n + ".b"]
+
+    relu = jax.nn.relu
+
+    def up(x):
+        return jnp.repeat(jnp.repeat(x, 2, axis=1), 2, axis=2)
+
+    x = jnp.transpose(x, (0, 2, 3, 1))
+    x = relu(conv("stem0", x, 2))
+    s64 = relu(conv("stem1", x, 2))
+    x = relu(conv("down32", s64, 2))
+    s32 = relu(conv("e32", x))
+    s16 = relu(conv("down16", s32, 2))
+    x = relu(conv("down8", s16, 2))
+    x = relu(conv("e8", x))
+    x = relu(conv("d16", up(relu(conv("lat8", x))) + s16))
+    x = relu(conv("d32", up(relu(conv("lat16", x))) + s32))
+    x = relu(conv("d64", up(relu(conv("lat32", x))) + s64))
+    hm = jnp.transpose(conv("head_hm", x), (0, 3, 1, 2))
+    dmap = jnp.transpose(conv("head_depth", x), (0, 3, 1, 2)) + DEPTH_OFFSET
+    B = hm.shape[0]
+    wts = jax.nn.softmax(BETA * hm.reshape(B, J, W * W), axis=-1)
+    depth = (wts * dmap.reshape(B, J, W * W)).sum(-1)
+    return hm, depth, dmap
+
+
+# ---------------------------------------------------------------- data
+def split_toml_clips(path="models/train/split.toml"):
+    names = set()
+    for line in open(path):
+        line = line.strip()
+        if line.startswith("clip = "):
+            names.add(os.path.basename(json.loads(line.split("=", 1)[1].strip())))
+    return names
+
+
+def split_of(shard, test_names):
+    if shard["clip"] in test_names:
+        return "test"
+    return "val" if shard["split"] == "val" else "train"
+
+
+def load_split(data, split, stride=1):
+    index = json.load(open(os.path.join(data, "dataset.json")))
+    test_names = split_toml_clips()
+    imgs, uvs, depths, clips = [], [], [], []
+    for s in index["shards"]:
+        if split_of(s, test_names) != split:
+            continue
+        d = os.path.join(data, s["dir"])
+        imgs.append(np.load(os.path.join(d, "images.npy"))[::stride])
+        uvs.append(np.load(os.path.join(d, "joints_px.npy"))[::stride])
+        depths.append(np.load(os.path.join(d, "depth_m.npy"))[::stride])
+        clips += [s["clip"]] * len(imgs[-1])
+    if not imgs:
+        sys.exit(f"{data}: no {split} shard")
+    return np.concatenate(imgs), np.concatenate(uvs), np.concatenate(depths), clips
+
+
+def targets(uv):
+    """uv [B,J,2] crop px (NaN = not projected) -> heatmaps [B,J,W,W] f32."""
+    h = (uv + 0.5) / 4.0 - 0.5
+    g = np.arange(W, dtype=np.float32)
+    dx = g[None, None, :] - h[..., 0:1]
+    dy = g[None, None, :] - h[..., 1:2]
+    gx = np.exp(-dx * dx / (2 * SIGMA**2))
+    gy = np.exp(-dy * dy / (2 * SIGMA**2))
+    t = gy[..., :, None] * gx[..., None, :]
+    return np.nan_to_num(t, nan=0.0).astype(np.float32)
+
+
+def augment(img_u8, rng):
+    """Photometric only (the geometry is the calibration's): gain, gamma, sensor noise."""
+    x = img_u8.astype(np.float32) / 255.0
+    B = x.shape[0]
+    gain = rng.uniform(0.6, 1.4, (B, 1, 1))
+    gamma = np.exp(rng.uniform(np.log(0.7), np.log(1.4), (B, 1, 1)))
+    noise = rng.uniform(0.0, 0.03, (B, 1, 1))
+    mask = (img_u8 > 0)
+    x = np.clip(gain * x**gamma + noise * rng.standard_normal(x.shape), 0.0, 1.0) * mask
+    return x[:, None].astype(np.float32)
+
+
+# ---------------------------------------------------------------- evaluation (numpy side)
+def decode_argmax(hm):
+    """hm [B,J,W,W] -> crop px [B,J,2] (argmax + quadratic subpixel), peak value [B,J]."""
+    B = hm.shape[0]
+    flat = hm.reshape(B, J, -1)
+    i = flat.argmax(-1)
+    r, c = i // W, i % W
+    peak = np.take_along_axis(flat, i[..., None], -1)[..., 0]
+
+    def off(a, b, m):
+        den = a - 2 * m + b
+        return np.where(np.abs(den) > 1e-9, np.clip(0.5 * (a - b) / den, -0.5, 0.5), 0.0)
+
+    bi, ji = np.meshgrid(np.arange(B), np.arange(J), indexing="ij")
+    cl, cr = np.clip(c - 1, 0, W - 1), np.clip(c + 1, 0, W - 1)
+    ru, rd = np.clip(r - 1, 0, W - 1), np.clip(r + 1, 0, W - 1)
+    dx = off(hm[bi, ji, r, cl], hm[bi, ji, r, cr], peak)
+    dy = off(hm[bi, ji, ru, c], hm[bi, ji, rd, c], peak)
+    hx, hy = c + dx, r + dy
+    return np.stack([(hx + 0.5) * 4 - 0.5, (hy + 0.5) * 4 - 0.5], -1), peak
+
+
+def pck_2d(pred_px, uv, thr_px=10.0):
+    ok = np.isfinite(uv[..., 0])
+    err = np.linalg.norm(pred_px - np.nan_to_num(uv), axis=-1)
+    return float(((err < thr_px) & ok).sum() / ok.sum()), float(np.median(err[ok]))
+
+
+# ---------------------------------------------------------------- train
+def train(args):
+    import jax
+    import jax.numpy as jnp
+    import optax
+
+    os.makedirs(args.run, exist_ok=True)
+    log(f"loading {args.data}")
+    x, uv, dep, _ = load_split(args.data, "train")
+    xv, uvv, depv, _ = load_split(args.data, "val", stride=4)
+    n = x.shape[0]
+    log(f"{n} train frames, {xv.shape[0]} val frames (every 4th); {macs() / 1e9:.3f} GMAC/frame")
+    sched = optax.warmup_cosine_decay_schedule(0.0, args.lr, min(300, args.steps // 20), args.steps,
+                                               args.lr * 0.02)
+    opt = optax.adam(sched)
+    cfg = dict(data=os.path.abspath(args.data), steps=args.steps, seed=args.seed, batch=args.batch,
+               lr=args.lr, n_train=int(n), macs=macs(), depth_weight=args.depth_weight,
+               init=args.init and os.path.abspath(args.init))
+    ckpt = os.path.join(args.run, "ckpt.pkl")
+    base, base_command = None, ""
+    if args.init:
+        base = pickle.load(open(os.path.join(args.init, "ckpt.pkl"), "rb"))
+        base_command = base["command"] + "; "
+    if os.path.exists(ckpt):
+        st = pickle.load(open(ckpt, "rb"))
+        if st["cfg"] != cfg:
+            sys.exit(f"{ckpt}: saved with another configuration {st['cfg']}, asked {cfg}")
+        params = jax.tree_util.tree_map(jnp.asarray, st["params"])
+        ostate = jax.tree_util.tree_map(jnp.asarray, st["opt"])
+        step0, secs0, hist = st["step"], st["train_seconds"], st["history"]
+        log(f"resumed {ckpt} at step {step0}")
+    else:
+        if args.init:
+            # stage 2: start from another run's weights (fresh optimizer and schedule)
+            params = jax.tree_util.tree_map(jnp.asarray, base["params"])
+            log(f"initialised from {args.init} (step {base['step']})")
+
+        else:
+            params = jax.tree_util.tree_map(jnp.asarray, init_params(args.seed))
+        ostate = opt.init(params)
+        step0, secs0, hist = 0, 0.0, []
+
+    command = base_command + "python " + " ".join([RECIPE] + sys.argv[1:])
+
+    def loss_fn(p, xb, tb, db):
+        hm, _, dmap = forward(p, xb)
+        # foreground-weighted squared error: without the weight the net sits for thousands of
+        # steps at the all-zero output (the background is 99.5 % of the cells)
+        lh = ((1.0 + FG_WEIGHT * tb) * (hm - tb) ** 2).sum((2, 3)).mean()
+        wsum = tb.sum((2, 3))
+        wn = tb / jnp.maximum(wsum, 1e-6)[..., None, None]
+        d_at_true = (wn * dmap).sum((2, 3))
+        valid = (wsum > 1e-3)
+        ld = (jnp.abs(d_at_true - db) * valid).sum() / jnp.maximum(valid.sum(), 1)
+        return lh + args.depth_weight * ld, (lh, ld)
+
+    @jax.jit
+    def step(p, s, xb, tb, db):
+        (l, aux), g = jax.value_and_grad(loss_fn, has_aux=True)(p, xb, tb, db)
+        u, s = opt.update(g, s, p)
+        return optax.apply_updates(p, u), s, l, aux
+
+    @jax.jit
+    def predict(p, xb):
+        hm, d, _ = forward(p, xb)
+        return hm, d
+
+    def evaluate(p):
+        pxs, ds = [], []
+        for i in range(0, len(xv), 32):
+            hm, d = predict(p, xv[i:i + 32, None].astype(np.float32) / 255.0)
+            pxs.append(decode_argmax(np.asarray(hm))[0])
+            ds.append(np.asarray(d))
+        px, d = np.concatenate(pxs), np.concatenate(ds)
+        pck, med = pck_2d(px, uvv)
+        return pck, med, float(np.abs(d - depv).mean() * 1000)
+
+    t0 = time.time()
+    acc = [0.0, 0.0, 0.0]
+    for it in range(step0, args.steps):
+        rng = np.random.default_rng([args.seed, it])
+        idx = rng.integers(0, n, args.batch)
+        xb = augment(x[idx], rng)
+        params, ostate, l, (lh, ld) = step(params, ostate, xb, targets(uv[idx]), dep[idx])
+        acc[0] += float(l); acc[1] += float(lh); acc[2] += float(ld)
+        done = it + 1
+        if done % args.log_every == 0:
+            m = args.log_every
+            el = time.time() - t0
+            rate = (done - step0) * args.batch / el
+            eta = (args.steps - done) * args.batch / rate
+            log(f"step {done}/{args.steps} loss {acc[0] / m:.3f} heatmap {acc[1] / m:.3f} "
+                f"depth {acc[2] / m * 1000:.1f} mm | {rate:.1f} img/s, eta {eta / 60:.1f} min")
+            acc = [0.0, 0.0, 0.0]
+        last = done == args.steps
+        if done % args.ckpt_every == 0 or last:
+            pck, med, dmae = evaluate(params)
+            hist.append(dict(step=done, val_pck10=pck, val_median_px=med, val_depth_mae_mm=dmae))
+            log(f"  val: PCK@10px {pck * 100:.1f} %, median 2D error {med:.2f} px, depth MAE {dmae:.1f} mm")
+            with open(ckpt + ".tmp", "wb") as f:
+                pickle.dump({"cfg": cfg, "step": done, "history": hist,
+                             "params": jax.tree_util.tree_map(np.asarray, params),
+                             "opt": jax.tree_util.tree_map(np.asarray, ostate),
+                             "command": command,
+                             "train_seconds": secs0 + time.time() - t0}, f)
+            os.replace(ckpt + ".tmp", ckpt)
+            secs0, t0, step0 = secs0 + time.time() - t0, time.time(), done
+    log("done")
+
+
+# ---------------------------------------------------------------- export
+def build_onnx(p):
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    inits, nodes = [], []
+
+    def init(name, arr):
+        inits.append(numpy_helper.from_array(np.asarray(arr), name))
+        return name
+
+    def conv(n, x, stride=1):
+        w = np.asarray(p[n + ".w"])
+        k = w.shape[-1]
+        out = n + "_out"
+        nodes.append(helper.make_node("Conv", [x, init(n + ".w", w), init(n + ".b", p[n + ".b"])],
+                                      [out], name=n, kernel_shape=[k, k], strides=[stride, stride],
+                                      pads=[k // 2] * 4))
+        return out
+
+    def op(kind, ins, name, **kw):
+        nodes.append(helper.make_node(kind, ins, [name], name=name, **kw))
+        return name
+
+    def relu(x):
+        return op("Relu", [x], x + "_relu")
+
+    scales = init("up_scales", np.array([1, 1, 2, 2], np.float32))
+
+    def up(x):
+        return op("Resize", [x, "", scales], x + "_up", mode="nearest",
+                  coordinate_transformation_mode="asymmetric", nearest_mode="floor")
+
+    def add(a, b, name):
+        return op("Add", [a, b], name)
+
+    x = relu(conv("stem0", "image", 2))
+    s64 = relu(conv("stem1", x, 2))
+    x = relu(conv("down32", s64, 2))
+    s32 = relu(conv("e32", x))
+    s16 = relu(conv("down16", s32, 2))
+    x = relu(conv("down8", s16, 2))
+    x = relu(conv("e8", x))
+    x = relu(conv("d16", add(up(relu(conv("lat8", x))), s16, "skip16")))
+    x = relu(conv("d32", add(up(relu(conv("lat16", x))), s32, "skip32")))
+    x = relu(conv("d64", add(up(relu(conv("lat32", x))), s64, "skip64")))
+    hm_raw = conv("head_hm", x)
+    nodes.append(helper.make_node("Identity", [hm_raw], ["heatmaps"], name="heatmaps_out"))
+    dmap = op("Add", [conv("head_depth", x), init("depth_offset", np.array(DEPTH_OFFSET, np.float32))],
+              "depth_map")
+    flat_shape = init("flat_shape", np.array([1, J, W * W], np.int64))
+    hm_flat = op("Reshape", [hm_raw, flat_shape], "hm_flat")
+    logits = op("Mul", [hm_flat, init("beta", np.array(BETA, np.float32))], "hm_logits")
+    wts = op("Softmax", [logits], "hm_softmax", axis=-1)
+    d_flat = op("Reshape", [dmap, flat_shape], "depth_flat")
+    prod = op("Mul", [wts, d_flat], "depth_weighted")
+    nodes.append(helper.make_node("ReduceSum", [prod, init("axes_last", np.array([-1], np.int64))],
+                                  ["depth"], name="depth_readout", keepdims=0))
+    graph = helper.make_graph(
+        nodes, "egopose_local_pose",
+        [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 1, S, S])],
+        [helper.make_tensor_value_info("heatmaps", TensorProto.FLOAT, [1, J, W, W]),
+         helper.make_tensor_value_info("depth", TensorProto.FLOAT, [1, J])], inits)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)],
+                              producer_name="egopose models/train/train_local.py")
+    model.ir_version = 9
+    onnx.checker.check_model(model, full_check=True)
+    return model
+
+
+class Reader:
+    """Calibration frames for static quantization (training images, no augmentation)."""
+
+    def __init__(self, imgs):
+        self.it = iter(imgs)
+
+    def get_next(self):
+        x = next(self.it, None)
+        return None if x is None else {"image": x[None, None].astype(np.float32) / 255.0}
+
+    def rewind(self):
+        pass
+
+
+def quantize(f32_path, int8_path, calib_imgs):
+    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
+
+    quantize_static(f32_path, int8_path, Reader(calib_imgs), quant_format=QuantFormat.QOperator,
+                    op_types_to_quantize=["Conv", "Relu"], per_channel=False,
+                    activation_type=QuantType.QUInt8, weight_type=QuantType.QUInt8,
+                    calibrate_method=CalibrationMethod.MinMax)
+
+
+def ops_of(path):
+    import onnx
+
+    m = onnx.load(path)
+    return sorted({n.op_type for n in m.graph.node}), [o.domain for o in m.opset_import]
+
+
+def output_steps(int8_path):
+    """Quantization step of the dequantized heatmap and depth-map outputs."""
+    import onnx
+    from onnx import numpy_helper
+
+    m = onnx.load(int8_path)
+    inits = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
+    prod = {o: n for n in m.graph.node for o in n.output}
+    out = {}
+    for name, target in (("heatmaps", "head_hm_out"), ("depth_map", "head_depth_out")):
+        # DequantizeLinear(x_quantized, scale, zp) -> target (or feeding the Identity)
+        for n in m.graph.node:
+            if n.op_type == "DequantizeLinear" and (target in n.output or
+                                                   any(target == o for o in n.output)):
+                out[name] = float(inits[n.input[1]])
+        if name not in out:
+            node = prod.get(target)
+            out[name] = None if node is None else node.op_type
+    return out
+
+
+def sha256(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def export_model(p, out, data, goldens, run=None):
+    import onnx
+    import onnxruntime as ort
+
+    os.makedirs(out, exist_ok=True)
+    f32 = os.path.join(out, "pose_f32.onnx")
+    i8 = os.path.join(out, "pose_int8.onnx")
+    onnx.save(build_onnx(p), f32)
+    tr, _, _, _ = load_split(data, "train", stride=40)
+    calib = tr[np.random.default_rng(0).permutation(len(tr))[:64]]
+    quantize(f32, i8, calib)
+    log(f"wrote {f32} ({os.path.getsize(f32)} B), {i8} ({os.path.getsize(i8)} B)")
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    s32 = ort.InferenceSession(f32, so, providers=["CPUExecutionProvider"])
+    s8 = ort.InferenceSession(i8, so, providers=["CPUExecutionProvider"])
+    # JAX vs onnxruntime on two test frames
+    import jax
+    xt, uvt, dt, clips = load_split(data, "test", stride=1)
+    pick = [len(xt) // 3, (2 * len(xt)) // 3]
+    gin = xt[pick]
+    xin = gin[:, None].astype(np.float32) / 255.0
+    hm_j, d_j, _ = jax.jit(forward)(p, xin)
+    res = {}
+    for name, sess in (("f32", s32), ("int8", s8)):
+        hms, ds = [], []
+        for k in range(len(gin)):
+            hm, d = sess.run(["heatmaps", "depth"], {"image": xin[k:k + 1]})
+            hms.append(hm[0]); ds.append(d[0])
+        res[name] = (np.stack(hms).astype(np.float32), np.stack(ds).astype(np.float32))
+    diff = float(np.abs(res["f32"][0] - np.asarray(hm_j)).max())
+    ddiff = float(np.abs(res["f32"][1] - np.asarray(d_j)).max())
+    log(f"onnxruntime f32 vs JAX: heatmaps {diff:.2e}, depth {ddiff:.2e}")
+    steps = output_steps(i8)
+    if goldens:
+        os.makedirs(goldens, exist_ok=True)
+        np.save(os.path.join(goldens, "golden_input.npy"), gin)
+        for name in ("f32", "int8"):
+            np.save(os.path.join(goldens, f"golden_{name}_heatmaps.npy"), res[name][0])
+            np.save(os.path.join(goldens, f"golden_{name}_depth.npy"), res[name][1])
+        json.dump({"int8_heatmaps_step": steps["heatmaps"], "int8_depth_step": steps["depth_map"],
+                   "frames": [int(i) for i in pick], "clips": [clips[i] for i in pick],
+                   "made_by": "onnxruntime " + ort.__version__ + ", " + RECIPE + " export"},
+                  open(os.path.join(goldens, "golden.json"), "w"), indent=1)
+    summary = dict(files={os.path.basename(f): dict(sha256=sha256(f), bytes=os.path.getsize(f))
+                          for f in (f32, i8)},
+                   ops_f32=ops_of(f32)[0], ops_int8=ops_of(i8)[0], opset=18,
+                   int8_output_steps=steps, ort_vs_jax_heatmap_max_abs=diff,
+                   ort_vs_jax_depth_max_abs=ddiff, macs=macs(),
+                   params=int(sum(v.size for v in p.values())))
+    return summary, s32, s8
+
+
+def evaluate_sessions(data, sessions, stride):
+    """2D PCK@10px, median 2D error, depth MAE on the test split (onnxruntime)."""
+    xt, uvt, dt, clips = load_split(data, "test", stride=stride)
+    out = {}
+    for name, sess in sessions.items():
+        pxs, ds = [], []
+        for k in range(len(xt)):
+            hm, d = sess.run(["heatmaps", "depth"], {"image": xt[k][None, None].astype(np.float32) / 255.0})
+            pxs.append(decode_argmax(hm)[0][0]); ds.append(d[0])
+        px, d = np.stack(pxs), np.stack(ds)
+        pck, med = pck_2d(px, uvt)
+        out[name] = dict(test_frames=int(len(xt)), pck10=pck, median_px=med,
+                         depth_mae_mm=float(np.abs(d - dt).mean() * 1000))
+        log(f"{name}: test PCK@10px {pck * 100:.1f} %, median 2D {med:.2f} px, depth MAE "
+            f"{out[name]['depth_mae_mm']:.1f} mm ({len(xt)} frames)")
+    return out
+
+
+def export(args):
+    st = pickle.load(open(os.path.join(args.run, "ckpt.pkl"), "rb"))
+    p = st["params"]
+    summary, s32, s8 = export_model(p, args.out, args.data, args.goldens)
+    summary["test"] = evaluate_sessions(args.data, {"f32": s32, "int8": s8}, args.eval_stride)
+    summary.update(seed=st["cfg"]["seed"], steps=st["step"], batch=st["cfg"]["batch"],
+                   train_seconds=round(st["train_seconds"]), history=st["history"],
+                   n_train=st["cfg"]["n_train"], train_command=st["command"],
+                   export_command="python " + " ".join([RECIPE] + sys.argv[1:]))
+    json.dump(summary, open(os.path.join(args.run, "export.json"), "w"), indent=1)
+    log(json.dumps({k: v for k, v in summary.items() if k != "history"}))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    t = sub.add_parser("train")
+    t.add_argument("--data", required=True)
+    t.add_argument("--run", required=True)
+    t.add_argument("--steps", type=int, default=6000)
+    t.add_argument("--batch", type=int, default=8)
+    t.add_argument("--lr", type=float, default=2e-3)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--depth-weight", type=float, default=10.0, help="loss per metre of depth error")
+    t.add_argument("--init", help="start from this run's weights (a second, fine-tuning stage)")
+    t.add_argument("--log-every", type=int, default=50)
+    t.add_argument("--ckpt-every", type=int, default=500)
+    e = sub.add_parser("export")
+    e.add_argument("--data", required=True)
+    e.add_argument("--run", required=True)
+    e.add_argument("--out", default="models/local")
+    e.add_argument("--goldens", default="tests/data/local")
+    e.add_argument("--eval-stride", type=int, default=2)
+    i = sub.add_parser("init")
+    i.add_argument("--data", required=True)
+    i.add_argument("--out", required=True)
+    i.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args()
+    if a.cmd == "train":
+        train(a)
+    elif a.cmd == "export":
+        export(a)
+    else:
+        summary, _, _ = export_model(init_params(a.seed), a.out, a.data, os.path.join(a.out, "golden"))
+        json.dump(summary, open(os.path.join(a.out, "export.json"), "w"), indent=1)
+        log(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()
