@@ -31,7 +31,8 @@
 //! - [`solve`]: the fixed-iteration Levenberg-Marquardt segment solver over a prior's latent.
 //! - `mocap` (std): real motion capture (BVH, DeepMimic) to 15-joint world trajectories and the
 //!   head-mounted camera's pose.
-//! - `csv` (std): the pose CSV of the evaluation contract.
+//! - `csv` (std): the pose CSV of the evaluation contract; `tum` (std): TUM trajectory files.
+//! - `plot` (std): a bitmap font and plot axes on the `viz` canvas (evaluation figures).
 //! - `matv5` (std): a MATLAB Level-5 MAT file reader (`mean3D.mat`, BROAD IMU recordings).
 //! - `sim` (std): the simulator: the continuous camera trajectory, the IMU and visual-odometry
 //!   models (`sim::sensors` runs them over a clip).
@@ -84,6 +85,10 @@ pub mod matv5;
 #[cfg(feature = "std")]
 pub mod mocap;
 #[cfg(feature = "std")]
+pub mod plot;
+#[cfg(feature = "std")]
 pub mod sim;
+#[cfg(feature = "std")]
+pub mod tum;
 #[cfg(feature = "std")]
 pub mod viz;

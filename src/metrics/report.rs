@@ -25,12 +25,15 @@ use std::collections::BTreeMap;
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
 
+use glam::DVec3;
+
 use super::{
     Accum, FootContact, FootSkate, MetricError, Pose, ba_mpjpe, foot_skate, global_window, jitter,
-    mpjpe, pa_mpjpe,
+    mpjpe, pa_frame, pa_mpjpe, v,
 };
 use crate::csv::{PoseRow, status_str};
 use crate::hal::TrackStatus;
+use crate::skeleton::NUM_JOINTS;
 
 /// Options of [`evaluate`].
 #[derive(Clone, Copy, Debug)]
@@ -71,6 +74,9 @@ pub struct EvalReport {
     pub jitter_pred_m_s2: Option<f64>,
     /// The same for the ground truth.
     pub jitter_gt_m_s2: Option<f64>,
+    /// Number of jitter samples (15 joints per interior frame of each run of consecutive
+    /// evaluated frames), the weight of this report's jitter when runs are pooled.
+    pub jitter_samples: u64,
     /// Predicted foot joints' horizontal motion while the truth's foot is planted, mm per frame.
     pub foot_skate_pred_mm: Option<f64>,
     /// The truth's own horizontal foot motion over the same samples, mm per frame.
@@ -129,8 +135,46 @@ fn is_invalid(s: TrackStatus) -> bool {
     matches!(s, TrackStatus::Invalid(_))
 }
 
-/// Evaluates `pred` against `gt` (rows of two pose CSVs).
-pub fn evaluate(pred: &[PoseRow], gt: &[PoseRow], opt: &EvalOptions) -> Result<EvalReport> {
+/// The frames of a prediction / ground-truth pair that take part, after the policy above.
+struct Prepared {
+    dt_s: f64,
+    status_counts: BTreeMap<String, usize>,
+    gt_status_counts: BTreeMap<String, usize>,
+    /// Frame numbers of the evaluated rows.
+    frames: Vec<u64>,
+    /// Their `t_ns` (ground truth).
+    t_ns: Vec<i64>,
+    p: Vec<Pose>,
+    g: Vec<Pose>,
+    /// Frame number of the first ground-truth row (windows count from it).
+    first: u64,
+}
+
+impl Prepared {
+    fn ctx(&self) -> impl Fn(MetricError) -> anyhow::Error + '_ {
+        |e: MetricError| anyhow::Error::msg(relabel(e, &self.frames).to_string())
+    }
+
+    /// The Global MPJPE windows as index ranges `start..end` into the evaluated frames.
+    fn windows(&self, window: usize) -> Vec<(usize, usize)> {
+        let mut out = Vec::new();
+        let mut start = 0;
+        while start < self.frames.len() {
+            let block = (self.frames[start] - self.first) / window as u64;
+            let mut end = start;
+            while end < self.frames.len()
+                && (self.frames[end] - self.first) / window as u64 == block
+            {
+                end += 1;
+            }
+            out.push((start, end));
+            start = end;
+        }
+        out
+    }
+}
+
+fn prepare(pred: &[PoseRow], gt: &[PoseRow], opt: &EvalOptions) -> Result<Prepared> {
     if opt.window == 0 {
         bail!("the Global MPJPE window must be at least 1 frame");
     }
@@ -217,33 +261,44 @@ pub fn evaluate(pred: &[PoseRow], gt: &[PoseRow], opt: &EvalOptions) -> Result<E
     if keep.is_empty() {
         bail!("no frame to evaluate: every row is invalid in the prediction or the ground truth");
     }
-    let frames: Vec<u64> = keep.iter().map(|&k| gt[k].frame).collect();
-    let p: Vec<Pose> = keep.iter().map(|&k| pred[k].joints_world).collect();
-    let g: Vec<Pose> = keep.iter().map(|&k| gt[k].joints_world).collect();
-    let ctx = |e: MetricError| anyhow::Error::msg(relabel(e, &frames).to_string());
+    Ok(Prepared {
+        dt_s,
+        status_counts,
+        gt_status_counts,
+        frames: keep.iter().map(|&k| gt[k].frame).collect(),
+        t_ns: keep.iter().map(|&k| gt[k].t_ns).collect(),
+        p: keep.iter().map(|&k| pred[k].joints_world).collect(),
+        g: keep.iter().map(|&k| gt[k].joints_world).collect(),
+        first: gt[0].frame,
+    })
+}
 
-    let mpjpe_m = mpjpe(&p, &g).map_err(ctx).context("MPJPE")?;
-    let pa_m = pa_mpjpe(&p, &g).map_err(ctx).context("PA-MPJPE")?;
-    let ba_m = ba_mpjpe(&p, &g).map_err(ctx).context("BA-MPJPE")?;
+/// Evaluates `pred` against `gt` (rows of two pose CSVs).
+pub fn evaluate(pred: &[PoseRow], gt: &[PoseRow], opt: &EvalOptions) -> Result<EvalReport> {
+    let prep = prepare(pred, gt, opt)?;
+    let Prepared {
+        dt_s,
+        ref frames,
+        ref p,
+        ref g,
+        ..
+    } = prep;
+    let ctx = prep.ctx();
+
+    let mpjpe_m = mpjpe(p, g).map_err(&ctx).context("MPJPE")?;
+    let pa_m = pa_mpjpe(p, g).map_err(&ctx).context("PA-MPJPE")?;
+    let ba_m = ba_mpjpe(p, g).map_err(&ctx).context("BA-MPJPE")?;
 
     // Global MPJPE over blocks of frame numbers.
-    let first = gt[0].frame;
     let (mut sum, mut n, mut windows, mut last) = (0.0, 0usize, 0usize, 0usize);
-    let mut start = 0;
-    while start < frames.len() {
-        let block = (frames[start] - first) / opt.window as u64;
-        let mut end = start;
-        while end < frames.len() && (frames[end] - first) / opt.window as u64 == block {
-            end += 1;
-        }
+    for (start, end) in prep.windows(opt.window) {
         let (_, e) = global_window(&p[start..end], &g[start..end], start)
-            .map_err(ctx)
+            .map_err(&ctx)
             .context("Global MPJPE")?;
         sum += e * (end - start) as f64;
         n += end - start;
         windows += 1;
         last = end - start;
-        start = end;
     }
 
     // Jitter and foot skate over runs of consecutive frame numbers.
@@ -256,9 +311,9 @@ pub fn evaluate(pred: &[PoseRow], gt: &[PoseRow], opt: &EvalOptions) -> Result<E
             end += 1;
         }
         let (rp, rg) = (&p[start..end], &g[start..end]);
-        jit_p.merge(jitter(rp, dt_s).map_err(ctx)?);
-        jit_g.merge(jitter(rg, dt_s).map_err(ctx)?);
-        skate.merge(foot_skate(rp, rg, dt_s, &opt.contact).map_err(ctx)?);
+        jit_p.merge(jitter(rp, dt_s).map_err(&ctx)?);
+        jit_g.merge(jitter(rg, dt_s).map_err(&ctx)?);
+        skate.merge(foot_skate(rp, rg, dt_s, &opt.contact).map_err(&ctx)?);
         start = end;
     }
 
@@ -269,6 +324,7 @@ pub fn evaluate(pred: &[PoseRow], gt: &[PoseRow], opt: &EvalOptions) -> Result<E
         mpjpe: 1000.0 * mpjpe_m,
         jitter_pred_m_s2: jit_p.mean(),
         jitter_gt_m_s2: jit_g.mean(),
+        jitter_samples: jit_p.count,
         foot_skate_pred_mm: skate.pred.mean().map(|x| 1000.0 * x),
         foot_skate_gt_mm: skate.gt.mean().map(|x| 1000.0 * x),
         foot_contact_samples: skate.pred.count,
@@ -279,7 +335,53 @@ pub fn evaluate(pred: &[PoseRow], gt: &[PoseRow], opt: &EvalOptions) -> Result<E
         windows,
         last_window_frames: last,
         dt_s,
-        status_counts,
-        gt_status_counts,
+        status_counts: prep.status_counts.clone(),
+        gt_status_counts: prep.gt_status_counts.clone(),
     })
+}
+
+/// One evaluated frame's errors (metres), for per-frame plots.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrameErrors {
+    /// Frame number.
+    pub frame: u64,
+    /// Ground-truth time, ns.
+    pub t_ns: i64,
+    /// Mean joint error without alignment.
+    pub mpjpe_m: f64,
+    /// Mean joint error after this frame's own similarity alignment (its PA-MPJPE term).
+    pub pa_m: f64,
+    /// Mean joint error after its Global MPJPE window's alignment (its Global MPJPE term).
+    pub global_m: f64,
+}
+
+/// The per-frame terms of MPJPE, PA-MPJPE and Global MPJPE over the frames [`evaluate`] uses
+/// (same policy, same windows): their frame-weighted means are the report's numbers.
+pub fn per_frame(pred: &[PoseRow], gt: &[PoseRow], opt: &EvalOptions) -> Result<Vec<FrameErrors>> {
+    let prep = prepare(pred, gt, opt)?;
+    let ctx = prep.ctx();
+    let (p, g) = (&prep.p, &prep.g);
+    let mut out = Vec::with_capacity(p.len());
+    for (start, end) in prep.windows(opt.window) {
+        let (t, _) = global_window(&p[start..end], &g[start..end], start)
+            .map_err(&ctx)
+            .context("Global MPJPE")?;
+        for k in start..end {
+            let err = |f: &dyn Fn(DVec3) -> DVec3| {
+                p[k].iter()
+                    .zip(&g[k])
+                    .map(|(a, b)| (f(v(*a)) - v(*b)).length())
+                    .sum::<f64>()
+                    / NUM_JOINTS as f64
+            };
+            out.push(FrameErrors {
+                frame: prep.frames[k],
+                t_ns: prep.t_ns[k],
+                mpjpe_m: err(&|x| x),
+                pa_m: pa_frame(&p[k], &g[k], k).map_err(&ctx)?.1,
+                global_m: err(&|x| t.apply(x)),
+            });
+        }
+    }
+    Ok(out)
 }
