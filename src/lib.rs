@@ -73,6 +73,7 @@ pub mod geometry;
 pub mod local;
 pub mod manifest;
 pub mod metrics;
+pub mod pipeline;
 pub mod prior;
 pub mod skeleton;
 pub mod solve;

@@ -22,6 +22,7 @@ commands (no command runs `demo`):
   sim           a recorded session (frames, IMU, VO, ground truth) from a mocap clip
   mocap         import BVH / DeepMimic mocap to 15-joint world poses and a camera path
   imu           IMU noise tools (imu allan: Allan deviation of real or simulated static runs)
+  replay        the pipeline over a recording, as on the device: pose CSV, trajectories
   render        simulated fisheye views: contact sheet, real-vs-sim comparison, training set
   prior         export the motion priors' training windows (prior windows --out DIR)
   solve         evaluate the motion-prior segment solver on noisy validation clips (solve eval)
@@ -49,6 +50,7 @@ fn main() -> ExitCode {
         Some("sim") => cli::sim::run(rest),
         Some("imu") => cli::imu::run(rest),
         Some("render") => cli::render::run(rest),
+        Some("replay") => cli::replay::run(rest),
         Some("prior") => cli::prior::run(rest),
         Some("solve") => cli::solve::run(rest),
         Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),

@@ -9,5 +9,6 @@ pub mod overlay;
 pub mod prior;
 pub mod record;
 pub mod render;
+pub mod replay;
 pub mod sim;
 pub mod solve;

@@ -30,6 +30,7 @@
 //! clip list changes order or the files move to another directory.
 
 pub mod dataset;
+pub mod detector;
 pub mod imu;
 pub mod render;
 pub mod scene;

@@ -1,0 +1,338 @@
+//! `egopose replay REC.mcap --out poses.csv`: the firmware's pipeline over a recording, exactly
+//! as on the device (the same [`egopose::pipeline::Pipeline`], its sources the file's; see
+//! [`egopose::pipeline::replay`]).
+//!
+//! Writes the pose CSV (ARCHITECTURE.md format, one row per captured frame or missing frame),
+//! optionally the recording's ground truth in the same format (`--gt`), and TUM trajectories
+//! (`t x y z qx qy qz qw`, t in seconds) of the camera the pipeline used and of the true camera
+//! (`--traj`, `--gt-traj`). `--variant` and `--detector` select the row of the paper's table,
+//! so any outside tool can recompute it from the files. Prints the ledger (records = frames +
+//! gaps), throughput, the per-frame `step` time distribution and the peak RSS.
+use std::ffi::OsString;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use egopose::camera::Calibration;
+use egopose::csv::{PoseRow, write_pose_csv};
+use egopose::hal::TrackStatus;
+use egopose::hal::recording::Recording;
+use egopose::pipeline::replay::{self, ReplayResult, TruthCamera, TruthIndex, camera_frame_truth};
+use egopose::pipeline::{CameraTracker, Config, Pipeline, Variant, heatmap_ring};
+use egopose::sim::detector::{NoisyConfig, NoisyDetector};
+use indicatif::{ProgressBar, ProgressStyle};
+
+const USAGE: &str = "\
+usage: egopose replay REC.mcap --out poses.csv [options]
+  --out FILE           pose CSV of the pipeline's records (required)
+  --gt FILE            also write the recording's ground truth as a pose CSV
+  --traj FILE          TUM trajectory of the camera poses the pipeline lifted with
+  --gt-traj FILE       TUM trajectory of the true camera
+  --variant V          raw | smooth | no-local | no-global | full (default full)
+  --detector D         noisy (default; synthesised from the ground truth, evaluation mode b)
+  --camera C           truth (default): the recording's true camera poses (oracle)
+  --hop N              frames between segment solves, 1..10 (default 5)
+  --seed N             the noisy detector's seed (default 1)
+  --noise-scale X      multiply the noisy detector's noise levels (default 1)
+  --calib FILE         the calibration (default: the recording's, if it is the shipped one)
+  --no-progress        no progress bar";
+
+struct Opts {
+    rec: PathBuf,
+    out: PathBuf,
+    gt: Option<PathBuf>,
+    traj: Option<PathBuf>,
+    gt_traj: Option<PathBuf>,
+    variant: Variant,
+    detector: String,
+    camera: String,
+    hop: usize,
+    seed: u64,
+    noise_scale: f32,
+    calib: Option<PathBuf>,
+    progress: bool,
+}
+
+fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
+    use lexopt::prelude::*;
+    let mut p = lexopt::Parser::from_args(args);
+    let mut rec = None;
+    let mut o = Opts {
+        rec: PathBuf::new(),
+        out: PathBuf::new(),
+        gt: None,
+        traj: None,
+        gt_traj: None,
+        variant: Variant::Full,
+        detector: "noisy".into(),
+        camera: "truth".into(),
+        hop: 5,
+        seed: 1,
+        noise_scale: 1.0,
+        calib: None,
+        progress: true,
+    };
+    let mut out = None;
+    while let Some(arg) = p.next()? {
+        match arg {
+            Value(v) if rec.is_none() => rec = Some(PathBuf::from(v)),
+            Long("out") => out = Some(PathBuf::from(p.value()?)),
+            Long("gt") => o.gt = Some(p.value()?.into()),
+            Long("traj") => o.traj = Some(p.value()?.into()),
+            Long("gt-traj") => o.gt_traj = Some(p.value()?.into()),
+            Long("variant") => {
+                let v: String = p.value()?.parse()?;
+                o.variant = Variant::parse(&v).with_context(|| {
+                    format!("--variant {v:?}: expected raw, smooth, no-local, no-global or full")
+                })?;
+            }
+            Long("detector") => o.detector = p.value()?.parse()?,
+            Long("camera") => o.camera = p.value()?.parse()?,
+            Long("hop") => o.hop = p.value()?.parse()?,
+            Long("seed") => o.seed = p.value()?.parse()?,
+            Long("noise-scale") => o.noise_scale = p.value()?.parse()?,
+            Long("calib") => o.calib = Some(p.value()?.into()),
+            Long("no-progress") => o.progress = false,
+            Long("help") | Short('h') => {
+                println!("{USAGE}");
+                return Ok(None);
+            }
+            _ => bail!("{}\n{USAGE}", arg.unexpected()),
+        }
+    }
+    o.rec = rec.with_context(|| format!("no recording given\n{USAGE}"))?;
+    o.out = out.with_context(|| format!("--out FILE is required\n{USAGE}"))?;
+    if !(1..=egopose::pipeline::B).contains(&o.hop) {
+        bail!("--hop {}: must be 1..={}", o.hop, egopose::pipeline::B);
+    }
+    if o.detector != "noisy" {
+        bail!(
+            "--detector {:?}: this build has the noisy detector only (noisy)",
+            o.detector
+        );
+    }
+    if o.camera != "truth" {
+        bail!("--camera {:?}: this build has the truth camera only", o.camera);
+    }
+    if !(o.noise_scale.is_finite() && o.noise_scale >= 0.0) {
+        bail!("--noise-scale {}: must be >= 0", o.noise_scale);
+    }
+    Ok(Some(o))
+}
+
+/// Runs `egopose replay`.
+pub fn run(args: Vec<OsString>) -> Result<()> {
+    let Some(o) = parse(args)? else {
+        return Ok(());
+    };
+    let rec = Recording::open(&o.rec).with_context(|| format!("opening {}", o.rec.display()))?;
+    let calib = calibration(&rec, o.calib.as_deref(), &o.rec)?;
+    if rec.ground_truth().is_empty() {
+        bail!(
+            "{}: no /ground_truth channel: the noisy detector and the truth camera need it",
+            o.rec.display()
+        );
+    }
+    let truth = TruthIndex::new(rec.ground_truth());
+    let base = NoisyConfig::MO2CAP2;
+    let noisy = NoisyConfig {
+        sigma_m: base.sigma_m * o.noise_scale,
+        outlier_prob: (base.outlier_prob * o.noise_scale).min(1.0),
+        ..base
+    };
+    let detector = NoisyDetector::new(&calib, noisy, o.seed);
+    let tracker = TruthCamera::new(rec.ground_truth());
+    let cfg = Config {
+        variant: o.variant,
+        hop: o.hop,
+        ..Config::DEFAULT
+    };
+    let bar = if o.progress {
+        ProgressBar::new(rec.frame_count() as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} frames {per_sec} eta {eta}")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix("replay");
+    let res = run_noisy(&rec, &calib, &cfg, detector, tracker, &truth, |n| {
+        bar.set_position(n as u64)
+    })?;
+    bar.finish_and_clear();
+
+    write_csv(&o.out, &res.records.iter().map(|r| PoseRow::from(&r.record)).collect::<Vec<_>>())?;
+    if let Some(p) = &o.gt {
+        let rows: Vec<PoseRow> = truth
+            .all()
+            .iter()
+            .map(|g| PoseRow {
+                frame: g.seq,
+                t_ns: g.t_ns,
+                status: TrackStatus::Tracked,
+                joints_world: g.joints_world,
+            })
+            .collect();
+        write_csv(p, &rows)?;
+    }
+    if let Some(p) = &o.traj {
+        write_tum(
+            p,
+            res.records
+                .iter()
+                .filter_map(|r| r.camera.map(|c| (c.t_ns, c.p_world_cam, c.q_world_cam))),
+        )?;
+    }
+    if let Some(p) = &o.gt_traj {
+        write_tum(
+            p,
+            truth
+                .all()
+                .iter()
+                .map(|g| (g.t_ns, g.p_world_cam, g.q_world_cam)),
+        )?;
+    }
+    println!("{}", summary(&o, &res));
+    Ok(())
+}
+
+/// The pipeline over `rec` with the noisy detector fed from `truth`.
+pub fn run_noisy<C: CameraTracker>(
+    rec: &Recording,
+    calib: &Calibration,
+    cfg: &Config,
+    detector: NoisyDetector,
+    tracker: C,
+    truth: &TruthIndex,
+    progress: impl FnMut(usize),
+) -> Result<ReplayResult> {
+    let mut ring = heatmap_ring();
+    let mut pipe = Box::new(Pipeline::new(cfg, calib, detector, tracker, &mut ring));
+    let res = replay::run(
+        rec,
+        &mut pipe,
+        |m, frame| {
+            if let Some(g) = truth.get(frame.seq) {
+                m.set_truth(frame.seq, frame.t_ns, &camera_frame_truth(g));
+            }
+        },
+        progress,
+    )?;
+    Ok(res)
+}
+
+fn calibration(rec: &Recording, path: Option<&Path>, rec_path: &Path) -> Result<Calibration> {
+    if let Some(p) = path {
+        return Ok(egopose::camera::load::load(p)?.calibration);
+    }
+    let name = rec
+        .session()
+        .and_then(|m| m.get("calibration"))
+        .map_or("", String::as_str);
+    if name.is_empty() || name == "egowholemocap_01_12" {
+        Ok(Calibration::default_egowholemocap())
+    } else {
+        bail!(
+            "{}: recorded with calibration {name:?}; pass it with --calib FILE",
+            rec_path.display()
+        )
+    }
+}
+
+fn write_csv(path: &Path, rows: &[PoseRow]) -> Result<()> {
+    create_parent(path)?;
+    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    write_pose_csv(BufWriter::new(f), rows).with_context(|| format!("writing {}", path.display()))
+}
+
+fn create_parent(path: &Path) -> Result<()> {
+    if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    Ok(())
+}
+
+/// TUM lines `t x y z qx qy qz qw`, t in seconds (9 decimals: exact nanoseconds).
+fn write_tum(
+    path: &Path,
+    poses: impl Iterator<Item = (i64, [f32; 3], [f32; 4])>,
+) -> Result<()> {
+    create_parent(path)?;
+    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut w = BufWriter::new(f);
+    for (t, p, q) in poses {
+        let secs = format!("{}.{:09}", t.div_euclid(1_000_000_000), t.rem_euclid(1_000_000_000));
+        writeln!(
+            w,
+            "{secs} {} {} {} {} {} {} {}",
+            p[0], p[1], p[2], q[0], q[1], q[2], q[3]
+        )?;
+    }
+    w.flush().with_context(|| format!("writing {}", path.display()))
+}
+
+fn percentile(sorted: &[u64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[i] as f64
+}
+
+/// Peak resident set of this process, KiB (`VmHWM` of /proc/self/status; None elsewhere).
+pub fn peak_rss_kib() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    s.lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+}
+
+fn summary(o: &Opts, res: &ReplayResult) -> String {
+    let c = &res.counters;
+    let mut t = res.step_ns.clone();
+    t.sort_unstable();
+    let mut s = format!(
+        "{}: {} frames -> {} records ({}, variant {}, detector {}, camera {}, hop {})\n",
+        o.rec.display(),
+        res.frames,
+        res.records.len(),
+        o.out.display(),
+        o.variant.name(),
+        o.detector,
+        o.camera,
+        o.hop
+    );
+    s += &format!(
+        "  ledger: frames {} + gap frames {} = {}; records {} (tracked {}, coasting {}, invalid {}: bad frames {}, model failures {})\n",
+        c.frames,
+        c.gap_frames,
+        c.frames + c.gap_frames,
+        c.records,
+        c.tracked,
+        c.coasting,
+        c.invalid,
+        c.bad_frames,
+        c.model_failures
+    );
+    s += &format!(
+        "  segments {}, flagged local {} / global {}, flushes {}; emit latency mean {:.1} ms, max {:.1} ms (frame time to emission, replay clock)\n",
+        c.segments,
+        c.local_flagged,
+        c.global_flagged,
+        c.flushes,
+        c.latency_sum_ns as f64 / c.latency_count.max(1) as f64 * 1e-6,
+        c.max_latency_ns as f64 * 1e-6
+    );
+    s += &format!(
+        "  {:.1} frames/s ({:.2} s wall); step per frame: median {:.3} ms, p99 {:.3} ms, max {:.3} ms; peak RSS {}",
+        res.frames as f64 / res.wall_s.max(1e-9),
+        res.wall_s,
+        percentile(&t, 0.5) * 1e-6,
+        percentile(&t, 0.99) * 1e-6,
+        t.last().copied().unwrap_or(0) as f64 * 1e-6,
+        peak_rss_kib().map_or("unknown".into(), |k| format!("{:.1} MiB", k as f64 / 1024.0))
+    );
+    s
+}

@@ -1,0 +1,880 @@
+//! The streaming pipeline: frames, IMU and VO in; one world-frame pose record per captured frame
+//! (or missing frame) out. Sans-IO: [`Pipeline::step`] is handed the time and this tick's
+//! inputs and never reads a clock, a file or a socket, so a replay is a loop over a file and
+//! the same inputs give the same records, bit for bit.
+//!
+//! # Data flow of one tick
+//! 1. IMU samples and VO poses go to the camera tracker ([`CameraTracker`]: the ESKF fusion on
+//!    the device, or the ground-truth camera of a simulated recording for oracle runs).
+//! 2. The frame (if any) is checked, its sequence number compared with the expected one, and run
+//!    through the [`LocalModel`]; the output is decoded ([`decode`]) into camera-frame joints and
+//!    per-joint confidences, and its heatmaps copied into the segment ring.
+//! 3. The **segment ring** holds the last `B` = [`B`] frames (the prior's `T`) and their
+//!    heatmaps. When it is full the segment is solved and the ring slides by `hop` frames
+//!    (overlap `B − hop`, [`Config::hop`]).
+//! 4. **Segment solve**, per [`Variant`]: local solve over the local VAE (heatmap reprojection,
+//!    pose, acceleration, bone terms, [`crate::solve`]); each frame lifted to the world with the
+//!    tracker's camera pose at that frame's time, `P_world = R_world_cam · P_cam + p_world_cam`
+//!    (asked at solve time, when the VO of most of the segment has arrived); global solve over
+//!    the global VAE in the canonical frame of the segment's first camera
+//!    ([`crate::prior::window::global_frame`]).
+//! 5. The frames of the segment **not yet emitted** get their record; nothing emitted is ever
+//!    changed (no "refined" stream in this build). Frames already emitted enter the global solve
+//!    as their emitted poses ([`Config::anchor_emitted`]), so the new frames continue what the
+//!    avatar already showed instead of jumping to another solution of the overlap.
+//!
+//! # Latency (documented bound)
+//! A frame is emitted by the first solve whose segment contains it: after the first segment,
+//! a solve runs every `hop` frames and emits the `hop` newest frames, so a frame waits
+//! `0 ..= hop − 1` frame periods plus the tick's compute time (model + local and global solve,
+//! ≈ 2 ms for the solves, see the benches). The first segment after start-up or after a reset
+//! (a gap longer than [`Config::max_filled_gap`]) waits up to `B − 1` periods. At 25 fps with the
+//! default `hop` = 5: at most 160 ms + compute in steady state, 360 ms + compute for the first
+//! segment. [`Pipeline::finish`] flushes the frames still waiting at the end of a stream
+//! (padding the segment with copies of its last frame).
+//!
+//! # The ledger: one record per captured frame or missing frame
+//! - A sequence jump of `n ≤ max_filled_gap` frames puts `n` placeholder slots into the ring
+//!   (zero heatmaps, detections carried from the neighbours, so the prior keeps its 25 fps
+//!   timing); each is emitted as `invalid:sequence_gap`. A longer jump flushes the ring and
+//!   emits the `n` gap records at once (a lazily expanded run, [`GapRun`], so any length fits
+//!   in fixed memory), then starts a new segment.
+//! - A frame whose geometry is inconsistent, or that the model refuses as a bad frame:
+//!   `invalid:bad_frame`; a model runtime failure, non-finite output or nothing decodable:
+//!   `invalid:model_failure`; a sequence number not above the last one (duplicate or
+//!   reordered): an immediate `invalid:bad_frame` record.
+//! - A frame without a camera pose from the tracker (not initialised, or lost):
+//!   `invalid:no_camera_pose`; the tracker coasting (VO lost, IMU alive) gives `coasting`.
+//! - A solve whose result failed its checks ([`crate::solve::Status`] other than `Solved`):
+//!   `invalid:solver_rejected`.
+//! - Invalid records repeat the last valid emitted pose (zeros before the first), confidence 0.
+//! - `invalid:warming_up` is never needed: the first segment's frames are emitted when it solves.
+//!
+//! [`Counters`] keep the tally (`frames + gap_frames == records` once drained, which the tests
+//! assert over whole replays).
+//!
+//! # Memory
+//! Everything is fixed at compile time: the ring of `B` slots, the solvers (local and global,
+//! ~100 KiB each), the model's output buffer (~240 KiB) and the output of a tick
+//! ([`PoseOutput`], at most [`OUT_CAP`] records plus a gap run). The ring's heatmaps
+//! (`B · 15 · 64²` f32 = 2.4 MiB) are borrowed ([`HeatmapRing`]) so the caller places them
+//! (a static on the device, [`heatmap_ring`] on std) instead of moving them through the stack.
+//! No allocation in `step` (tested with a counting allocator over a 1000-frame replay).
+
+pub mod decode;
+#[cfg(feature = "std")]
+pub mod replay;
+
+use crate::camera::{Calibration, CropMap};
+use crate::hal::{Frame, ImuSample, InvalidReason, PoseRecord, TrackStatus, VoPose};
+use crate::local::{HEATMAP_LEN, HEATMAP_SIDE, INPUT_SIDE, J, LocalError, LocalModel, LocalOutput};
+use crate::prior::net::SeqVae;
+use crate::prior::{self, Segment, T};
+use crate::skeleton::MEAN3D_CAM;
+use crate::solve::{self, Observation, Solver, Status};
+use decode::{LocalPose, decode};
+use glam::{DQuat, DVec3, Quat, Vec3};
+
+/// Frames per segment (the priors' `T`).
+pub const B: usize = T;
+/// Longest sequence gap bridged inside the ring ([`Config::max_filled_gap`] is clamped to it).
+pub const MAX_FILLED_GAP: usize = B;
+/// Most records one tick can emit besides a gap run: `B` waiting frames and `B + 1` new slots.
+pub const OUT_CAP: usize = 2 * B + 2;
+/// Elements of the ring's heatmaps: `B` frames of [`HEATMAP_LEN`].
+pub const RING_HEATMAP_LEN: usize = B * HEATMAP_LEN;
+/// The ring's heatmaps, frame-major in ring order (the layout of [`solve::HeatmapView`]).
+pub type HeatmapRing = [f32; RING_HEATMAP_LEN];
+
+/// One frame's joints, metres.
+pub type Pose = [[f32; 3]; J];
+
+/// A zeroed [`HeatmapRing`] on the heap, made without passing through the stack.
+#[cfg(feature = "std")]
+pub fn heatmap_ring() -> std::boxed::Box<HeatmapRing> {
+    std::vec![0.0f32; RING_HEATMAP_LEN]
+        .into_boxed_slice()
+        .try_into()
+        .expect("length is RING_HEATMAP_LEN")
+}
+
+/// Which rows of the paper's table the pipeline computes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Variant {
+    /// Local detections lifted with the fused camera pose ("Mo2Cap2 + SLAM").
+    Raw,
+    /// Raw, then Gaussian smoothing over time (σ = 1 frame, ±3 frames) inside the segment.
+    Smooth,
+    /// Raw, then the global solve (the ablation "w/o local optimization").
+    NoLocal,
+    /// Local solve, lifted, no global solve ("w/o global optimization").
+    NoGlobal,
+    /// Local solve, lifted, global solve (the method).
+    Full,
+}
+
+impl Variant {
+    /// Every variant, in table order.
+    pub const ALL: [Variant; 5] = [
+        Variant::Raw,
+        Variant::Smooth,
+        Variant::NoLocal,
+        Variant::NoGlobal,
+        Variant::Full,
+    ];
+
+    /// The CLI / file name (`raw`, `smooth`, `no-local`, `no-global`, `full`).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Variant::Raw => "raw",
+            Variant::Smooth => "smooth",
+            Variant::NoLocal => "no-local",
+            Variant::NoGlobal => "no-global",
+            Variant::Full => "full",
+        }
+    }
+
+    /// The inverse of [`Variant::name`].
+    pub fn parse(s: &str) -> Option<Variant> {
+        Self::ALL.into_iter().find(|v| v.name() == s)
+    }
+
+    const fn local(self) -> bool {
+        matches!(self, Variant::NoGlobal | Variant::Full)
+    }
+
+    const fn global(self) -> bool {
+        matches!(self, Variant::NoLocal | Variant::Full)
+    }
+}
+
+/// Pipeline settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Config {
+    /// Which row of the table.
+    pub variant: Variant,
+    /// Frames between segment solves, `1..=B` (overlap `B − hop`); out-of-range values are
+    /// clamped.
+    pub hop: usize,
+    /// Longest sequence gap bridged with placeholder slots (clamped to [`MAX_FILLED_GAP`]);
+    /// longer gaps flush and restart the ring.
+    pub max_filled_gap: usize,
+    /// Feed already emitted frames to the global solve as their emitted poses.
+    pub anchor_emitted: bool,
+    /// The local solve's settings.
+    pub local: solve::Config,
+    /// The global solve's settings.
+    pub global: solve::Config,
+    /// Nominal frame period, ns (for padding and gap times before two frames were seen).
+    pub frame_period_ns: i64,
+}
+
+impl Config {
+    /// The shipped settings: full method, hop 5, bridging gaps up to 5 frames.
+    pub const DEFAULT: Config = Config {
+        variant: Variant::Full,
+        hop: 5,
+        max_filled_gap: 5,
+        anchor_emitted: true,
+        local: solve::Config::DEFAULT,
+        global: solve::Config::DEFAULT,
+        frame_period_ns: 40_000_000,
+    };
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+/// How far a camera pose can be trusted.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CameraHealth {
+    /// Vision-aided: `tracked` records.
+    Tracking,
+    /// Predicted without vision (VO lost, IMU alive) or still initialising: `coasting` records.
+    Coasting,
+    /// Not usable: `invalid:no_camera_pose` records.
+    Lost,
+}
+
+/// A camera pose in the world (z up, metres) at one time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CameraPose {
+    /// Time, ns.
+    pub t_ns: i64,
+    /// Camera position in the world, metres.
+    pub p_world_cam: [f32; 3],
+    /// Camera orientation in the world, `[x, y, z, w]`.
+    pub q_world_cam: [f32; 4],
+    /// Trust.
+    pub health: CameraHealth,
+}
+
+/// The source of camera poses: the fusion filter on the device.
+pub trait CameraTracker {
+    /// One IMU sample, in arrival order.
+    fn push_imu(&mut self, s: &ImuSample);
+    /// One VO pose, in arrival order (its `t_ns` is its image's time, earlier than arrival).
+    fn push_vo(&mut self, vo: &VoPose);
+    /// The camera pose at `t_ns`, or `None` when unknown (not initialised, out of history).
+    fn camera_at(&self, t_ns: i64) -> Option<CameraPose>;
+}
+
+/// This tick's inputs.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Inputs<'a, 'f> {
+    /// The frame captured since the last tick, if any.
+    pub frame: Option<&'a Frame<'f>>,
+    /// IMU samples that arrived since the last tick, oldest first.
+    pub imu: &'a [ImuSample],
+    /// VO poses that arrived since the last tick, in arrival order.
+    pub vo: &'a [VoPose],
+}
+
+/// One emitted record and the camera pose it was lifted with (`None` when there was none).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Output {
+    /// The record.
+    pub record: PoseRecord,
+    /// The camera pose used for this frame.
+    pub camera: Option<CameraPose>,
+}
+
+/// A run of `invalid:sequence_gap` records, expanded lazily (any length, fixed memory). Record
+/// `seq` gets the time `t_before + (seq − first + 1) · dt` between the frames around the gap.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GapRun {
+    first_seq: u64,
+    next_seq: u64,
+    end_seq: u64,
+    /// Time of the frame before the gap (`first_seq − 1`), ns.
+    t_before_ns: i64,
+    /// Spacing of the missing frames, ns.
+    dt_ns: i64,
+    joints: Pose,
+}
+
+impl GapRun {
+    /// Records left in the run.
+    pub fn len(&self) -> usize {
+        (self.end_seq - self.next_seq) as usize
+    }
+
+    /// `true` when no record is left.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+impl Iterator for GapRun {
+    type Item = Output;
+    fn next(&mut self) -> Option<Output> {
+        if self.next_seq >= self.end_seq {
+            return None;
+        }
+        let seq = self.next_seq;
+        self.next_seq += 1;
+        Some(Output {
+            record: PoseRecord {
+                seq,
+                t_ns: self.t_before_ns + self.dt_ns * (seq - self.first_seq + 1) as i64,
+                status: TrackStatus::Invalid(InvalidReason::SequenceGap),
+                joints_world: self.joints,
+                confidence: [0.0; J],
+            },
+            camera: None,
+        })
+    }
+
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        (self.len(), Some(self.len()))
+    }
+}
+
+/// What one tick emitted, in sequence order: [`PoseOutput::records`], then the gap run.
+#[derive(Clone, Debug, Default)]
+pub struct PoseOutput {
+    /// Records of solved segments (and flushed frames), in sequence order.
+    pub records: heapless::Vec<Output, OUT_CAP>,
+    /// A long sequence gap, after [`PoseOutput::records`].
+    pub gap: Option<GapRun>,
+}
+
+impl PoseOutput {
+    /// Number of records (gap run included).
+    pub fn len(&self) -> usize {
+        self.records.len() + self.gap.as_ref().map_or(0, GapRun::len)
+    }
+
+    /// `true` when the tick emitted nothing.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// All records in sequence order.
+    pub fn iter(&self) -> impl Iterator<Item = Output> + '_ {
+        self.records.iter().copied().chain(self.gap.into_iter().flatten())
+    }
+}
+
+/// The tally of a pipeline's life (the ledger and the faults).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Frames handed to [`Pipeline::step`].
+    pub frames: u64,
+    /// Frames missing from the sequence (each gets a record).
+    pub gap_frames: u64,
+    /// Records emitted (gap runs counted in full).
+    pub records: u64,
+    /// Records by status: tracked, coasting, invalid.
+    pub tracked: u64,
+    /// Coasting records.
+    pub coasting: u64,
+    /// Invalid records (gap ones included).
+    pub invalid: u64,
+    /// Frames refused as bad (geometry, format, or a sequence number not above the last).
+    pub bad_frames: u64,
+    /// Frames the model failed on.
+    pub model_failures: u64,
+    /// Segments solved.
+    pub segments: u64,
+    /// Local solves flagged (status other than `Solved`).
+    pub local_flagged: u64,
+    /// Global solves flagged.
+    pub global_flagged: u64,
+    /// Ring flushes (long gaps and [`Pipeline::finish`]).
+    pub flushes: u64,
+    /// Records that did not fit a tick's output (must stay 0: [`OUT_CAP`] is a proven bound).
+    pub overflowed: u64,
+    /// Largest `now − t_ns` of an emitted frame's record, ns.
+    pub max_latency_ns: i64,
+    /// Sum of `now − t_ns` over emitted frames (not gap runs), ns, for the mean.
+    pub latency_sum_ns: i64,
+    /// Frames the latency sum counts.
+    pub latency_count: u64,
+}
+
+/// What a ring slot holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum SlotKind {
+    /// A frame with a decoded detection.
+    Frame,
+    /// A missing frame (sequence gap) bridged inside the ring.
+    Gap,
+    /// A frame refused as bad.
+    BadFrame,
+    /// A frame the model failed on.
+    ModelFailure,
+    /// A copy of the last slot that fills a segment at a flush (never emitted).
+    Pad,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Slot {
+    seq: u64,
+    t_ns: i64,
+    kind: SlotKind,
+    /// Decoded joints (NaN where not decoded; all NaN for non-frames).
+    detected: Pose,
+    confidence: [f32; J],
+    emitted: bool,
+    /// The emitted pose, when the record was valid (for anchoring).
+    emitted_world: Option<Pose>,
+}
+
+const EMPTY_SLOT: Slot = Slot {
+    seq: 0,
+    t_ns: 0,
+    kind: SlotKind::Pad,
+    detected: [[f32::NAN; 3]; J],
+    confidence: [0.0; J],
+    emitted: true,
+    emitted_world: None,
+};
+
+type LocalSolver = Solver<SeqVae<'static, { prior::LOCAL_HIDDEN }, { prior::LOCAL_LATENT }>, { prior::LOCAL_LATENT }>;
+type GlobalSolver =
+    Solver<SeqVae<'static, { prior::GLOBAL_HIDDEN }, { prior::GLOBAL_LATENT }>, { prior::GLOBAL_LATENT }>;
+
+/// The pipeline over a local model `M` and a camera tracker `C` (module doc). Make it once at
+/// start-up (it is a few hundred KiB: box it or place it in a static) and call
+/// [`Pipeline::step`] every tick.
+pub struct Pipeline<'r, M: LocalModel, C: CameraTracker> {
+    cfg: Config,
+    calib: Calibration,
+    crop: CropMap,
+    model: M,
+    tracker: C,
+    local: LocalSolver,
+    global: GlobalSolver,
+    scratch: LocalOutput,
+    ring: &'r mut HeatmapRing,
+    slots: [Slot; B],
+    fill: usize,
+    next_seq: Option<u64>,
+    last_t_ns: Option<i64>,
+    period_ns: i64,
+    last_valid: Option<Pose>,
+    counters: Counters,
+}
+
+impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
+    /// A pipeline for `calib`'s camera (the model's crop is its image circle at
+    /// [`INPUT_SIDE`]), lending `ring` for the segment heatmaps.
+    pub fn new(
+        cfg: &Config,
+        calib: &Calibration,
+        model: M,
+        tracker: C,
+        ring: &'r mut HeatmapRing,
+    ) -> Self {
+        let mut cfg = *cfg;
+        cfg.hop = cfg.hop.clamp(1, B);
+        cfg.max_filled_gap = cfg.max_filled_gap.min(MAX_FILLED_GAP);
+        if cfg.frame_period_ns <= 0 {
+            cfg.frame_period_ns = Config::DEFAULT.frame_period_ns;
+        }
+        ring.fill(0.0);
+        Pipeline {
+            period_ns: cfg.frame_period_ns,
+            cfg,
+            calib: calib.clone(),
+            crop: CropMap::new(calib, INPUT_SIDE as u32),
+            model,
+            tracker,
+            local: Solver::new(prior::LOCAL),
+            global: Solver::new(prior::GLOBAL),
+            scratch: LocalOutput::zeroed(),
+            ring,
+            slots: [EMPTY_SLOT; B],
+            fill: 0,
+            next_seq: None,
+            last_t_ns: None,
+            last_valid: None,
+            counters: Counters::default(),
+        }
+    }
+
+    /// The settings in force (after clamping).
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    /// The local model (e.g. to hand the noisy detector its truth).
+    pub fn model_mut(&mut self) -> &mut M {
+        &mut self.model
+    }
+
+    /// The camera tracker.
+    pub fn tracker(&self) -> &C {
+        &self.tracker
+    }
+
+    /// The tally so far.
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// Frames in the ring not yet emitted.
+    pub fn waiting(&self) -> usize {
+        self.slots[..self.fill].iter().filter(|s| !s.emitted).count()
+    }
+
+    /// One tick at time `now_ns`: the tracker gets the samples, the frame (if any) enters the
+    /// ring, and every record that became final is returned, in sequence order.
+    pub fn step(&mut self, now_ns: i64, inputs: &Inputs<'_, '_>) -> PoseOutput {
+        let mut out = PoseOutput::default();
+        for s in inputs.imu {
+            self.tracker.push_imu(s);
+        }
+        for v in inputs.vo {
+            self.tracker.push_vo(v);
+        }
+        if let Some(frame) = inputs.frame {
+            self.counters.frames += 1;
+            self.frame(now_ns, frame, &mut out);
+        }
+        out
+    }
+
+    /// The end of the stream: every frame still waiting is solved (the segment padded with
+    /// copies of its last frame) and emitted.
+    pub fn finish(&mut self, now_ns: i64) -> PoseOutput {
+        let mut out = PoseOutput::default();
+        self.flush(now_ns, &mut out);
+        out
+    }
+
+    fn frame(&mut self, now_ns: i64, frame: &Frame<'_>, out: &mut PoseOutput) {
+        if let Some(expected) = self.next_seq {
+            if frame.seq < expected {
+                // A duplicate or reordered frame: answered at once, the ring untouched.
+                self.counters.bad_frames += 1;
+                let rec = self.invalid_record(frame.seq, frame.t_ns, InvalidReason::BadFrame);
+                self.push_out(now_ns, frame.t_ns, rec, out);
+                return;
+            }
+            let missing = frame.seq - expected;
+            if missing > 0 {
+                self.counters.gap_frames += missing;
+                let t_before = self.last_t_ns.unwrap_or(frame.t_ns);
+                let dt = ((frame.t_ns - t_before) / (missing as i64 + 1)).max(1);
+                if missing as usize <= self.cfg.max_filled_gap {
+                    for k in 0..missing {
+                        let slot = Slot {
+                            seq: expected + k,
+                            t_ns: t_before + dt * (k as i64 + 1),
+                            kind: SlotKind::Gap,
+                            ..EMPTY_SLOT
+                        };
+                        self.push_slot(now_ns, slot, false, out);
+                    }
+                } else {
+                    self.flush(now_ns, out);
+                    let run = GapRun {
+                        first_seq: expected,
+                        next_seq: expected,
+                        end_seq: frame.seq,
+                        t_before_ns: t_before,
+                        dt_ns: dt,
+                        joints: self.last_valid.unwrap_or([[0.0; 3]; J]),
+                    };
+                    self.counters.records += missing;
+                    self.counters.invalid += missing;
+                    out.gap = Some(run);
+                }
+            }
+        }
+        if let Some(t) = self.last_t_ns {
+            let dt = frame.t_ns - t;
+            if dt > 0 && frame.seq == self.next_seq.unwrap_or(frame.seq) {
+                self.period_ns = dt;
+            }
+        }
+        self.next_seq = Some(frame.seq + 1);
+        self.last_t_ns = Some(frame.t_ns);
+
+        let mut slot = Slot {
+            seq: frame.seq,
+            t_ns: frame.t_ns,
+            kind: SlotKind::Frame,
+            emitted: false,
+            ..EMPTY_SLOT
+        };
+        let geometry_ok = Frame::new_checked(
+            frame.seq,
+            frame.t_ns,
+            frame.width,
+            frame.height,
+            frame.stride,
+            frame.format,
+            frame.data,
+        )
+        .is_ok();
+        let result = if geometry_ok {
+            self.model.infer(frame, &mut self.scratch)
+        } else {
+            Err(LocalError::BadFrame {
+                width: frame.width,
+                height: frame.height,
+                format: frame.format.code(),
+            })
+        };
+        let mut heatmaps = false;
+        match result {
+            Err(LocalError::BadFrame { .. }) => {
+                self.counters.bad_frames += 1;
+                slot.kind = SlotKind::BadFrame;
+            }
+            Err(_) => {
+                self.counters.model_failures += 1;
+                slot.kind = SlotKind::ModelFailure;
+            }
+            Ok(()) if !self.scratch.is_finite() => {
+                self.counters.model_failures += 1;
+                slot.kind = SlotKind::ModelFailure;
+            }
+            Ok(()) => {
+                let pose: LocalPose = decode(&self.scratch, &self.calib, &self.crop);
+                if pose.confidence.iter().all(|c| *c <= 0.0) {
+                    self.counters.model_failures += 1;
+                    slot.kind = SlotKind::ModelFailure;
+                } else {
+                    slot.detected = pose.joints_cam;
+                    slot.confidence = pose.confidence;
+                    heatmaps = true;
+                }
+            }
+        }
+        self.push_slot(now_ns, slot, heatmaps, out);
+    }
+
+    /// Appends `slot` (with this tick's heatmaps when `heatmaps`, else zeros); solves and
+    /// slides when the ring is full.
+    fn push_slot(&mut self, now_ns: i64, slot: Slot, heatmaps: bool, out: &mut PoseOutput) {
+        let i = self.fill;
+        let dst = &mut self.ring[i * HEATMAP_LEN..(i + 1) * HEATMAP_LEN];
+        if heatmaps {
+            dst.copy_from_slice(&self.scratch.heatmaps);
+        } else {
+            dst.fill(0.0);
+        }
+        self.slots[i] = slot;
+        self.fill += 1;
+        if self.fill == B {
+            self.solve_segment(now_ns, out);
+            let hop = self.cfg.hop;
+            self.slots.copy_within(hop..B, 0);
+            self.ring.copy_within(hop * HEATMAP_LEN..B * HEATMAP_LEN, 0);
+            self.fill = B - hop;
+        }
+    }
+
+    /// Emits every waiting frame: pads the segment with copies of its last slot and solves it.
+    fn flush(&mut self, now_ns: i64, out: &mut PoseOutput) {
+        if self.waiting() > 0 {
+            self.counters.flushes += 1;
+            let last = self.fill - 1;
+            let src = self.slots[last];
+            for i in self.fill..B {
+                let k = (i - last) as i64;
+                self.slots[i] = Slot {
+                    t_ns: src.t_ns + k * self.period_ns,
+                    kind: SlotKind::Pad,
+                    emitted: true,
+                    emitted_world: None,
+                    ..src
+                };
+                self.ring
+                    .copy_within(last * HEATMAP_LEN..(last + 1) * HEATMAP_LEN, i * HEATMAP_LEN);
+            }
+            self.solve_segment(now_ns, out);
+        }
+        self.fill = 0;
+    }
+
+    fn invalid_record(&self, seq: u64, t_ns: i64, reason: InvalidReason) -> PoseRecord {
+        PoseRecord {
+            seq,
+            t_ns,
+            status: TrackStatus::Invalid(reason),
+            joints_world: self.last_valid.unwrap_or([[0.0; 3]; J]),
+            confidence: [0.0; J],
+        }
+    }
+
+    fn push_out(&mut self, now_ns: i64, t_ns: i64, rec: PoseRecord, out: &mut PoseOutput) {
+        self.push_output(now_ns, t_ns, Output { record: rec, camera: None }, out);
+    }
+
+    fn push_output(&mut self, now_ns: i64, t_ns: i64, o: Output, out: &mut PoseOutput) {
+        let c = &mut self.counters;
+        c.records += 1;
+        match o.record.status {
+            TrackStatus::Tracked => c.tracked += 1,
+            TrackStatus::Coasting => c.coasting += 1,
+            TrackStatus::Invalid(_) => c.invalid += 1,
+        }
+        let lat = now_ns - t_ns;
+        c.max_latency_ns = c.max_latency_ns.max(lat);
+        c.latency_sum_ns += lat;
+        c.latency_count += 1;
+        if out.records.push(o).is_err() {
+            c.overflowed += 1;
+        }
+    }
+
+    /// Solves the full ring `slots[0..B]` and emits the slots not yet emitted.
+    fn solve_segment(&mut self, now_ns: i64, out: &mut PoseOutput) {
+        self.counters.segments += 1;
+        let slots = self.slots;
+        let has = |t: usize, j: usize| {
+            matches!(slots[t].kind, SlotKind::Frame | SlotKind::Pad)
+                && Vec3::from(slots[t].detected[j]).is_finite()
+        };
+        // 1. Detections, each missing joint carried from the nearest frame that has it (the
+        // standard pose when no frame of the segment has it).
+        let mut any = false;
+        let mut det: Segment = [[[0.0; 3]; J]; B];
+        for j in 0..J {
+            for t in 0..B {
+                det[t][j] = match nearest(B, t, |s| has(s, j)) {
+                    Some(s) => {
+                        any = true;
+                        slots[s].detected[j]
+                    }
+                    None => MEAN3D_CAM[j],
+                };
+            }
+        }
+        // 2. Cameras at every slot's time, missing ones from the nearest that has one.
+        let mut own_cam: [Option<CameraPose>; B] = [None; B];
+        for (c, s) in own_cam.iter_mut().zip(&slots) {
+            *c = self
+                .tracker
+                .camera_at(s.t_ns)
+                .filter(|c| c.health != CameraHealth::Lost && camera_finite(c));
+        }
+        let cam_of = |t: usize| nearest(B, t, |s| own_cam[s].is_some()).and_then(|s| own_cam[s]);
+        let have_camera = own_cam.iter().any(Option::is_some);
+        let mut flagged = false;
+        let mut world: Segment = [[[0.0; 3]; J]; B];
+        if any && have_camera {
+            // 3. Local solve.
+            let mut local = det;
+            if self.cfg.variant.local() {
+                let maps = solve::HeatmapView::new(&self.ring[..], HEATMAP_SIDE, self.crop)
+                    .expect("the ring holds B frames of HEATMAP_LEN");
+                let obs = Observation::Heatmaps {
+                    calib: &self.calib,
+                    maps,
+                };
+                let rep = self.local.solve(&det, &obs, &self.cfg.local, &mut local);
+                if rep.status != Status::Solved && rep.status != Status::EmptyHeatmaps {
+                    self.counters.local_flagged += 1;
+                    flagged = true;
+                }
+            }
+            // 4. To the world.
+            for t in 0..B {
+                let c = cam_of(t).expect("some slot has a camera");
+                let r = Quat::from_array(c.q_world_cam).normalize();
+                let p = Vec3::from(c.p_world_cam);
+                for j in 0..J {
+                    world[t][j] = (r * Vec3::from(local[t][j]) + p).to_array();
+                }
+            }
+            if self.cfg.variant == Variant::Smooth {
+                world = smooth(&world, |t| slots[t].kind == SlotKind::Frame);
+            }
+            // 5. Global solve.
+            if self.cfg.variant.global() {
+                let mut input = world;
+                if self.cfg.anchor_emitted {
+                    for (i, s) in input.iter_mut().zip(&slots) {
+                        if let (true, Some(w)) = (s.emitted, s.emitted_world) {
+                            *i = w;
+                        }
+                    }
+                }
+                let c0 = cam_of(0).expect("some slot has a camera");
+                let q0 = Quat::from_array(c0.q_world_cam).normalize();
+                let (yaw0, c0w) = prior::window::global_frame(
+                    DQuat::from_xyzw(q0.x as f64, q0.y as f64, q0.z as f64, q0.w as f64),
+                    DVec3::new(
+                        c0.p_world_cam[0] as f64,
+                        c0.p_world_cam[1] as f64,
+                        c0.p_world_cam[2] as f64,
+                    ),
+                );
+                let c0f = [c0w.x as f32, c0w.y as f32, c0w.z as f32];
+                let mut solved = input;
+                let rep = self
+                    .global
+                    .solve_global(&input, yaw0 as f32, c0f, &self.cfg.global, &mut solved);
+                if rep.status != Status::Solved {
+                    self.counters.global_flagged += 1;
+                    flagged = true;
+                } else {
+                    world = solved;
+                }
+            }
+        }
+        // 6. Emit.
+        for t in 0..B {
+            let s = slots[t];
+            if s.emitted {
+                continue;
+            }
+            let reason = match s.kind {
+                SlotKind::Gap => Some(InvalidReason::SequenceGap),
+                SlotKind::BadFrame => Some(InvalidReason::BadFrame),
+                SlotKind::ModelFailure => Some(InvalidReason::ModelFailure),
+                SlotKind::Pad => continue,
+                SlotKind::Frame if own_cam[t].is_none() => Some(InvalidReason::NoCameraPose),
+                SlotKind::Frame if flagged => Some(InvalidReason::SolverRejected),
+                SlotKind::Frame => None,
+            };
+            let o = match reason {
+                Some(r) => Output {
+                    record: self.invalid_record(s.seq, s.t_ns, r),
+                    camera: own_cam[t],
+                },
+                None => {
+                    let cam = own_cam[t].expect("checked above");
+                    let coasting = cam.health == CameraHealth::Coasting;
+                    let mut conf = s.confidence;
+                    if coasting {
+                        conf.iter_mut().for_each(|c| *c *= 0.5);
+                    }
+                    self.last_valid = Some(world[t]);
+                    self.slots[t].emitted_world = Some(world[t]);
+                    Output {
+                        record: PoseRecord {
+                            seq: s.seq,
+                            t_ns: s.t_ns,
+                            status: if coasting {
+                                TrackStatus::Coasting
+                            } else {
+                                TrackStatus::Tracked
+                            },
+                            joints_world: world[t],
+                            confidence: conf,
+                        },
+                        camera: Some(cam),
+                    }
+                }
+            };
+            self.slots[t].emitted = true;
+            self.push_output(now_ns, s.t_ns, o, out);
+        }
+    }
+}
+
+fn camera_finite(c: &CameraPose) -> bool {
+    c.p_world_cam.iter().chain(&c.q_world_cam).all(|v| v.is_finite())
+        && Quat::from_array(c.q_world_cam).length_squared() > 1e-6
+}
+
+/// The index nearest to `t` in `0..n` for which `ok` holds (earlier first on ties).
+fn nearest(n: usize, t: usize, ok: impl Fn(usize) -> bool) -> Option<usize> {
+    (0..n).find_map(|d| {
+        if t >= d && ok(t - d) {
+            Some(t - d)
+        } else if t + d < n && ok(t + d) {
+            Some(t + d)
+        } else {
+            None
+        }
+    })
+}
+
+/// Gaussian smoothing over the segment, σ = 1 frame, ±3 frames, over the frames `use_t` admits
+/// (renormalised; a frame with none in reach keeps its value).
+fn smooth(seg: &Segment, use_t: impl Fn(usize) -> bool) -> Segment {
+    let mut out = *seg;
+    for (t, o) in out.iter_mut().enumerate() {
+        let mut acc = [[0.0f32; 3]; J];
+        let mut wsum = 0.0f32;
+        for d in -3i32..=3 {
+            let s = t as i32 + d;
+            if s < 0 || s >= B as i32 || !use_t(s as usize) {
+                continue;
+            }
+            let w = libm::expf(-(d * d) as f32 / 2.0);
+            wsum += w;
+            for (a, p) in acc.iter_mut().zip(&seg[s as usize]) {
+                for (x, v) in a.iter_mut().zip(p) {
+                    *x += w * v;
+                }
+            }
+        }
+        if wsum > 0.0 {
+            *o = acc.map(|p| p.map(|v| v / wsum));
+        }
+    }
+    out
+}
+
