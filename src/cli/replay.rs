@@ -112,7 +112,10 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         );
     }
     if o.camera != "truth" {
-        bail!("--camera {:?}: this build has the truth camera only", o.camera);
+        bail!(
+            "--camera {:?}: this build has the truth camera only",
+            o.camera
+        );
     }
     if !(o.noise_scale.is_finite() && o.noise_scale >= 0.0) {
         bail!("--noise-scale {}: must be >= 0", o.noise_scale);
@@ -163,7 +166,13 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     })?;
     bar.finish_and_clear();
 
-    write_csv(&o.out, &res.records.iter().map(|r| PoseRow::from(&r.record)).collect::<Vec<_>>())?;
+    write_csv(
+        &o.out,
+        &res.records
+            .iter()
+            .map(|r| PoseRow::from(&r.record))
+            .collect::<Vec<_>>(),
+    )?;
     if let Some(p) = &o.gt {
         let rows: Vec<PoseRow> = truth
             .all()
@@ -255,22 +264,24 @@ fn create_parent(path: &Path) -> Result<()> {
 }
 
 /// TUM lines `t x y z qx qy qz qw`, t in seconds (9 decimals: exact nanoseconds).
-fn write_tum(
-    path: &Path,
-    poses: impl Iterator<Item = (i64, [f32; 3], [f32; 4])>,
-) -> Result<()> {
+fn write_tum(path: &Path, poses: impl Iterator<Item = (i64, [f32; 3], [f32; 4])>) -> Result<()> {
     create_parent(path)?;
     let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
     let mut w = BufWriter::new(f);
     for (t, p, q) in poses {
-        let secs = format!("{}.{:09}", t.div_euclid(1_000_000_000), t.rem_euclid(1_000_000_000));
+        let secs = format!(
+            "{}.{:09}",
+            t.div_euclid(1_000_000_000),
+            t.rem_euclid(1_000_000_000)
+        );
         writeln!(
             w,
             "{secs} {} {} {} {} {} {} {}",
             p[0], p[1], p[2], q[0], q[1], q[2], q[3]
         )?;
     }
-    w.flush().with_context(|| format!("writing {}", path.display()))
+    w.flush()
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 fn percentile(sorted: &[u64], q: f64) -> f64 {
@@ -332,7 +343,10 @@ fn summary(o: &Opts, res: &ReplayResult) -> String {
         percentile(&t, 0.5) * 1e-6,
         percentile(&t, 0.99) * 1e-6,
         t.last().copied().unwrap_or(0) as f64 * 1e-6,
-        peak_rss_kib().map_or("unknown".into(), |k| format!("{:.1} MiB", k as f64 / 1024.0))
+        peak_rss_kib().map_or("unknown".into(), |k| format!(
+            "{:.1} MiB",
+            k as f64 / 1024.0
+        ))
     );
     s
 }

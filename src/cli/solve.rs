@@ -2,15 +2,14 @@
 //! motion priors' held-out validation clips.
 //!
 //! For every clip listed in the split (`models/train/split.toml`, `clip = "..."` lines, paths
-//! under `--data`), imported at 25 fps with its fitted head camera, each 10-frame segment of
-//! camera-frame ground truth gets synthetic detector noise:
-//! - 3D (the initial estimate `P̃`): Gaussian per axis, σ = `--noise-m` for the upper body and
-//!   1.75 σ for the lower body (legs are far and often occluded in a head-mounted view); with
-//!   probability `--outliers` a joint is instead off by 15-30 cm in a random direction;
-//! - 2D (the heatmaps): the projection of truth plus an independent 3D error of σ/2 (2D
-//!   detections are better than lifted depth), outliers 30-60 px off; each heatmap is a
-//!   unit-peak Gaussian around it, σ = 1 + 2·(σ_joint / 5 cm) cells, growing with the noise
-//!   (64 × 64 cells, crop S = 256, EgoWholeMocap's calibration).
+//! under `--data`), imported at 25 fps with its fitted head camera, the camera-frame ground
+//! truth goes frame by frame through the noisy detector of evaluation mode (b)
+//! ([`egopose::sim::detector`]: 2D heatmaps and depths with occlusion-dependent, temporally
+//! correlated error, heavier on the lower body; `--noise-m` its base σ, `--outliers` its outlier
+//! probability), and its output is decoded as the pipeline decodes it
+//! ([`egopose::pipeline::decode`]): the detections `P̃` and the heatmaps of each 10-frame segment.
+//! The raw rows' PA-MPJPE on these clips is what the detector's noise is calibrated on
+//! (`--part all`, about 100 mm, like Mo2Cap2 in the paper).
 //!
 //! Rows: the noisy input, Gaussian smoothing of it over the whole clip (σ = 1 frame, the paper's
 //! "+Smooth"), the prior's reconstruction alone (encoder mean → decoder, no iterations), the
@@ -22,27 +21,27 @@
 
 use anyhow::{Context, Result, bail};
 use egopose::camera::{Calibration, CropMap};
+use egopose::hal::{Frame, PixelFormat};
+use egopose::local::{HEATMAP_LEN, HEATMAP_SIDE, INPUT_SIDE, LocalModel, LocalOutput};
 use egopose::metrics::{self, Pose};
 use egopose::mocap::{ImportOptions, import_path};
+use egopose::pipeline::decode::{decode, is_decoded};
 use egopose::prior::{self, J, Segment, T};
-use egopose::skeleton::Joint;
+use egopose::sim::detector::{NoisyConfig, NoisyDetector};
+use egopose::skeleton::MEAN3D_CAM;
 use egopose::solve::{Config, HeatmapView, NoPrior, Observation, Solver, Status, Weights};
-use glam::Vec3;
-use rand::{RngExt, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 use std::ffi::OsString;
 use std::path::PathBuf;
 use std::time::Instant;
 
 const USAGE: &str = "\
 usage: egopose solve eval [--data ../shared/data] [--split models/train/split.toml]
-                          [--part report|tune|all] [--seed 1] [--noise-m 0.04] [--outliers 0.03]
+                          [--part report|tune|all] [--seed 1] [--noise-m 0.045] [--outliers 0.02]
                           [--iterations 5] [--w-heatmap X] [--w-pose X] [--w-accel X]
                           [--w-bone X] [--w-latent X] [--w-keypoint X] [--ablations]
 
-eval   adds synthetic detector noise to the validation clips' camera-frame ground truth and
-       prints PA-MPJPE, MPJPE and jitter of the noisy input, Gaussian smoothing (sigma 1 frame),
+eval   runs the noisy detector (evaluation mode b) over the validation clips' camera-frame
+       ground truth and prints PA-MPJPE, MPJPE and jitter of the noisy input, Gaussian smoothing (sigma 1 frame),
        the prior alone and the local solve (with --ablations: keypoint reprojection, no prior).
 ";
 
@@ -76,7 +75,7 @@ struct Opts {
     part: String,
     seed: u64,
     noise_m: f32,
-    outliers: f64,
+    outliers: f32,
     cfg: Config,
     ablations: bool,
 }
@@ -89,8 +88,8 @@ fn parse(args: Vec<OsString>) -> Result<Opts> {
         split: "models/train/split.toml".into(),
         part: "report".into(),
         seed: 1,
-        noise_m: 0.04,
-        outliers: 0.03,
+        noise_m: NoisyConfig::MO2CAP2.sigma_m,
+        outliers: NoisyConfig::MO2CAP2.outlier_prob,
         cfg: Config::DEFAULT,
         ablations: false,
     };
@@ -155,78 +154,53 @@ fn split_clips(path: &std::path::Path) -> Result<Vec<String>> {
     Ok(v)
 }
 
-const SIDE: usize = 64;
+const SIDE: usize = HEATMAP_SIDE;
 
+/// One segment's detections by the noisy detector (the pipeline's decoding of its output).
 struct Noisy {
     detected: Segment,
     keypoints: [[[f32; 2]; J]; T],
     heatmaps: Vec<f32>,
 }
 
-fn gauss(rng: &mut ChaCha8Rng) -> f32 {
-    let v: f64 = StandardNormal.sample(rng);
-    v as f32
-}
-
-fn random_dir(rng: &mut ChaCha8Rng) -> Vec3 {
-    Vec3::new(gauss(rng), gauss(rng), gauss(rng)).normalize_or(Vec3::X)
-}
-
+/// Runs `det` over the 10 frames of `truth` (frame numbers from `first`), decoding each output
+/// as the pipeline does; a joint that does not decode keeps its last decoded position (the
+/// standard pose before any).
 fn synthesize(
     truth: &Segment,
-    o: &Opts,
+    first: u64,
+    det: &mut NoisyDetector,
     calib: &Calibration,
-    crop: CropMap,
-    rng: &mut ChaCha8Rng,
-) -> Noisy {
-    let mut detected = *truth;
-    let mut keypoints = [[[f32::NAN; 2]; J]; T];
-    let mut heatmaps = vec![0.0f32; T * J * SIDE * SIDE];
-    let view_crop = crop;
+    out: &mut LocalOutput,
+    last: &mut [[f32; 3]; J],
+) -> Result<Noisy> {
+    let pixels = vec![0u8; INPUT_SIDE * INPUT_SIDE];
+    let mut n = Noisy {
+        detected: *truth,
+        keypoints: [[[f32::NAN; 2]; J]; T],
+        heatmaps: vec![0.0f32; T * HEATMAP_LEN],
+    };
+    let crop = det.crop();
     for t in 0..T {
+        let seq = first + t as u64;
+        let t_ns = seq as i64 * (1e9 / prior::FPS) as i64;
+        let s = INPUT_SIDE as u32;
+        let frame = Frame::new_checked(seq, t_ns, s, s, s, PixelFormat::Grey8, &pixels)
+            .expect("a full crop buffer");
+        det.set_truth(seq, t_ns, &truth[t]);
+        det.infer(&frame, out)
+            .map_err(|e| anyhow::anyhow!("noisy detector, frame {seq}: {e}"))?;
+        let pose = decode(out, calib, &crop);
         for j in 0..J {
-            let lower = Joint::ALL[j].is_lower_body();
-            let sigma = o.noise_m * if lower { 1.75 } else { 1.0 };
-            let p = Vec3::from(truth[t][j]);
-            let e3 = if rng.random::<f64>() < o.outliers {
-                random_dir(rng) * (0.15 + 0.15 * rng.random::<f32>())
-            } else {
-                Vec3::new(gauss(rng), gauss(rng), gauss(rng)) * sigma
-            };
-            detected[t][j] = (p + e3).to_array();
-            let e2 = Vec3::new(gauss(rng), gauss(rng), gauss(rng)) * (0.5 * sigma);
-            let Some(mut px) = calib.project(p + e2) else {
-                continue;
-            };
-            if rng.random::<f64>() < o.outliers {
-                let d = random_dir(rng);
-                px += glam::Vec2::new(d.x, d.y).normalize_or(glam::Vec2::X)
-                    * (30.0 + 30.0 * rng.random::<f32>());
+            if is_decoded(&pose, j) {
+                last[j] = pose.joints_cam[j];
+                n.keypoints[t][j] = pose.pixels[j];
             }
-            keypoints[t][j] = px.to_array();
-            let sig_cells = 1.0 + 2.0 * sigma / 0.05;
-            let q = {
-                let c = view_crop.to_crop(px);
-                (c + glam::Vec2::splat(0.5)) * (SIDE as f32 / view_crop.side() as f32)
-                    - glam::Vec2::splat(0.5)
-            };
-            let m = &mut heatmaps[(t * J + j) * SIDE * SIDE..(t * J + j + 1) * SIDE * SIDE];
-            let r = (4.0 * sig_cells).ceil() as i32;
-            let (cx, cy) = (q.x.round() as i32, q.y.round() as i32);
-            for row in (cy - r).max(0)..(cy + r + 1).min(SIDE as i32) {
-                for col in (cx - r).max(0)..(cx + r + 1).min(SIDE as i32) {
-                    let d2 = (col as f32 - q.x).powi(2) + (row as f32 - q.y).powi(2);
-                    m[row as usize * SIDE + col as usize] =
-                        (-d2 / (2.0 * sig_cells * sig_cells)).exp();
-                }
-            }
+            n.detected[t][j] = last[j];
         }
+        n.heatmaps[t * HEATMAP_LEN..(t + 1) * HEATMAP_LEN].copy_from_slice(&out.heatmaps);
     }
-    Noisy {
-        detected,
-        keypoints,
-        heatmaps,
-    }
+    Ok(n)
 }
 
 /// Gaussian smoothing over time, σ = 1 frame, kernel ±3 frames renormalised at the ends.
@@ -286,8 +260,13 @@ fn eval(o: &Opts) -> Result<()> {
         .map(|(_, c)| c)
         .collect();
     let calib = Calibration::default_egowholemocap();
-    let crop = CropMap::new(&calib, 4 * SIDE as u32);
-    let mut rng = ChaCha8Rng::seed_from_u64(o.seed);
+    let crop = CropMap::new(&calib, INPUT_SIDE as u32);
+    let noise = NoisyConfig {
+        sigma_m: o.noise_m,
+        outlier_prob: o.outliers,
+        ..NoisyConfig::MO2CAP2
+    };
+    let mut out_buf = Box::new(LocalOutput::zeroed());
     let mut local = Box::new(Solver::new(prior::LOCAL));
     let mut no_prior = o.ablations.then(|| Box::new(Solver::new(NoPrior)));
     let recon_cfg = Config {
@@ -313,7 +292,10 @@ fn eval(o: &Opts) -> Result<()> {
         rows.push(Row::new("solve: no prior (450 unknowns)"));
     }
     let mut frames = 0usize;
-    for file in &clips {
+    for (ci, file) in clips.iter().enumerate() {
+        // One detector per clip (its correlated error starts afresh), seeded from the clip.
+        let mut det = NoisyDetector::new(&calib, noise, o.seed.wrapping_mul(1_000_003) + ci as u64);
+        let mut last = MEAN3D_CAM;
         let path = o.data.join(file);
         let opts = ImportOptions {
             source_fps: super::prior::source_fps_override(file),
@@ -329,7 +311,14 @@ fn eval(o: &Opts) -> Result<()> {
         let mut outs: Vec<Vec<Pose>> = vec![Vec::with_capacity(n_seg * T); rows.len()];
         for s in 0..n_seg {
             let truth: Segment = core::array::from_fn(|t| clip.frames[s * T + t].joints_cam);
-            let noisy = synthesize(&truth, o, &calib, crop, &mut rng);
+            let noisy = synthesize(
+                &truth,
+                (s * T) as u64,
+                &mut det,
+                &calib,
+                &mut out_buf,
+                &mut last,
+            )?;
             gt.extend_from_slice(&truth);
             outs[0].extend_from_slice(&noisy.detected);
             let maps = HeatmapView::new(&noisy.heatmaps, SIDE, crop)
@@ -399,15 +388,13 @@ fn eval(o: &Opts) -> Result<()> {
         Ok((pa / n * 1e3, mp / n * 1e3, jit / nj.max(1) as f64))
     };
     println!(
-        "egopose solve eval: {} clips ({} part of {}), {} frames, {} segments; noise sigma {} m upper / {} m lower body, outliers {}; seed {}",
+        "egopose solve eval: {} clips ({} part of {}), {} frames, {} segments; noisy detector {:?}; seed {}",
         clips.len(),
         o.part,
         o.split.display(),
         frames,
         frames / T,
-        o.noise_m,
-        o.noise_m * 1.75,
-        o.outliers,
+        noise,
         o.seed
     );
     println!("config: {:?}", o.cfg);

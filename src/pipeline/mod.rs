@@ -315,7 +315,10 @@ impl PoseOutput {
 
     /// All records in sequence order.
     pub fn iter(&self) -> impl Iterator<Item = Output> + '_ {
-        self.records.iter().copied().chain(self.gap.into_iter().flatten())
+        self.records
+            .iter()
+            .copied()
+            .chain(self.gap.into_iter().flatten())
     }
 }
 
@@ -394,9 +397,14 @@ const EMPTY_SLOT: Slot = Slot {
     emitted_world: None,
 };
 
-type LocalSolver = Solver<SeqVae<'static, { prior::LOCAL_HIDDEN }, { prior::LOCAL_LATENT }>, { prior::LOCAL_LATENT }>;
-type GlobalSolver =
-    Solver<SeqVae<'static, { prior::GLOBAL_HIDDEN }, { prior::GLOBAL_LATENT }>, { prior::GLOBAL_LATENT }>;
+type LocalSolver = Solver<
+    SeqVae<'static, { prior::LOCAL_HIDDEN }, { prior::LOCAL_LATENT }>,
+    { prior::LOCAL_LATENT },
+>;
+type GlobalSolver = Solver<
+    SeqVae<'static, { prior::GLOBAL_HIDDEN }, { prior::GLOBAL_LATENT }>,
+    { prior::GLOBAL_LATENT },
+>;
 
 /// The pipeline over a local model `M` and a camera tracker `C` (module doc). Make it once at
 /// start-up (it is a few hundred KiB: box it or place it in a static) and call
@@ -479,7 +487,10 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
 
     /// Frames in the ring not yet emitted.
     pub fn waiting(&self) -> usize {
-        self.slots[..self.fill].iter().filter(|s| !s.emitted).count()
+        self.slots[..self.fill]
+            .iter()
+            .filter(|s| !s.emitted)
+            .count()
     }
 
     /// One tick at time `now_ns`: the tracker gets the samples, the frame (if any) enters the
@@ -647,8 +658,10 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
                     emitted_world: None,
                     ..src
                 };
-                self.ring
-                    .copy_within(last * HEATMAP_LEN..(last + 1) * HEATMAP_LEN, i * HEATMAP_LEN);
+                self.ring.copy_within(
+                    last * HEATMAP_LEN..(last + 1) * HEATMAP_LEN,
+                    i * HEATMAP_LEN,
+                );
             }
             self.solve_segment(now_ns, out);
         }
@@ -666,7 +679,15 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
     }
 
     fn push_out(&mut self, now_ns: i64, t_ns: i64, rec: PoseRecord, out: &mut PoseOutput) {
-        self.push_output(now_ns, t_ns, Output { record: rec, camera: None }, out);
+        self.push_output(
+            now_ns,
+            t_ns,
+            Output {
+                record: rec,
+                camera: None,
+            },
+            out,
+        );
     }
 
     fn push_output(&mut self, now_ns: i64, t_ns: i64, o: Output, out: &mut PoseOutput) {
@@ -771,9 +792,13 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
                 );
                 let c0f = [c0w.x as f32, c0w.y as f32, c0w.z as f32];
                 let mut solved = input;
-                let rep = self
-                    .global
-                    .solve_global(&input, yaw0 as f32, c0f, &self.cfg.global, &mut solved);
+                let rep = self.global.solve_global(
+                    &input,
+                    yaw0 as f32,
+                    c0f,
+                    &self.cfg.global,
+                    &mut solved,
+                );
                 if rep.status != Status::Solved {
                     self.counters.global_flagged += 1;
                     flagged = true;
@@ -834,7 +859,10 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
 }
 
 fn camera_finite(c: &CameraPose) -> bool {
-    c.p_world_cam.iter().chain(&c.q_world_cam).all(|v| v.is_finite())
+    c.p_world_cam
+        .iter()
+        .chain(&c.q_world_cam)
+        .all(|v| v.is_finite())
         && Quat::from_array(c.q_world_cam).length_squared() > 1e-6
 }
 
@@ -877,4 +905,3 @@ fn smooth(seg: &Segment, use_t: impl Fn(usize) -> bool) -> Segment {
     }
     out
 }
-

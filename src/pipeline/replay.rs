@@ -13,9 +13,7 @@
 
 use super::{CameraHealth, CameraPose, CameraTracker, Counters, Inputs, Output, Pipeline};
 use crate::hal::recording::{Recording, RecordingError};
-use crate::hal::{
-    Frame, FrameSource, GroundTruth, ImuSample, ImuSource, OdometrySource, VoPose,
-};
+use crate::hal::{Frame, FrameSource, GroundTruth, ImuSample, ImuSource, OdometrySource, VoPose};
 use crate::local::LocalModel;
 use glam::{DQuat, DVec3, Quat, Vec3};
 use std::time::Instant;

@@ -397,8 +397,16 @@ mod tests {
 
     fn frame(seq: u64, data: &[u8]) -> Frame<'_> {
         let s = INPUT_SIDE as u32;
-        Frame::new_checked(seq, seq as i64 * 40_000_000, s, s, s, PixelFormat::Grey8, data)
-            .unwrap()
+        Frame::new_checked(
+            seq,
+            seq as i64 * 40_000_000,
+            s,
+            s,
+            s,
+            PixelFormat::Grey8,
+            data,
+        )
+        .unwrap()
     }
 
     #[test]
@@ -449,7 +457,10 @@ mod tests {
                 .max_by(|a, b| a.1.total_cmp(b.1))
                 .unwrap();
             let (col, row) = ((i % HEATMAP_SIDE) as f32, (i / HEATMAP_SIDE) as f32);
-            assert!((col - h.x).abs() <= 0.5 && (row - h.y).abs() <= 0.5, "joint {j}");
+            assert!(
+                (col - h.x).abs() <= 0.5 && (row - h.y).abs() <= 0.5,
+                "joint {j}"
+            );
             assert!(*v > 0.5);
             assert!((out.depth_m[j] - Vec3::from(*p).length()).abs() < 1e-6);
         }

@@ -1,0 +1,289 @@
+//! The pipeline's contract over whole streams: the ledger (one record per captured frame or
+//! missing frame, with the right status), the latency bound, determinism, and that each
+//! variant does what its row of the table says on the bundled walk with the noisy detector.
+
+mod pipeline_support;
+
+use egopose::hal::{InvalidReason, TrackStatus};
+use egopose::metrics;
+use egopose::pipeline::{B, Config, Output, Variant};
+use pipeline_support::{DT_NS, Fate, ScriptedCamera, drive, long_truth, walk_truth};
+
+fn status_of(out: &[(usize, Output)], seq: u64) -> Vec<TrackStatus> {
+    out.iter()
+        .filter(|(_, o)| o.record.seq == seq)
+        .map(|(_, o)| o.record.status)
+        .collect()
+}
+
+#[test]
+fn every_frame_and_every_gap_gets_exactly_one_record_with_its_reason() {
+    let gt = long_truth(400);
+    // Drops: 3 frames (bridged), exactly max_filled_gap = 5 (bridged), 6 (flush), 40 (flush),
+    // and the very last frames; a bad frame right after a gap; model failures; the first
+    // captured frame is not seq 0 either.
+    let dropped = |s: u64| {
+        s < 2
+            || (50..53).contains(&s)
+            || (100..105).contains(&s)
+            || (150..156).contains(&s)
+            || (200..240).contains(&s)
+            || s >= 396
+    };
+    let fate = |s: u64| {
+        if dropped(s) {
+            Fate::Dropped
+        } else if s == 105 || s == 300 || s == 301 {
+            Fate::Bad
+        } else if s == 120 || s == 310 {
+            Fate::NoTruth
+        } else {
+            Fate::Good
+        }
+    };
+    let tracker = ScriptedCamera {
+        none_until_ns: 20 * DT_NS,
+        coast_ns: (260 * DT_NS, 280 * DT_NS),
+        lost_ns: (330 * DT_NS, 335 * DT_NS),
+        ..ScriptedCamera::plain(&gt)
+    };
+    let out = drive(&Config::DEFAULT, &gt, tracker, 1, fate);
+    // Ledger: captured frames 2..396 (394 of them, less the dropped ones) plus every missing
+    // frame after the first captured one (3 + 5 + 6 + 40; the tail drops after the last frame
+    // are invisible to a stream, as on the device).
+    let captured = (2..396).filter(|s| !dropped(*s)).count();
+    let gaps = 3 + 5 + 6 + 40;
+    assert_eq!(out.len(), captured + gaps);
+    // Exactly one record per seq 2..396, in sequence order.
+    let seqs: Vec<u64> = out.iter().map(|(_, o)| o.record.seq).collect();
+    assert_eq!(seqs, (2..396).collect::<Vec<_>>());
+    let inv = TrackStatus::Invalid;
+    for s in (50..53).chain(100..105).chain(150..156).chain(200..240) {
+        assert_eq!(
+            status_of(&out, s),
+            [inv(InvalidReason::SequenceGap)],
+            "seq {s}"
+        );
+    }
+    for s in [105, 300, 301] {
+        assert_eq!(
+            status_of(&out, s),
+            [inv(InvalidReason::BadFrame)],
+            "seq {s}"
+        );
+    }
+    for s in [120, 310] {
+        assert_eq!(
+            status_of(&out, s),
+            [inv(InvalidReason::ModelFailure)],
+            "seq {s}"
+        );
+    }
+    for s in 2..20 {
+        assert_eq!(
+            status_of(&out, s),
+            [inv(InvalidReason::NoCameraPose)],
+            "seq {s}"
+        );
+    }
+    for s in 330..335 {
+        assert_eq!(
+            status_of(&out, s),
+            [inv(InvalidReason::NoCameraPose)],
+            "seq {s}"
+        );
+    }
+    for s in 260..280 {
+        assert_eq!(status_of(&out, s), [TrackStatus::Coasting], "seq {s}");
+    }
+    for s in [20, 60, 106, 170, 259, 280, 320, 395] {
+        assert_eq!(status_of(&out, s), [TrackStatus::Tracked], "seq {s}");
+    }
+    // Gap times sit between the frames around the gap; everything is finite.
+    for (_, o) in &out {
+        assert_eq!(
+            o.record.t_ns,
+            o.record.seq as i64 * DT_NS,
+            "seq {}",
+            o.record.seq
+        );
+        assert!(
+            o.record
+                .joints_world
+                .iter()
+                .flatten()
+                .all(|v| v.is_finite())
+        );
+        match o.record.status {
+            TrackStatus::Invalid(_) => assert!(o.record.confidence.iter().all(|c| *c == 0.0)),
+            _ => assert!(o.record.confidence.iter().any(|c| *c > 0.0)),
+        }
+    }
+    // Invalid records repeat the last valid pose (zeros before the first).
+    let first = out.iter().find(|(_, o)| o.record.seq == 2).unwrap();
+    assert!(
+        first
+            .1
+            .record
+            .joints_world
+            .iter()
+            .flatten()
+            .all(|v| *v == 0.0)
+    );
+    let before = out
+        .iter()
+        .find(|(_, o)| o.record.seq == 299)
+        .unwrap()
+        .1
+        .record;
+    let bad = out
+        .iter()
+        .find(|(_, o)| o.record.seq == 300)
+        .unwrap()
+        .1
+        .record;
+    assert_eq!(bad.joints_world, before.joints_world);
+}
+
+#[test]
+fn a_duplicate_frame_is_answered_at_once_as_a_bad_frame() {
+    use egopose::camera::Calibration;
+    use egopose::hal::{Frame, PixelFormat};
+    use egopose::local::INPUT_SIDE;
+    use egopose::pipeline::replay::camera_frame_truth;
+    use egopose::pipeline::{Inputs, Pipeline, heatmap_ring};
+    use egopose::sim::detector::{NoisyConfig, NoisyDetector};
+    let gt = walk_truth();
+    let calib = Calibration::default_egowholemocap();
+    let mut ring = heatmap_ring();
+    let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 1);
+    let mut pipe = Box::new(Pipeline::new(
+        &Config::DEFAULT,
+        &calib,
+        det,
+        ScriptedCamera::plain(&gt),
+        &mut ring,
+    ));
+    let px = vec![0u8; INPUT_SIDE * INPUT_SIDE];
+    let s = INPUT_SIDE as u32;
+    let mut n = 0;
+    for seq in [0u64, 1, 2, 2, 1, 3] {
+        let g = &gt[seq as usize];
+        let f = Frame::new_checked(seq, g.t_ns, s, s, s, PixelFormat::Grey8, &px).unwrap();
+        pipe.model_mut()
+            .set_truth(seq, g.t_ns, &camera_frame_truth(g));
+        let o = pipe.step(
+            g.t_ns,
+            &Inputs {
+                frame: Some(&f),
+                ..Inputs::default()
+            },
+        );
+        if n == 3 || n == 4 {
+            assert_eq!(o.len(), 1);
+            let r = o.iter().next().unwrap().record;
+            assert_eq!(r.seq, seq);
+            assert_eq!(r.status, TrackStatus::Invalid(InvalidReason::BadFrame));
+        } else {
+            assert!(o.is_empty());
+        }
+        n += 1;
+    }
+    assert_eq!(pipe.finish(gt[3].t_ns).len(), 4);
+    let c = pipe.counters();
+    assert_eq!((c.frames, c.records, c.bad_frames), (6, 6, 2));
+}
+
+#[test]
+fn records_come_out_within_the_documented_latency() {
+    let gt = long_truth(120);
+    for hop in [1, 3, 5, 10] {
+        let cfg = Config {
+            hop,
+            ..Config::DEFAULT
+        };
+        let out = drive(&cfg, &gt, ScriptedCamera::plain(&gt), 1, |_| Fate::Good);
+        assert_eq!(out.len(), gt.len());
+        for (tick, o) in &out {
+            let seq = o.record.seq as usize;
+            // Frame `seq` is captured at tick `seq`; the first segment waits up to B - 1 frames,
+            // later frames up to hop - 1; the stream's tail leaves with `finish`.
+            let bound = if seq < B { B - 1 } else { hop - 1 };
+            let waited = tick - seq;
+            let tail = *tick == gt.len();
+            assert!(
+                waited <= bound || tail,
+                "hop {hop}: seq {seq} waited {waited} ticks"
+            );
+            if !tail && seq >= B {
+                assert!(waited <= bound);
+            }
+        }
+        // With hop 1 every frame after the first segment comes out in its own tick.
+        if hop == 1 {
+            assert!(
+                out.iter()
+                    .filter(|(_, o)| o.record.seq >= B as u64)
+                    .all(|(t, o)| *t == o.record.seq as usize)
+            );
+        }
+    }
+}
+
+#[test]
+fn same_inputs_same_bits_and_another_seed_differs() {
+    let gt = long_truth(150);
+    let fate = |s: u64| if s == 40 { Fate::Dropped } else { Fate::Good };
+    let a = drive(&Config::DEFAULT, &gt, ScriptedCamera::plain(&gt), 3, fate);
+    let b = drive(&Config::DEFAULT, &gt, ScriptedCamera::plain(&gt), 3, fate);
+    let bits = |v: &[(usize, Output)]| -> Vec<u32> {
+        v.iter()
+            .flat_map(|(_, o)| {
+                o.record
+                    .joints_world
+                    .into_iter()
+                    .flatten()
+                    .map(f32::to_bits)
+            })
+            .collect()
+    };
+    assert_eq!(bits(&a), bits(&b));
+    let c = drive(&Config::DEFAULT, &gt, ScriptedCamera::plain(&gt), 4, fate);
+    assert_ne!(bits(&a), bits(&c));
+}
+
+/// PA-MPJPE (mm) of each variant's records against the truth, over the valid frames.
+fn pa_mm(variant: Variant, gt: &[egopose::hal::GroundTruth]) -> (f64, f64) {
+    let cfg = Config {
+        variant,
+        ..Config::DEFAULT
+    };
+    let out = drive(&cfg, gt, ScriptedCamera::plain(gt), 1, |_| Fate::Good);
+    let pred: Vec<_> = out.iter().map(|(_, o)| o.record.joints_world).collect();
+    let truth: Vec<_> = gt.iter().map(|g| g.joints_world).collect();
+    assert!(
+        out.iter()
+            .all(|(_, o)| o.record.status == TrackStatus::Tracked)
+    );
+    let pa = metrics::pa_mpjpe(&pred, &truth).unwrap() * 1e3;
+    let jit = metrics::jitter(&pred, 0.04).unwrap().mean().unwrap();
+    (pa, jit)
+}
+
+#[test]
+fn each_variant_improves_on_raw_the_way_its_row_says() {
+    let gt = walk_truth();
+    let (raw, raw_j) = pa_mm(Variant::Raw, &gt);
+    let (smooth, smooth_j) = pa_mm(Variant::Smooth, &gt);
+    let (no_local, _) = pa_mm(Variant::NoLocal, &gt);
+    let (no_global, _) = pa_mm(Variant::NoGlobal, &gt);
+    let (full, full_j) = pa_mm(Variant::Full, &gt);
+    println!(
+        "PA-MPJPE mm: raw {raw:.1}, smooth {smooth:.1}, no-local {no_local:.1}, no-global {no_global:.1}, full {full:.1}; jitter raw {raw_j:.1} smooth {smooth_j:.1} full {full_j:.1}"
+    );
+    // The noisy detector is calibrated to ~100 mm on the validation clips; the walk is easier.
+    assert!((50.0..150.0).contains(&raw), "raw {raw}");
+    assert!(smooth < raw && smooth_j < raw_j);
+    assert!(no_global < raw && full < raw, "local solve must help");
+    assert!(full_j < raw_j);
+}

@@ -1,0 +1,140 @@
+//! Zero heap allocations in `Pipeline::step` after start-up: a counting global allocator wraps
+//! `System` and the counter must not move across 1000 frame ticks (with the noisy detector,
+//! sequence gaps bridged and flushed, bad frames, model failures) and the final flush. The
+//! ground truth handed to the detector is computed before each counted window.
+
+mod pipeline_support;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use egopose::camera::Calibration;
+use egopose::hal::{Frame, PixelFormat};
+use egopose::local::INPUT_SIDE;
+use egopose::pipeline::replay::camera_frame_truth;
+use egopose::pipeline::{Config, Inputs, Pipeline, Variant, heatmap_ring};
+use egopose::sim::detector::{NoisyConfig, NoisyDetector};
+use pipeline_support::{ScriptedCamera, long_truth};
+
+struct Counting;
+
+thread_local! {
+    /// Allocations made by this thread (the harness's other threads allocate as they like).
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn bump() {
+    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+}
+
+// SAFETY: every method forwards to `System` with the caller's arguments unchanged, so `System`'s
+// guarantees hold; the only addition is a thread-local counter (a const-initialised `Cell`,
+// which itself never allocates), which cannot affect memory safety.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        bump();
+        // SAFETY: same contract as `GlobalAlloc::alloc`, forwarded.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        bump();
+        // SAFETY: forwarded.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        bump();
+        // SAFETY: forwarded.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: forwarded.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
+    let before = ALLOCS.with(Cell::get);
+    let r = f();
+    (r, ALLOCS.with(Cell::get) - before)
+}
+
+/// One test function only: another test's setup would allocate inside this one's windows.
+#[test]
+fn step_allocates_nothing_over_a_1000_frame_stream() {
+    // The counter sees allocations at all.
+    let (v, n) = count(|| vec![1u8; 10]);
+    assert!(n >= 1 && v.len() == 10);
+
+    let n_frames = 1060;
+    let gt = long_truth(n_frames);
+    let calib = Calibration::default_egowholemocap();
+    for variant in [Variant::Full, Variant::Smooth] {
+        let cfg = Config {
+            variant,
+            ..Config::DEFAULT
+        };
+        let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 5);
+        let mut ring = heatmap_ring();
+        let mut pipe = Box::new(Pipeline::new(
+            &cfg,
+            &calib,
+            det,
+            ScriptedCamera::plain(&gt),
+            &mut ring,
+        ));
+        let px = vec![0u8; INPUT_SIDE * INPUT_SIDE];
+        let s = INPUT_SIDE as u32;
+        let mut records = 0usize;
+        let mut allocs = 0usize;
+        let mut ticks = 0usize;
+        for g in &gt {
+            let seq = g.seq;
+            // Gaps: 3 frames (bridged) and 30 (flush and a gap run).
+            if (100..103).contains(&seq) || (500..530).contains(&seq) {
+                continue;
+            }
+            let frame = if seq == 700 {
+                Frame::new_checked(seq, g.t_ns, 8, 8, 8, PixelFormat::Grey8, &px[..64]).unwrap()
+            } else {
+                Frame::new_checked(seq, g.t_ns, s, s, s, PixelFormat::Grey8, &px).unwrap()
+            };
+            let truth = camera_frame_truth(g);
+            let give_truth = seq != 800;
+            let (n, a) = count(|| {
+                if give_truth {
+                    pipe.model_mut().set_truth(seq, g.t_ns, &truth);
+                }
+                let o = pipe.step(
+                    g.t_ns,
+                    &Inputs {
+                        frame: Some(&frame),
+                        ..Inputs::default()
+                    },
+                );
+                o.iter().count()
+            });
+            records += n;
+            allocs += a;
+            ticks += 1;
+        }
+        let (n, a) = count(|| pipe.finish(gt.last().unwrap().t_ns).iter().count());
+        records += n;
+        allocs += a;
+        assert!(ticks >= 1000);
+        assert_eq!(
+            allocs, 0,
+            "{variant:?}: {allocs} allocations in {ticks} ticks"
+        );
+        assert_eq!(records, n_frames);
+        let c = pipe.counters();
+        assert_eq!((c.bad_frames, c.model_failures, c.gap_frames), (1, 1, 33));
+        println!(
+            "{variant:?}: {ticks} ticks, {records} records, 0 allocations; Pipeline is {} bytes, ring {} bytes",
+            std::mem::size_of_val(&*pipe),
+            std::mem::size_of::<egopose::pipeline::HeatmapRing>()
+        );
+    }
+}
