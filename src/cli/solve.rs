@@ -36,7 +36,8 @@ use std::time::Instant;
 
 const USAGE: &str = "\
 usage: egopose solve eval [--data ../shared/data] [--split models/train/split.toml]
-                          [--part report|tune|all] [--seed 1] [--noise-m 0.045] [--outliers 0.02]
+                          [--part report|tune|all] [--seed 1] [--noise-m S] [--outliers P]
+                          [--white-fraction W] [--tau-s T]
                           [--iterations 5] [--w-heatmap X] [--w-pose X] [--w-accel X]
                           [--w-bone X] [--w-latent X] [--w-keypoint X] [--ablations]
 
@@ -76,6 +77,8 @@ struct Opts {
     seed: u64,
     noise_m: f32,
     outliers: f32,
+    white_fraction: f32,
+    tau_s: f32,
     cfg: Config,
     ablations: bool,
 }
@@ -90,6 +93,8 @@ fn parse(args: Vec<OsString>) -> Result<Opts> {
         seed: 1,
         noise_m: NoisyConfig::MO2CAP2.sigma_m,
         outliers: NoisyConfig::MO2CAP2.outlier_prob,
+        white_fraction: NoisyConfig::MO2CAP2.white_fraction,
+        tau_s: NoisyConfig::MO2CAP2.tau_s,
         cfg: Config::DEFAULT,
         ablations: false,
     };
@@ -102,6 +107,8 @@ fn parse(args: Vec<OsString>) -> Result<Opts> {
             Long("seed") => o.seed = p.value()?.parse()?,
             Long("noise-m") => o.noise_m = p.value()?.parse()?,
             Long("outliers") => o.outliers = p.value()?.parse()?,
+            Long("white-fraction") => o.white_fraction = p.value()?.parse()?,
+            Long("tau-s") => o.tau_s = p.value()?.parse()?,
             Long("iterations") => o.cfg.iterations = p.value()?.parse()?,
             Long("w-heatmap") => w.heatmap = p.value()?.parse()?,
             Long("w-keypoint") => w.keypoint = p.value()?.parse()?,
@@ -264,8 +271,12 @@ fn eval(o: &Opts) -> Result<()> {
     let noise = NoisyConfig {
         sigma_m: o.noise_m,
         outlier_prob: o.outliers,
+        white_fraction: o.white_fraction,
+        tau_s: o.tau_s,
         ..NoisyConfig::MO2CAP2
-    };
+    }
+    .checked()
+    .context("--noise-m, --outliers, --white-fraction or --tau-s out of range")?;
     let mut out_buf = Box::new(LocalOutput::zeroed());
     let mut local = Box::new(Solver::new(prior::LOCAL));
     let mut no_prior = o.ablations.then(|| Box::new(Solver::new(NoPrior)));
