@@ -22,6 +22,8 @@
 //!   its validation; calibration file loaders at the std edge.
 //! - [`skeleton`]: the 15-joint Mo2Cap2 skeleton (order, parents, bones, the `mean3D` pose and
 //!   its bone lengths).
+//! - [`fusion`]: the visual-inertial ESKF (IMU + monocular VO to a metric, gravity-aligned
+//!   camera pose with covariance and health).
 //! - [`geometry`]: small fixed-size geometry shared by the layers (rigid and similarity
 //!   alignment by Umeyama).
 //! - [`prior`]: the sequence-VAE motion priors (local and global 10-frame windows).
@@ -69,6 +71,7 @@
 pub use egopose_hal as hal;
 
 pub mod camera;
+pub mod fusion;
 pub mod geometry;
 pub mod local;
 pub mod manifest;

@@ -1,0 +1,377 @@
+//! Visual-inertial fusion: an error-state Kalman filter (ESKF) that turns the headset's IMU and
+//! its monocular visual odometry into a metric, gravity-aligned camera pose.
+//!
+//! A monocular VO gives the camera's motion in a map of its own: unknown scale, unknown gravity
+//! direction, a drifting origin and yaw, and a fresh map (new scale, new origin) after each
+//! tracking loss. The IMU gives metric accelerations and gravity but drifts within seconds. The
+//! filter estimates the IMU's state and, as extra states, the similarity that maps the current
+//! VO map into the world, so that the VO's scale, gravity direction and drift come out of the
+//! filter instead of from ground truth (the paper took scale from the ground truth).
+//!
+//! ## State (nominal, f64)
+//! - `p`, `v`: the IMU's position and velocity in the world, m and m/s;
+//! - `q`: `q_world_imu`;
+//! - `b_g`, `b_a`: gyro and accelerometer biases, IMU frame, rad/s and m/s^2;
+//! - the VO map in the world: `q_world_map`, `p_world_map` (m) and the scale as
+//!   `log_s`, `s = exp(log_s)` metres per map unit, so that
+//!   `p_world = s * R_world_map * p_map + p_world_map`.
+//!
+//! ## Error state (22)
+//! `[dp, dv, dtheta, db_g, db_a, dtheta_m, dp_m, dlog_s]`. `dtheta` is a right (IMU-frame)
+//! perturbation, `R = R_hat Exp(dtheta)`; `dtheta_m` a left (world-frame) one,
+//! `R_world_map = Exp(dtheta_m) R_hat`; the others are additive. After each update the error
+//! is injected into the nominal state and reset to zero (the reset Jacobian is taken as the
+//! identity, as is usual for small corrections).
+//!
+//! ## Propagation
+//! Per IMU sample, trapezoidal: the mean of the previous and current bias-corrected readings
+//! over the interval, the rotation integrated exactly for that rate, the world acceleration
+//! evaluated at the interval's mid rotation, `g = (0, 0, -g)`. The covariance goes through the
+//! discrete Jacobian `F = I + A dt` with white accelerometer and gyro noise (the datasheet
+//! densities) and bias random walks. The VO map's states get the VO model's drift as process
+//! noise: a yaw random walk about the **camera's** current position (which moves `p_world_map`
+//! too: a yaw of the map about the camera, as odometry drifts), a position random walk whose
+//! variance grows with the distance travelled, and small walks on the map's tilt and scale.
+//!
+//! ## Measurement model
+//! A VO pose `(p_map_cam, q_map_cam)` is predicted from the state through `T_imu_cam` (the
+//! inverse of the extrinsic [`FusionConfig::q_cam_imu`] / [`FusionConfig::p_cam_imu`]):
+//! `p_map_cam = s^-1 R_world_map^T (p_world_cam - p_world_map)`,
+//! `R_map_cam = R_world_map^T R_world_cam`. The residual is the position difference (map units;
+//! its noise is the metric VO noise divided by the scale) and the rotation difference
+//! `Log(R_pred^T R_meas)` (camera frame). Update: Cholesky of the 6x6 innovation covariance,
+//! Joseph-form covariance update, all f64.
+//!
+//! ## Gating, resets, faults
+//! - **Gating**: a pose whose squared Mahalanobis distance exceeds [`FusionConfig::gate_chi2`]
+//!   is rejected and counted (`vo_rejected`). After [`FusionConfig::reanchor_after_rejections`]
+//!   consecutive rejections in one map the VO has jumped (a relocalisation the VO did not
+//!   announce): the map is re-anchored at the current state, keeping its scale estimate
+//!   (`vo_reanchors`).
+//! - **VO resets**: a new `map_id` is a new map: its pose, yaw and scale are unrelated to the
+//!   old one. The map states are re-anchored from the current IMU state (state augmentation
+//!   with the proper cross-covariance: the new map is as uncertain as the camera pose it is
+//!   anchored to) and the scale goes back to its prior. The camera estimate does not jump:
+//!   the IMU states are untouched and the first pose of the new map has zero innovation by
+//!   construction; the scale re-converges from the motion (`vo_resets`).
+//! - `Lost` VO poses are counted (`vo_lost`) and ignored; non-finite ones too (`vo_invalid`).
+//! - **IMU faults**: a non-finite sample (`imu_non_finite`), an implausible one (beyond
+//!   +-32 g or +-40 rad/s, `imu_out_of_range`) and one not later than the previous accepted
+//!   one (`imu_out_of_order`) are dropped; a step longer than
+//!   [`FusionConfig::imu_gap_periods`] nominal periods is counted (`imu_gaps`) and bridged
+//!   (the covariance grows with the step, so the next VO poses pull the state back).
+//!   A non-finite filter state (never seen; a guard) restarts the filter (`filter_resets`).
+//!
+//! ## Latency: a lagging filter and a re-propagated front
+//! VO poses arrive tens of milliseconds after their image time. The filter proper (the
+//! **core**: nominal state and covariance) is kept at the image time of the last VO pose
+//! used; the IMU samples since then stay in a fixed ring ([`IMU_HISTORY`] samples, 2.56 s at
+//! 400 Hz). A VO pose with image time `t` advances the core to exactly `t` (interpolating the
+//! IMU reading at `t`), updates it there, and re-propagates a copy (the **front**) through the
+//! buffered samples to the newest one, rewriting the output history from `t` on. Every IMU
+//! sample propagates the front (state and covariance) and records the camera estimate at that
+//! sample. So an update is applied at the time it was measured, and everything after it sees
+//! it: the delayed-measurement problem solved exactly, at the cost of re-propagating about a
+//! latency's worth of samples (~16) per VO pose. When no VO comes, the core is advanced so it
+//! never lags the front by more than [`FusionConfig::max_vo_delay_s`]; a VO pose older than
+//! the core is counted (`vo_late`) and dropped, and one newer than the newest IMU sample
+//! waits (up to [`VO_PENDING`] poses) until the IMU has passed it.
+//!
+//! [`Fusion::camera_at`] interpolates the output history (linear position, slerp rotation) at
+//! any time from the first estimate to the newest IMU sample, and extrapolates at constant
+//! velocity and rate up to [`FusionConfig::max_extrapolation_s`] beyond it.
+//!
+//! ## Gauge
+//! Yaw and the origin are unobservable from IMU and VO. They are fixed at initialisation
+//! ([`FusionConfig::init_samples`] accelerometer samples averaged for gravity): the world
+//! origin is the camera's position then, world +z is up (against the mean specific force),
+//! and world +x is the horizontal direction of the camera's +x axis (the wearer's right), so
+//! world +y is roughly the wearer's forward. The yaw is given a tiny initial variance and
+//! drifts afterwards only as gyro and VO yaw drift allow; evaluations align yaw and translation
+//! (never scale).
+//!
+//! ## Health
+//! [`FusionHealth::Initialising`] until a VO map is anchored and its scale's standard deviation
+//! is below [`FusionConfig::scale_converged_log_sigma`]; then [`FusionHealth::Tracking`] while a
+//! VO pose was used within [`FusionConfig::coast_after_s`], [`FusionHealth::ImuOnly`] (coasting)
+//! after that, and [`FusionHealth::Lost`] after [`FusionConfig::lost_after_s`] without VO.
+//!
+//! ## Memory and determinism
+//! [`Fusion`] is a fixed-size value (about 110 kB: the IMU ring, the output ring, two 22x22
+//! f64 covariances); nothing allocates. Plain f64 arithmetic in a fixed order: the same inputs
+//! give bit-identical outputs.
+//!
+//! ## Tuning and measured numbers
+//! See [`FusionConfig::default`] for the figures and their sources; the measured accuracy is
+//! in `docs/fusion.md` (`egopose fuse`).
+
+mod eskf;
+#[cfg(feature = "std")]
+pub mod eval;
+
+pub use eskf::{IMU_HISTORY, VO_PENDING};
+
+use crate::hal::{ImuSample, VoPose};
+use eskf::Core;
+
+/// Standard gravity, m/s^2 (the simulator's figure).
+pub const STANDARD_GRAVITY: f64 = 9.80665;
+
+/// Filter configuration: sensor noise, priors, gating, the camera-IMU extrinsic.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FusionConfig {
+    /// Nominal IMU rate, Hz (gap detection).
+    pub imu_rate_hz: f64,
+    /// Gravity magnitude, m/s^2.
+    pub gravity_m_s2: f64,
+    /// Rotation of `T_cam_imu` (the IMU in the camera frame), `[x, y, z, w]`.
+    pub q_cam_imu: [f64; 4],
+    /// Translation of `T_cam_imu`: the IMU's position in the camera frame, m.
+    pub p_cam_imu: [f64; 3],
+    /// Gyro white-noise density, rad/s/sqrt(Hz).
+    pub gyro_noise_density: f64,
+    /// Accelerometer white-noise density, m/s^2/sqrt(Hz).
+    pub accel_noise_density: f64,
+    /// Gyro bias random walk, rad/s^2/sqrt(Hz).
+    pub gyro_bias_walk: f64,
+    /// Accelerometer bias random walk, m/s^3/sqrt(Hz).
+    pub accel_bias_walk: f64,
+    /// Initial gyro bias standard deviation per axis, rad/s.
+    pub gyro_bias_sigma0: f64,
+    /// Initial accelerometer bias standard deviation per axis, m/s^2.
+    pub accel_bias_sigma0: f64,
+    /// Accelerometer samples averaged to find gravity at start-up.
+    pub init_samples: u32,
+    /// Initial velocity standard deviation per axis, m/s (the wearer may already be walking).
+    pub init_velocity_sigma_m_s: f64,
+    /// Initial tilt (roll, pitch) standard deviation, rad (the mean specific force of a moving
+    /// head is not exactly gravity).
+    pub init_tilt_sigma_rad: f64,
+    /// Initial yaw standard deviation, rad: the gauge, tiny.
+    pub init_yaw_sigma_rad: f64,
+    /// VO position noise per axis, metres (converted to map units by the scale estimate).
+    pub vo_position_sigma_m: f64,
+    /// VO rotation noise per axis, rad.
+    pub vo_rotation_sigma_rad: f64,
+    /// VO map yaw random walk about the camera, rad/sqrt(s).
+    pub vo_yaw_walk_rad_per_sqrt_s: f64,
+    /// VO map tilt random walk, rad/sqrt(s) (the VO model has none; a small floor).
+    pub vo_tilt_walk_rad_per_sqrt_s: f64,
+    /// VO map position drift, m^2 of variance per metre travelled.
+    pub vo_drift_m2_per_m: f64,
+    /// VO map position random-walk floor, m/sqrt(s) (drift while standing).
+    pub vo_position_walk_m_per_sqrt_s: f64,
+    /// Prior of a new map's scale, metres per map unit.
+    pub scale_prior: f64,
+    /// Standard deviation of `ln(scale)` for a new map.
+    pub scale_prior_log_sigma: f64,
+    /// Random walk of `ln(scale)`, 1/sqrt(s).
+    pub scale_walk_per_sqrt_s: f64,
+    /// Gate: squared Mahalanobis distance of a 6-D VO innovation above which a pose is rejected
+    /// (chi-square with 6 degrees of freedom: 22.5 is p = 0.001).
+    pub gate_chi2: f64,
+    /// Consecutive rejections in one map after which the map is re-anchored.
+    pub reanchor_after_rejections: u32,
+    /// The core never lags the newest IMU sample by more than this, s; older VO is dropped.
+    pub max_vo_delay_s: f64,
+    /// An IMU step longer than this many nominal periods is a gap.
+    pub imu_gap_periods: f64,
+    /// Health becomes `ImuOnly` this long after the last VO pose used, s.
+    pub coast_after_s: f64,
+    /// Health becomes `Lost` this long after the last VO pose used, s.
+    pub lost_after_s: f64,
+    /// Health leaves `Initialising` when the standard deviation of `ln(scale)` is below this.
+    pub scale_converged_log_sigma: f64,
+    /// [`Fusion::camera_at`] extrapolates at most this far beyond the newest IMU sample, s.
+    pub max_extrapolation_s: f64,
+}
+
+/// ICM-42688-P gyroscope noise density, 2.8 mdps/sqrt(Hz) (the simulator's figure).
+pub const ICM42688P_GYRO_DENSITY_RAD_S: f64 = 2.8e-3 * core::f64::consts::PI / 180.0;
+/// ICM-42688-P accelerometer noise density, 70 ug/sqrt(Hz).
+pub const ICM42688P_ACCEL_DENSITY_M_S2: f64 = 70e-6 * STANDARD_GRAVITY;
+
+impl Default for FusionConfig {
+    /// The simulator's sensors (`sim::imu::ImuConfig::default`, `sim::vo::VoConfig::default`):
+    /// the ICM-42688-P's densities and turn-on tolerances, the typical bias walks, the default
+    /// `T_cam_imu`, and the VO's noise and drift, each inflated where the filter's model is
+    /// simpler than the sensor's (noted per field). `tests/fusion.rs` checks that the base
+    /// figures equal the simulator's.
+    fn default() -> Self {
+        let h = core::f64::consts::FRAC_1_SQRT_2;
+        FusionConfig {
+            imu_rate_hz: 400.0,
+            gravity_m_s2: STANDARD_GRAVITY,
+            // x_imu = -y_cam, y_imu = -x_cam, z_imu = -z_cam: a half turn about (1, -1, 0).
+            q_cam_imu: [h, -h, 0.0, 0.0],
+            p_cam_imu: [0.03, 0.01, 0.005],
+            // Datasheet densities x2: the trapezoidal integration and the f32 samples add a
+            // little, and an over-confident IMU makes the filter reject good VO.
+            gyro_noise_density: 2.0 * ICM42688P_GYRO_DENSITY_RAD_S,
+            accel_noise_density: 2.0 * ICM42688P_ACCEL_DENSITY_M_S2,
+            gyro_bias_walk: 2.0e-5,
+            accel_bias_walk: 3.0e-4,
+            // Turn-on tolerances +-0.5 dps, +-20 mg, as 1.5 sigma margins.
+            gyro_bias_sigma0: 0.75 * core::f64::consts::PI / 180.0,
+            accel_bias_sigma0: 30e-3 * STANDARD_GRAVITY,
+            init_samples: 40,
+            init_velocity_sigma_m_s: 1.0,
+            init_tilt_sigma_rad: 0.1,
+            init_yaw_sigma_rad: 1e-3,
+            // VO white noise 2 mm / 0.1 deg; doubled (the drift is correlated, not white).
+            vo_position_sigma_m: 0.004,
+            vo_rotation_sigma_rad: 0.2 * core::f64::consts::PI / 180.0,
+            vo_yaw_walk_rad_per_sqrt_s: 0.3 * core::f64::consts::PI / 180.0,
+            vo_tilt_walk_rad_per_sqrt_s: 0.02 * core::f64::consts::PI / 180.0,
+            // The VO's drift rate 1 %/m, correlated over 10 m: ~0.74 (0.01)^2 10^2 m^2 over 10 m.
+            vo_drift_m2_per_m: 1e-3,
+            vo_position_walk_m_per_sqrt_s: 1e-3,
+            scale_prior: 1.0,
+            // The VO's scale is anywhere in (0.5, 2) map units per metre.
+            scale_prior_log_sigma: 0.7,
+            scale_walk_per_sqrt_s: 1e-4,
+            gate_chi2: 30.0,
+            reanchor_after_rejections: 10,
+            max_vo_delay_s: 0.5,
+            imu_gap_periods: 2.5,
+            coast_after_s: 0.3,
+            lost_after_s: 3.0,
+            scale_converged_log_sigma: 0.03,
+            max_extrapolation_s: 0.05,
+        }
+    }
+}
+
+/// How far the output can be trusted.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum FusionHealth {
+    /// Gravity found, but no VO map yet or its scale not yet converged: pose and scale are
+    /// rough.
+    Initialising,
+    /// VO poses are being used.
+    Tracking,
+    /// VO lost or gated out for a while: coasting on the IMU.
+    ImuOnly,
+    /// No VO for long: the position is unreliable.
+    Lost,
+}
+
+/// The fused camera pose at one time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct CameraEstimate {
+    /// The time asked for, ns.
+    pub t_ns: i64,
+    /// Camera position in the world, m.
+    pub p_world_cam: [f32; 3],
+    /// `q_world_cam`, `[x, y, z, w]`.
+    pub q_world_cam: [f32; 4],
+    /// The current VO map's scale, metres per VO unit (the prior before any map).
+    pub scale: f32,
+    /// Variances of the camera position, world x y z, m^2.
+    pub cov_p_m2: [f32; 3],
+    /// Variances of the camera orientation error about world x, y (tilt) and z (yaw), rad^2.
+    pub cov_theta_rad2: [f32; 3],
+    /// Health of the estimate.
+    pub health: FusionHealth,
+    /// The VO map the scale belongs to (`None` before the first map).
+    pub map_id: Option<u32>,
+}
+
+/// What the filter has seen and done; every fault is counted, none panics.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct FusionCounters {
+    /// IMU samples accepted.
+    pub imu_samples: u64,
+    /// Steps between accepted IMU samples longer than the gap threshold.
+    pub imu_gaps: u64,
+    /// IMU samples not later than the previous accepted one (dropped).
+    pub imu_out_of_order: u64,
+    /// IMU samples with a NaN or infinite value (dropped).
+    pub imu_non_finite: u64,
+    /// IMU samples beyond +-32 g or +-40 rad/s (dropped).
+    pub imu_out_of_range: u64,
+    /// VO poses received.
+    pub vo_received: u64,
+    /// VO poses used in an update.
+    pub vo_used: u64,
+    /// VO poses rejected by the innovation gate.
+    pub vo_rejected: u64,
+    /// VO poses in state `Lost` (ignored).
+    pub vo_lost: u64,
+    /// VO poses with non-finite values or a non-unit quaternion (ignored).
+    pub vo_invalid: u64,
+    /// VO poses older than the filter's lag window, out of order, or before initialisation
+    /// (dropped).
+    pub vo_late: u64,
+    /// VO poses dropped because the pending queue (VO ahead of the IMU) was full.
+    pub vo_dropped: u64,
+    /// New VO maps (`map_id` changes, the first map included).
+    pub vo_resets: u64,
+    /// Maps re-anchored after repeated gate rejections (an unannounced VO jump).
+    pub vo_reanchors: u64,
+    /// Filter restarts after a non-finite state.
+    pub filter_resets: u64,
+}
+
+/// The fusion filter: feed IMU samples and VO poses in arrival order, ask for the camera pose
+/// at any recent time. Fixed size, no heap (see the module doc).
+#[derive(Clone)]
+pub struct Fusion {
+    core: Core,
+}
+
+impl Fusion {
+    /// A filter with this configuration, waiting for its first IMU samples.
+    pub fn new(cfg: &FusionConfig) -> Fusion {
+        Fusion {
+            core: Core::new(cfg),
+        }
+    }
+
+    /// One IMU sample, in arrival order. Faults are counted, never panic.
+    pub fn push_imu(&mut self, s: &ImuSample) {
+        self.core.push_imu(s);
+    }
+
+    /// One VO pose, in arrival order (`t_ns` is the image time, earlier than its arrival).
+    pub fn push_vo(&mut self, vo: &VoPose) {
+        self.core.push_vo(vo);
+    }
+
+    /// The camera estimate at `t_ns`: any time from the first estimate up to the newest IMU
+    /// sample (plus [`FusionConfig::max_extrapolation_s`]) within the last [`IMU_HISTORY`]
+    /// samples. `None` before initialisation or outside that window.
+    pub fn camera_at(&self, t_ns: i64) -> Option<CameraEstimate> {
+        self.core.camera_at(t_ns)
+    }
+
+    /// The counters so far.
+    pub fn counters(&self) -> FusionCounters {
+        self.core.counters
+    }
+
+    /// Whether gravity has been found and estimates are available.
+    pub fn is_initialised(&self) -> bool {
+        self.core.is_initialised()
+    }
+
+    /// Time of the newest accepted IMU sample, ns.
+    pub fn newest_imu_ns(&self) -> Option<i64> {
+        self.core.newest_imu_ns()
+    }
+
+    /// The current estimates of the gyro and accelerometer biases (IMU frame) at the newest
+    /// sample, rad/s and m/s^2.
+    pub fn biases(&self) -> Option<([f64; 3], [f64; 3])> {
+        self.core.biases()
+    }
+
+    /// The current gravity direction in the IMU frame (unit, pointing down) at the newest
+    /// sample: what the filter believes `R_world_imu^T (0, 0, -1)` is.
+    pub fn gravity_in_imu(&self) -> Option<[f64; 3]> {
+        self.core.gravity_in_imu()
+    }
+}
