@@ -16,7 +16,9 @@ fn the_main_job_runs_on_the_bundled_data() {
         "demo failed:\n{stdout}\n{}",
         String::from_utf8_lossy(&run.stderr)
     );
-    for step in ["[1/6]", "[2/6]", "[3/6]", "[4/6]", "[5/6]", "[6/6]"] {
+    for step in [
+        "[1/7]", "[2/7]", "[3/7]", "[4/7]", "[5/7]", "[6/7]", "[7/7]",
+    ] {
         assert!(stdout.contains(step), "missing step {step}:\n{stdout}");
     }
     assert!(stdout.contains("bit-identical"));
@@ -38,9 +40,30 @@ fn the_main_job_runs_on_the_bundled_data() {
         "trajectory_top.png",
         "session.mcap",
         "session_frames.png",
+        "table/gt.csv",
+        "table/raw.csv",
+        "table/smooth.csv",
+        "table/no-local.csv",
+        "table/no-global.csv",
+        "table/full.csv",
+        "table/cam.txt",
+        "table/gt_cam.txt",
+        "table/eval.png",
     ] {
         let meta = std::fs::metadata(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
         assert!(meta.len() > 0, "{f} is empty");
+    }
+    // The paper's table over the replayed variants: every row, the paper beside them.
+    for row in [
+        "local + VO (raw)",
+        "+ Gaussian smoothing",
+        "w/o local optim.",
+        "w/o global optim.",
+        "full method",
+        "camera trajectory:",
+        "paper (Wang et al.",
+    ] {
+        assert!(stdout.contains(row), "table row {row:?} missing:\n{stdout}");
     }
     std::fs::remove_dir_all(&out).ok();
 }

@@ -15,7 +15,11 @@
 //! 5. PNGs: the projected skeletons on the fisheye image circle, and the trajectories from above;
 //! 6. a simulated session of the bundled CMU 131_01 walk (rendered fisheye frames, 400 Hz IMU,
 //!    monocular VO, ground truth) is written twice from one seed and compared byte for byte,
-//!    with a contact sheet of its frames.
+//!    with a contact sheet of its frames;
+//! 7. that session replayed through the firmware's pipeline once per row of the paper's table
+//!    (raw, smooth, no-local, no-global, full; the noisy detector, mode b, and the camera the
+//!    replay provides), written as a run directory (`table/`, docs/eval.md), scored with the
+//!    table of `egopose eval --dir` and drawn (`table/eval.png`).
 //!
 //! Later stages (simulated frames, local model, priors, fusion) extend this job as they land.
 
@@ -28,7 +32,9 @@ use egopose::csv::PoseRow;
 use egopose::geometry::{Align, umeyama};
 use egopose::hal::GroundTruth;
 use egopose::hal::recording::{Recording, RecordingWriter, SessionInfo};
+use egopose::metrics::figure::write_run_png;
 use egopose::metrics::report::{EvalOptions, evaluate};
+use egopose::metrics::table::{self, RunData, RunFiles, TableOptions};
 use egopose::mocap::{Clip, ImportOptions, import_path};
 use egopose::skeleton::{BONES, FEET, Joint};
 use egopose::viz::{Canvas, Rgb};
@@ -64,7 +70,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     let calib = Calibration::default_egowholemocap();
     let (rt_px, rt_radius) = calib.validated_roundtrip_px();
     println!(
-        "[1/6] calibration: EgoWholeMocap 01_12 (shipped, models/calib/), {}x{}, centre ({:.1}, \
+        "[1/7] calibration: EgoWholeMocap 01_12 (shipped, models/calib/), {}x{}, centre ({:.1}, \
          {:.1}), image circle {:.0} px, field of view {:.1} deg; worst project/unproject round \
          trip {rt_px:.4} px (at radius {rt_radius:.0} px)",
         calib.width(),
@@ -79,7 +85,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     let opts = ImportOptions::default();
     let gt = import_path(&bundled("cmu_01_01_cgspeed_10s.bvh"), &opts)?;
     let cc3 = import_path(&bundled("cmu_001_01_cc3_10s.bvh"), &opts)?;
-    println!("[2/6] imported CMU 01_01 twice at {} fps:", opts.fps);
+    println!("[2/7] imported CMU 01_01 twice at {} fps:", opts.fps);
     for clip in [&gt, &cc3] {
         let view = CameraView::of(clip, &calib);
         println!(
@@ -131,7 +137,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         "recording read back differs from what was written"
     );
     println!(
-        "[3/6] wrote {} ({} ground-truth records, {} bytes) and read it back: bit-identical",
+        "[3/7] wrote {} ({} ground-truth records, {} bytes) and read it back: bit-identical",
         rec_path.display(),
         truth.len(),
         std::fs::metadata(&rec_path)?.len()
@@ -152,7 +158,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     let pred_csv = write("cc3_01_01_aligned.csv", &pred_rows)?;
     let report = evaluate(&pred_rows, gt_rows, &EvalOptions::default())?;
     println!(
-        "[4/6] CC3 retarget scored against cgspeed (same take, one rigid alignment; `egopose eval \
+        "[4/7] CC3 retarget scored against cgspeed (same take, one rigid alignment; `egopose eval \
          {} {}` gives the same):",
         pred_csv.display(),
         gt_csv.display()
@@ -165,7 +171,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     let top = out.join("trajectory_top.png");
     top_view(&gt, &pred_rows, &top)?;
     println!(
-        "[5/6] wrote {} (skeletons through the fisheye: cgspeed red/blue, CC3 grey) and {} \
+        "[5/7] wrote {} (skeletons through the fisheye: cgspeed red/blue, CC3 grey) and {} \
          (camera and neck paths from above)",
         sheet.display(),
         top.display()
@@ -183,10 +189,54 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     let frames_png = out.join("session_frames.png");
     session_sheet(&Recording::open(&first.out)?, &frames_png)?;
     println!(
-        "[6/6] simulated session (seed {}; a second run from the same seed is byte-identical), \
+        "[6/7] simulated session (seed {}; a second run from the same seed is byte-identical), \
          frames in {}:\n{summary}",
         first.seed,
         frames_png.display()
+    );
+
+    // 7. The paper's table on the simulated walk.
+    let run_dir = out.join("table");
+    std::fs::create_dir_all(&run_dir)?;
+    let variants = ["raw", "smooth", "no-local", "no-global", "full"];
+    println!(
+        "[7/7] replaying {} once per row ({}), noisy detector:",
+        first.out.display(),
+        variants.join(", ")
+    );
+    for v in variants {
+        let mut args: Vec<OsString> = vec![
+            first.out.clone().into(),
+            "--out".into(),
+            run_dir.join(format!("{v}.csv")).into(),
+            "--variant".into(),
+            v.into(),
+            "--detector".into(),
+            "noisy".into(),
+            "--no-progress".into(),
+        ];
+        if v == "raw" {
+            for (flag, file) in [
+                ("--gt", "gt.csv"),
+                ("--traj", "cam.txt"),
+                ("--gt-traj", "gt_cam.txt"),
+            ] {
+                args.push(flag.into());
+                args.push(run_dir.join(file).into());
+            }
+        }
+        super::replay::run(args).with_context(|| format!("replaying variant {v}"))?;
+    }
+    let topt = TableOptions::default();
+    let runs = [RunData::read(RunFiles::from_dir(&run_dir)?)?];
+    let t = table::build(&runs, &topt)?;
+    print!("{}", table::text(&t));
+    let png = run_dir.join("eval.png");
+    write_run_png(&runs[0], &t.runs[0], &topt, &png)?;
+    println!(
+        "wrote {} (the same table: `egopose eval --dir {}`)",
+        png.display(),
+        run_dir.display()
     );
     Ok(())
 }

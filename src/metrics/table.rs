@@ -1075,7 +1075,14 @@ pub fn text(t: &Table) -> String {
     );
     let raw = &PAPER[0];
     for p in &PAPER {
-        let cell = |v: f64, b: f64| format!("{:>8.2}{:>8}", v, pct(rel_pct(Some(v), Some(b))));
+        let base = p.name != "raw";
+        let cell = |v: f64, b: f64| {
+            format!(
+                "{:>8.2}{:>8}",
+                v,
+                pct(rel_pct(Some(v), Some(b)).filter(|_| base))
+            )
+        };
         let _ = writeln!(
             out,
             "{:<24}{}{}{}",
