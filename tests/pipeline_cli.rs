@@ -101,6 +101,8 @@ fn replay_writes_one_row_per_frame_or_gap_and_repeats_bit_for_bit() {
             csv("cam.txt"),
             "--gt-traj".into(),
             csv("gt_cam.txt"),
+            "--camera".into(),
+            "truth".into(),
             "--no-progress".into(),
         ]
     };
@@ -167,6 +169,19 @@ fn replay_writes_one_row_per_frame_or_gap_and_repeats_bit_for_bit() {
         std::fs::read(d.join("raw.csv")).unwrap(),
         std::fs::read(d.join("full.csv")).unwrap()
     );
+
+    // The device's tracker (the fusion filter): the same ledger; the first frames have no
+    // camera pose or coast while the scale converges.
+    let mut f = args("fused.csv");
+    f.retain(|a| a != "--camera" && a != "truth");
+    let stdout = ok(&f.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(stdout.contains("camera fused"), "{stdout}");
+    let fused = read_pose_csv(&d.join("fused.csv")).unwrap();
+    assert_eq!(
+        fused.iter().map(|r| r.frame).collect::<Vec<_>>(),
+        rows.iter().map(|r| r.frame).collect::<Vec<_>>()
+    );
+    assert!(fused.iter().any(|r| r.status == TrackStatus::Tracked));
 
     // Bad arguments name what is wrong.
     let e = egopose(&[

@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use egopose::camera::Calibration;
 use egopose::csv::{PoseRow, write_pose_csv};
+use egopose::fusion::{Fusion, FusionConfig};
 use egopose::hal::TrackStatus;
 use egopose::hal::recording::Recording;
 use egopose::pipeline::replay::{self, ReplayResult, TruthCamera, TruthIndex, camera_frame_truth};
@@ -30,11 +31,13 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --gt-traj FILE       TUM trajectory of the true camera
   --variant V          raw | smooth | no-local | no-global | full (default full)
   --detector D         noisy (default; synthesised from the ground truth, evaluation mode b)
-  --camera C           truth (default): the recording's true camera poses (oracle)
+  --camera C           fused (default): the ESKF over the recording's IMU and VO, as on the
+                       device; truth: the recording's true camera poses (an oracle)
   --hop N              frames between segment solves, 1..10 (default 5)
   --seed N             the noisy detector's seed (default 1)
   --noise-scale X      multiply the noisy detector's noise levels (default 1)
   --calib FILE         the calibration (default: the recording's, if it is the shipped one)
+  --anchor             the global solve sees the overlap's emitted poses (measured worse; off)
   --no-progress        no progress bar";
 
 struct Opts {
@@ -51,6 +54,7 @@ struct Opts {
     noise_scale: f32,
     calib: Option<PathBuf>,
     progress: bool,
+    anchor: bool,
 }
 
 fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
@@ -65,12 +69,13 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         gt_traj: None,
         variant: Variant::Full,
         detector: "noisy".into(),
-        camera: "truth".into(),
+        camera: "fused".into(),
         hop: 5,
         seed: 1,
         noise_scale: 1.0,
         calib: None,
         progress: true,
+        anchor: false,
     };
     let mut out = None;
     while let Some(arg) = p.next()? {
@@ -93,6 +98,7 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
             Long("noise-scale") => o.noise_scale = p.value()?.parse()?,
             Long("calib") => o.calib = Some(p.value()?.into()),
             Long("no-progress") => o.progress = false,
+            Long("anchor") => o.anchor = true,
             Long("help") | Short('h') => {
                 println!("{USAGE}");
                 return Ok(None);
@@ -111,11 +117,8 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
             o.detector
         );
     }
-    if o.camera != "truth" {
-        bail!(
-            "--camera {:?}: this build has the truth camera only",
-            o.camera
-        );
+    if o.camera != "truth" && o.camera != "fused" {
+        bail!("--camera {:?}: expected fused or truth", o.camera);
     }
     if !(o.noise_scale.is_finite() && o.noise_scale >= 0.0) {
         bail!("--noise-scale {}: must be >= 0", o.noise_scale);
@@ -144,10 +147,10 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         ..base
     };
     let detector = NoisyDetector::new(&calib, noisy, o.seed);
-    let tracker = TruthCamera::new(rec.ground_truth());
     let cfg = Config {
         variant: o.variant,
         hop: o.hop,
+        anchor_emitted: o.anchor,
         ..Config::DEFAULT
     };
     let bar = if o.progress {
@@ -161,9 +164,14 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             .progress_chars("=> "),
     );
     bar.set_prefix("replay");
-    let res = run_noisy(&rec, &calib, &cfg, detector, tracker, &truth, |n| {
-        bar.set_position(n as u64)
-    })?;
+    let progress = |n: usize| bar.set_position(n as u64);
+    let res = if o.camera == "truth" {
+        let tracker = TruthCamera::new(rec.ground_truth());
+        run_noisy(&rec, &calib, &cfg, detector, tracker, &truth, progress)?
+    } else {
+        let tracker = Fusion::new(&FusionConfig::default());
+        run_noisy(&rec, &calib, &cfg, detector, tracker, &truth, progress)?
+    };
     bar.finish_and_clear();
 
     write_csv(

@@ -19,9 +19,9 @@
 //!    the global VAE in the canonical frame of the segment's first camera
 //!    ([`crate::prior::window::global_frame`]).
 //! 5. The frames of the segment **not yet emitted** get their record; nothing emitted is ever
-//!    changed (no "refined" stream in this build). Frames already emitted enter the global solve
-//!    as their emitted poses ([`Config::anchor_emitted`]), so the new frames continue what the
-//!    avatar already showed instead of jumping to another solution of the overlap.
+//!    changed (no "refined" stream in this build). Optionally ([`Config::anchor_emitted`], off)
+//!    frames already emitted enter the global solve as their emitted poses, so that new frames
+//!    continue what the avatar showed; measured worse (below), errors then carry over.
 //!
 //! # Latency (documented bound)
 //! A frame is emitted by the first solve whose segment contains it: after the first segment,
@@ -60,6 +60,29 @@
 //! (`B · 15 · 64²` f32 = 2.4 MiB) are borrowed ([`HeatmapRing`]) so the caller places them
 //! (a static on the device, [`heatmap_ring`] on std) instead of moving them through the stack.
 //! No allocation in `step` (tested with a counting allocator over a 1000-frame replay).
+//!
+
+//! # Measured (shared 2-core build machine at load ≈ 10, so upper bounds)
+//! `egopose sim --duration 8 --out walk.mcap` (bundled CMU 131_01 walk, 201 frames), then
+//! `egopose replay walk.mcap --out V.csv --gt gt.csv --variant V [--camera truth]` and
+//! `egopose eval V.csv gt.csv`, noisy detector, release build:
+//!
+//! | camera | variant | Global MPJPE | PA-MPJPE | BA-MPJPE | frames/s |
+//! |---|---|---|---|---|---|
+//! | truth | raw | 106.7 | 99.4 | 96.5 | 417 |
+//! | truth | smooth | 89.1 | 83.0 | 78.0 | 408 |
+//! | truth | no-local | 76.5 | 65.7 | 59.0 | 234 |
+//! | truth | no-global | 70.2 | 62.2 | 53.7 | 170 |
+//! | truth | full | 76.7 | 67.3 | 59.6 | 129 |
+//! | fused | raw | 112.4 | 99.1 | 96.4 | 340 |
+//! | fused | full | 85.7 | 67.4 | 60.0 | 182 |
+//!
+//! (mm; fused: 138 tracked, 60 coasting while the scale converges, 3 `no_camera_pose`.) On
+//! this walk the global solve after the local one does not help (full is 5 mm behind
+//! no-global). Those rows had anchoring on; off (now the default), full (truth camera) is
+//! 75.1 / 65.8 / 57.7 at hop 5 and 82.1 / 70.8 / 62.4 at hop 1 (on, hop 1: 119.7 / 97.7 / 84.1:
+//! the error carries from segment to segment). `step` per frame: median ≈ 0.4 ms (detector only), p99 ≈ 30-40 ms at this
+//! load (the ticks that solve a segment), peak RSS of a replay ≈ 22 MiB.
 
 pub mod decode;
 #[cfg(feature = "std")]
@@ -159,7 +182,8 @@ pub struct Config {
     /// Longest sequence gap bridged with placeholder slots (clamped to [`MAX_FILLED_GAP`]);
     /// longer gaps flush and restart the ring.
     pub max_filled_gap: usize,
-    /// Feed already emitted frames to the global solve as their emitted poses.
+    /// Feed already emitted frames to the global solve as their emitted poses (off: measured
+    /// worse, see the module doc).
     pub anchor_emitted: bool,
     /// The local solve's settings.
     pub local: solve::Config,
@@ -170,12 +194,12 @@ pub struct Config {
 }
 
 impl Config {
-    /// The shipped settings: full method, hop 5, bridging gaps up to 5 frames.
+    /// The shipped settings: full method, hop 5, bridging gaps up to 5 frames, no anchoring.
     pub const DEFAULT: Config = Config {
         variant: Variant::Full,
         hop: 5,
         max_filled_gap: 5,
-        anchor_emitted: true,
+        anchor_emitted: false,
         local: solve::Config::DEFAULT,
         global: solve::Config::DEFAULT,
         frame_period_ns: 40_000_000,
@@ -220,6 +244,31 @@ pub trait CameraTracker {
     fn push_vo(&mut self, vo: &VoPose);
     /// The camera pose at `t_ns`, or `None` when unknown (not initialised, out of history).
     fn camera_at(&self, t_ns: i64) -> Option<CameraPose>;
+}
+
+/// The device's tracker: the ESKF fusion of IMU and VO. Its health maps to the record status:
+/// `Tracking` → tracked; `Initialising` (scale not converged yet) and `ImuOnly` (VO lost or
+/// gated out: coasting on the IMU) → coasting; `Lost` → `invalid:no_camera_pose`.
+impl CameraTracker for crate::fusion::Fusion {
+    fn push_imu(&mut self, s: &ImuSample) {
+        crate::fusion::Fusion::push_imu(self, s);
+    }
+    fn push_vo(&mut self, vo: &VoPose) {
+        crate::fusion::Fusion::push_vo(self, vo);
+    }
+    fn camera_at(&self, t_ns: i64) -> Option<CameraPose> {
+        use crate::fusion::FusionHealth;
+        crate::fusion::Fusion::camera_at(self, t_ns).map(|e| CameraPose {
+            t_ns: e.t_ns,
+            p_world_cam: e.p_world_cam,
+            q_world_cam: e.q_world_cam,
+            health: match e.health {
+                FusionHealth::Tracking => CameraHealth::Tracking,
+                FusionHealth::Initialising | FusionHealth::ImuOnly => CameraHealth::Coasting,
+                FusionHealth::Lost => CameraHealth::Lost,
+            },
+        })
+    }
 }
 
 /// This tick's inputs.

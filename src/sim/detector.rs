@@ -63,7 +63,7 @@ pub struct NoisyConfig {
 impl NoisyConfig {
     /// Calibrated to a raw PA-MPJPE of about 100 mm on the validation clips (module doc).
     pub const MO2CAP2: NoisyConfig = NoisyConfig {
-        sigma_m: 0.045,
+        sigma_m: 0.06,
         lower_body_gain: 1.6,
         occluded_gain: 1.5,
         tau_s: 0.3,
