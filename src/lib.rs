@@ -22,6 +22,8 @@
 //!   its validation; calibration file loaders at the std edge.
 //! - [`skeleton`]: the 15-joint Mo2Cap2 skeleton (order, parents, bones, the `mean3D` pose and
 //!   its bone lengths).
+//! - [`fusion`]: the visual-inertial ESKF (IMU + monocular VO to a metric, gravity-aligned
+//!   camera pose with covariance and health).
 //! - [`geometry`]: small fixed-size geometry shared by the layers (rigid and similarity
 //!   alignment by Umeyama).
 //! - [`prior`]: the sequence-VAE motion priors (local and global 10-frame windows).
@@ -31,7 +33,8 @@
 //! - [`solve`]: the fixed-iteration Levenberg-Marquardt segment solver over a prior's latent.
 //! - `mocap` (std): real motion capture (BVH, DeepMimic) to 15-joint world trajectories and the
 //!   head-mounted camera's pose.
-//! - `csv` (std): the pose CSV of the evaluation contract.
+//! - `csv` (std): the pose CSV of the evaluation contract; `tum` (std): TUM trajectory files.
+//! - `plot` (std): a bitmap font and plot axes on the `viz` canvas (evaluation figures).
 //! - `matv5` (std): a MATLAB Level-5 MAT file reader (`mean3D.mat`, BROAD IMU recordings).
 //! - `sim` (std): the simulator: the continuous camera trajectory, the IMU and visual-odometry
 //!   models (`sim::sensors` runs them over a clip).
@@ -69,10 +72,12 @@
 pub use egopose_hal as hal;
 
 pub mod camera;
+pub mod fusion;
 pub mod geometry;
 pub mod local;
 pub mod manifest;
 pub mod metrics;
+pub mod pipeline;
 pub mod prior;
 pub mod skeleton;
 pub mod solve;
@@ -84,6 +89,10 @@ pub mod matv5;
 #[cfg(feature = "std")]
 pub mod mocap;
 #[cfg(feature = "std")]
+pub mod plot;
+#[cfg(feature = "std")]
 pub mod sim;
+#[cfg(feature = "std")]
+pub mod tum;
 #[cfg(feature = "std")]
 pub mod viz;
