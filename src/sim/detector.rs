@@ -26,9 +26,14 @@
 //!   (0.6 when occluded, so the solver's reprojection term trusts it less); a joint that does
 //!   not project gets an empty map (no image evidence) and its depth.
 //!
-//! `sigma_m` was calibrated (`egopose solve eval --part all`, 25 validation clips of
-//! `models/train/split.toml`) so that the raw detections' PA-MPJPE is about 100 mm, like
-//! Mo2Cap2 + SLAM in the paper (see [`NoisyConfig::MO2CAP2`]).
+//! `sigma_m` was calibrated with `egopose solve eval --data ../shared/data --part all` (all 25
+//! validation clips of `models/train/split.toml`, 8430 frames; walking among them: cmu_cc3
+//! 003_02, DeepMimic jog, cmu_jump 09_06 and 16_38) so that the raw detections' PA-MPJPE is
+//! about 100 mm, like Mo2Cap2 + SLAM in the paper: σ = 4.5 cm gave 77.6 mm, σ = 6 cm
+//! ([`NoisyConfig::MO2CAP2`]) gives noisy 100.3, +Smooth 82.0, prior only 65.3, local solve
+//! 55.5 mm PA-MPJPE. Smoothing gains 18 % here against the paper's 6 %: the detector's errors
+//! are still less correlated in time than a real network's (a smaller `white_fraction` or a
+//! longer `tau_s` would close that; not tuned yet).
 //!
 //! Deterministic: one ChaCha8 stream from the seed, drawn in a fixed order per frame (all
 //! joints, every draw taken whether used or not), so a replay is bit-identical. No heap after
