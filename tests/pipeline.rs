@@ -53,6 +53,9 @@ fn every_frame_and_every_gap_gets_exactly_one_record_with_its_reason() {
     // are invisible to a stream, as on the device).
     let captured = (2..396).filter(|s| !dropped(*s)).count();
     let gaps = 3 + 5 + 6 + 40;
+    let got: std::collections::BTreeSet<u64> = out.iter().map(|(_, o)| o.record.seq).collect();
+    let missing: Vec<u64> = (2..396).filter(|s| !got.contains(s)).collect();
+    assert!(missing.is_empty(), "no record for {missing:?}");
     assert_eq!(out.len(), captured + gaps);
     // Exactly one record per seq 2..396, in sequence order.
     let seqs: Vec<u64> = out.iter().map(|(_, o)| o.record.seq).collect();

@@ -587,6 +587,7 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
                             seq: expected + k,
                             t_ns: t_before + dt * (k as i64 + 1),
                             kind: SlotKind::Gap,
+                            emitted: false,
                             ..EMPTY_SLOT
                         };
                         self.push_slot(now_ns, slot, false, out);
