@@ -134,14 +134,16 @@ fn replay_writes_one_row_per_frame_or_gap_and_repeats_bit_for_bit() {
     // Ground truth: every frame of the session, same columns.
     let gt = read_pose_csv(&d.join("gt.csv")).unwrap();
     assert_eq!(gt.len() as u64, n_frames);
-    // TUM: `t x y z qx qy qz qw`, a line per record lifted with a camera, unit quaternions.
+    // TUM: `t x y z qx qy qz qw`, unit quaternions, a line per record that had a camera pose:
+    // the valid ones and the invalid ones inside the ring (the 2 bridged gap frames and the 2
+    // bad frames), not the flushed gap run.
     let tum = std::fs::read_to_string(d.join("cam.txt")).unwrap();
     let lines: Vec<&str> = tum.lines().collect();
     let lifted = rows
         .iter()
         .filter(|r| !matches!(r.status, TrackStatus::Invalid(_)))
         .count();
-    assert_eq!(lines.len(), lifted);
+    assert_eq!(lines.len(), lifted + 4);
     for l in &lines {
         let v: Vec<f64> = l.split(' ').map(|x| x.parse().unwrap()).collect();
         assert_eq!(v.len(), 8);
