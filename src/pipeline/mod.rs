@@ -84,6 +84,9 @@
 //! the error carries from segment to segment). `step` per frame: median ≈ 0.4 ms (detector only), p99 ≈ 30-40 ms at this
 //! load (the ticks that solve a segment), peak RSS of a replay ≈ 22 MiB.
 
+// The segment blocks index parallel arrays by frame and joint; index loops say that plainly.
+#![allow(clippy::needless_range_loop)]
+
 pub mod decode;
 #[cfg(feature = "std")]
 pub mod replay;
@@ -497,7 +500,7 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
         Pipeline {
             period_ns: cfg.frame_period_ns,
             cfg,
-            calib: calib.clone(),
+            calib: *calib,
             crop: CropMap::new(calib, INPUT_SIDE as u32),
             model,
             tracker,

@@ -128,7 +128,7 @@ impl NoisyDetector {
     pub fn new(calib: &Calibration, cfg: NoisyConfig, seed: u64) -> NoisyDetector {
         NoisyDetector {
             cfg,
-            calib: calib.clone(),
+            calib: *calib,
             crop: CropMap::new(calib, INPUT_SIDE as u32),
             rng: ChaCha8Rng::seed_from_u64(seed),
             truth: None,
@@ -174,6 +174,7 @@ impl NoisyDetector {
     }
 
     /// Synthesises one frame's output from `truth` into `out`.
+    #[allow(clippy::needless_range_loop)] // j indexes five per-joint arrays
     fn synthesize(&mut self, truth: &Truth, out: &mut LocalOutput) {
         let c = self.cfg;
         // AR(1) coefficient over the time since the previous frame (a gap decorrelates more).
