@@ -26,9 +26,14 @@
 //!   (0.6 when occluded, so the solver's reprojection term trusts it less); a joint that does
 //!   not project gets an empty map (no image evidence) and its depth.
 //!
-//! `sigma_m` was calibrated (`egopose solve eval --part all`, 25 validation clips of
-//! `models/train/split.toml`) so that the raw detections' PA-MPJPE is about 100 mm, like
-//! Mo2Cap2 + SLAM in the paper (see [`NoisyConfig::MO2CAP2`]).
+//! `sigma_m` was calibrated with `egopose solve eval --data ../shared/data --part all` (all 25
+//! validation clips of `models/train/split.toml`, 8430 frames; walking among them: cmu_cc3
+//! 003_02, DeepMimic jog, cmu_jump 09_06 and 16_38) so that the raw detections' PA-MPJPE is
+//! about 100 mm, like Mo2Cap2 + SLAM in the paper: σ = 4.5 cm gave 77.6 mm, σ = 6 cm
+//! ([`NoisyConfig::MO2CAP2`]) gives noisy 100.3, +Smooth 82.0, prior only 65.3, local solve
+//! 55.5 mm PA-MPJPE. Smoothing gains 18 % here against the paper's 6 %: the detector's errors
+//! are still less correlated in time than a real network's (a smaller `white_fraction` or a
+//! longer `tau_s` would close that; not tuned yet).
 //!
 //! Deterministic: one ChaCha8 stream from the seed, drawn in a fixed order per frame (all
 //! joints, every draw taken whether used or not), so a replay is bit-identical. No heap after
@@ -123,7 +128,7 @@ impl NoisyDetector {
     pub fn new(calib: &Calibration, cfg: NoisyConfig, seed: u64) -> NoisyDetector {
         NoisyDetector {
             cfg,
-            calib: calib.clone(),
+            calib: *calib,
             crop: CropMap::new(calib, INPUT_SIDE as u32),
             rng: ChaCha8Rng::seed_from_u64(seed),
             truth: None,
@@ -169,6 +174,7 @@ impl NoisyDetector {
     }
 
     /// Synthesises one frame's output from `truth` into `out`.
+    #[allow(clippy::needless_range_loop)] // j indexes five per-joint arrays
     fn synthesize(&mut self, truth: &Truth, out: &mut LocalOutput) {
         let c = self.cfg;
         // AR(1) coefficient over the time since the previous frame (a gap decorrelates more).
