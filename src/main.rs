@@ -19,6 +19,7 @@ commands (no command runs `demo`):
   eval          metrics of a pose CSV against ground truth (Global/PA/BA-MPJPE, jitter, skate)
   mean3d        read GlobalEgoMocap's mean3D.mat and check it against the skeleton constants
   record        inspect, check and benchmark MCAP session recordings (info, dump, bench)
+  fuse          IMU + VO fusion over a recording: metric camera trajectory, scale and its errors
   sim           a recorded session (frames, IMU, VO, ground truth) from a mocap clip
   mocap         import BVH / DeepMimic mocap to 15-joint world poses and a camera path
   imu           IMU noise tools (imu allan: Allan deviation of real or simulated static runs)
@@ -47,6 +48,7 @@ fn main() -> ExitCode {
         Some("record") => cli::record::run(rest),
         Some("mocap") => cli::mocap::run(rest),
         Some("sim") => cli::sim::run(rest),
+        Some("fuse") => cli::fuse::run(rest),
         Some("imu") => cli::imu::run(rest),
         Some("render") => cli::render::run(rest),
         Some("prior") => cli::prior::run(rest),

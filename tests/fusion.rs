@@ -103,3 +103,257 @@ fn walk_scale_and_trajectory() {
         );
     }
 }
+
+/// Gravity direction in the camera frame, `R_world_cam^T (0, 0, -1)`.
+fn down_in_cam(q: glam::DQuat) -> DVec3 {
+    q.inverse() * DVec3::NEG_Z
+}
+
+fn dquat(q: [f32; 4]) -> glam::DQuat {
+    glam::DQuat::from_xyzw(q[0] as f64, q[1] as f64, q[2] as f64, q[3] as f64).normalize()
+}
+
+#[test]
+fn gravity_direction_is_found() {
+    let c = walk();
+    let mut config = SensorConfig::default();
+    config.vo.loss_mean_interval_s = None;
+    let r = run(&c, &config, 7);
+    let mut worst = 0.0f64;
+    for (e, f) in r.est.iter().zip(&r.sim.frames) {
+        if f.t_s - r.sim.frames[0].t_s < 3.0 {
+            continue;
+        }
+        let e = e.unwrap();
+        let a = down_in_cam(dquat(e.q_world_cam));
+        let b = down_in_cam(f.t_world_cam.rotation);
+        worst = worst.max(a.angle_between(b).to_degrees());
+    }
+    println!("gravity direction error after 3 s: worst {worst:.3} deg");
+    assert!(worst < 1.0, "gravity direction off by {worst} deg");
+}
+
+fn no_loss() -> SensorConfig {
+    let mut config = SensorConfig::default();
+    config.vo.loss_mean_interval_s = None;
+    config
+}
+
+fn rms(r: &Run) -> f64 {
+    trajectory_error(&est_positions(&r.est), &gt_positions(&r.sim))
+        .unwrap()
+        .rms_m
+}
+
+fn frame_index(sim: &SensorSim, t_rel_s: f64) -> usize {
+    ((t_rel_s * sim.config.frame_fps).round() as usize).min(sim.frames.len() - 1)
+}
+
+#[test]
+fn vo_reset_is_not_a_jump_and_scale_reconverges() {
+    let c = walk();
+    let sim = SensorSim::new(&c, &no_loss(), 3).unwrap();
+    let imu = sim.imu.samples.clone();
+    // From 3 s on, the VO starts a new map: new id, 1.6 times the scale, another orientation
+    // and origin (as after a re-initialisation).
+    let t_reset = sim.frames[frame_index(&sim, 3.0)].t_ns;
+    let (k, rot, off) = (
+        1.6,
+        glam::DQuat::from_axis_angle(DVec3::new(0.3, -0.5, 0.8).normalize(), 0.7),
+        DVec3::new(0.4, -0.3, 0.2),
+    );
+    let mut vo = vo_stream(&sim);
+    for (_, p) in vo.iter_mut().filter(|(_, p)| p.t_ns >= t_reset) {
+        let x = DVec3::new(
+            p.p_map_cam[0] as f64,
+            p.p_map_cam[1] as f64,
+            p.p_map_cam[2] as f64,
+        );
+        p.p_map_cam = (k * (rot * x + off)).as_vec3().to_array();
+        p.q_map_cam = (rot * dquat(p.q_map_cam)).normalize().as_quat().to_array();
+        p.map_id += 1;
+    }
+    let r = run_with(sim, &imu, &vo, &FusionConfig::default());
+    assert_eq!(r.counters.vo_resets, 2, "{:?}", r.counters);
+    // Continuity: the frame-to-frame motion around the reset follows the truth.
+    let k0 = frame_index(&r.sim, 3.0);
+    let mut worst = 0.0f64;
+    for k in k0 - 5..k0 + 25 {
+        let (a, b) = (r.est[k].unwrap(), r.est[k + 1].unwrap());
+        let d_est = DVec3::from(b.p_world_cam.map(|x| x as f64))
+            - DVec3::from(a.p_world_cam.map(|x| x as f64));
+        let d_gt =
+            r.sim.frames[k + 1].t_world_cam.translation - r.sim.frames[k].t_world_cam.translation;
+        worst = worst.max((d_est - d_gt).length());
+    }
+    // The new map's truth: the old one divided by 1.6.
+    let old = true_scales(&r.sim)[0].1;
+    let end = r.est.last().unwrap().unwrap();
+    let err_end = end.scale as f64 / (old / k) - 1.0;
+    println!(
+        "reset at 3 s: worst frame-step deviation {:.4} m over 1 s; scale at end {:+.2} % off; rms {:.3} m",
+        worst,
+        100.0 * err_end,
+        rms(&r)
+    );
+    assert!(
+        worst < 0.02,
+        "the estimate jumped by {worst} m at the reset"
+    );
+    assert_eq!(end.map_id, Some(1));
+    assert!(err_end.abs() < 0.05, "scale did not re-converge: {err_end}");
+}
+
+#[test]
+fn imu_faults_are_counted_and_do_not_corrupt_the_state() {
+    let c = walk();
+    let sim = SensorSim::new(&c, &no_loss(), 5).unwrap();
+    let vo = vo_stream(&sim);
+    let clean = sim.imu.samples.clone();
+    let t_at = |s: f64| sim.frames[frame_index(&sim, s)].t_ns;
+    let (gap0, gap1) = (t_at(4.0), t_at(4.0) + 50_000_000);
+    let mut faulty: Vec<ImuSample> = Vec::new();
+    for s in &clean {
+        if s.t_ns >= gap0 && s.t_ns < gap1 {
+            continue; // 50 ms of samples missing
+        }
+        faulty.push(*s);
+        if s.t_ns == t_at(5.0) {
+            // A stale sample re-delivered (10 ms old).
+            let mut old = *s;
+            old.t_ns -= 10_000_000;
+            faulty.push(old);
+        }
+        if s.t_ns == t_at(5.5) {
+            let mut bad = *s;
+            bad.t_ns += 1_000_000;
+            bad.gyro_rad_s[1] = f32::NAN;
+            faulty.push(bad);
+        }
+        if s.t_ns == t_at(6.0) {
+            let mut bad = *s;
+            bad.t_ns += 1_000_000;
+            bad.accel_m_s2[2] = f32::INFINITY;
+            faulty.push(bad);
+        }
+    }
+    let base = rms(&run_with(
+        SensorSim::new(&c, &no_loss(), 5).unwrap(),
+        &clean,
+        &vo,
+        &FusionConfig::default(),
+    ));
+    let r = run_with(sim, &faulty, &vo, &FusionConfig::default());
+    let cn = r.counters;
+    println!("faults: rms {:.4} m (clean {base:.4} m); {cn:?}", rms(&r));
+    assert_eq!(cn.imu_gaps, 1);
+    assert_eq!(cn.imu_out_of_order, 1);
+    assert_eq!(cn.imu_non_finite, 2);
+    assert_eq!(cn.filter_resets, 0);
+    assert!(
+        r.est
+            .iter()
+            .flatten()
+            .all(|e| e.p_world_cam.iter().all(|x| x.is_finite()))
+    );
+    assert!(rms(&r) < base + 0.01, "faults cost {} m", rms(&r) - base);
+}
+
+#[test]
+fn vo_outlier_is_gated() {
+    let c = walk();
+    let sim = SensorSim::new(&c, &no_loss(), 6).unwrap();
+    let imu = sim.imu.samples.clone();
+    let clean_vo = vo_stream(&sim);
+    let k = frame_index(&sim, 5.0);
+    let units_per_m = sim.vo[k].map_from_world.unwrap().scale;
+    let mut vo = clean_vo.clone();
+    vo[k].1.p_map_cam[0] += units_per_m as f32; // a 1 m jump on one frame
+    let clean = run_with(
+        SensorSim::new(&c, &no_loss(), 6).unwrap(),
+        &imu,
+        &clean_vo,
+        &FusionConfig::default(),
+    );
+    let r = run_with(sim, &imu, &vo, &FusionConfig::default());
+    let dev = (0..r.est.len())
+        .map(|i| {
+            let (a, b) = (
+                r.est[i].unwrap().p_world_cam,
+                clean.est[i].unwrap().p_world_cam,
+            );
+            (0..3).map(|j| (a[j] - b[j]).powi(2)).sum::<f32>().sqrt()
+        })
+        .fold(0.0f32, f32::max);
+    println!(
+        "outlier: rejected {} (clean run {}), worst deviation from the clean run {dev:.5} m",
+        r.counters.vo_rejected, clean.counters.vo_rejected
+    );
+    assert_eq!(r.counters.vo_rejected, clean.counters.vo_rejected + 1);
+    assert_eq!(r.counters.vo_reanchors, 0);
+    assert!(dev < 0.005, "the outlier moved the estimate by {dev} m");
+}
+
+#[test]
+fn deterministic_bit_for_bit() {
+    let c = walk();
+    let a = run(&c, &SensorConfig::default(), 11);
+    let b = run(&c, &SensorConfig::default(), 11);
+    assert_eq!(a.counters, b.counters);
+    assert_eq!(a.est.len(), b.est.len());
+    for (x, y) in a.est.iter().zip(&b.est) {
+        let (x, y) = (x.unwrap(), y.unwrap());
+        assert_eq!(x.t_ns, y.t_ns);
+        for k in 0..3 {
+            assert_eq!(x.p_world_cam[k].to_bits(), y.p_world_cam[k].to_bits());
+            assert_eq!(x.cov_p_m2[k].to_bits(), y.cov_p_m2[k].to_bits());
+        }
+        for k in 0..4 {
+            assert_eq!(x.q_world_cam[k].to_bits(), y.q_world_cam[k].to_bits());
+        }
+        assert_eq!(x.scale.to_bits(), y.scale.to_bits());
+        assert_eq!(x.health, y.health);
+    }
+}
+
+#[test]
+fn latency_is_handled_at_the_image_time() {
+    // The same session with the VO delivered at its image time (no latency) and with the
+    // default 35-40 ms latency: the re-propagation makes them nearly equal.
+    let c = walk();
+    let sim = SensorSim::new(&c, &no_loss(), 8).unwrap();
+    let imu = sim.imu.samples.clone();
+    let late = vo_stream(&sim);
+    let now: Vec<(i64, VoPose)> = late.iter().map(|(_, p)| (p.t_ns, *p)).collect();
+    let r_late = run_with(sim, &imu, &late, &FusionConfig::default());
+    let r_now = run_with(
+        SensorSim::new(&c, &no_loss(), 8).unwrap(),
+        &imu,
+        &now,
+        &FusionConfig::default(),
+    );
+    let (a, b) = (rms(&r_late), rms(&r_now));
+    println!("latency: rms {a:.4} m with latency, {b:.4} m without");
+    assert_eq!(r_late.counters.vo_late, 0);
+    assert!(a < b * 1.1 + 0.002, "latency costs: {a} vs {b}");
+}
+
+#[test]
+fn defaults_are_the_simulators_sensors() {
+    use egopose::sim::imu::{ImuConfig, default_t_cam_imu};
+    let f = FusionConfig::default();
+    let i = ImuConfig::default();
+    let t = default_t_cam_imu();
+    let q = glam::DQuat::from_array(f.q_cam_imu);
+    assert!(q.angle_between(t.rotation) < 1e-12);
+    assert!((DVec3::from(f.p_cam_imu) - t.translation).length() < 1e-12);
+    assert_eq!(f.imu_rate_hz, i.rate_hz);
+    assert_eq!(f.gravity_m_s2, i.gravity_m_s2);
+    // Densities: the datasheet's, doubled (see FusionConfig::default).
+    assert!((f.gyro_noise_density / i.gyro.white_density - 2.0).abs() < 1e-12);
+    assert!((f.accel_noise_density / i.accel.white_density - 2.0).abs() < 1e-12);
+    assert_eq!(f.gyro_bias_walk, i.gyro.bias_walk_density);
+    assert_eq!(f.accel_bias_walk, i.accel.bias_walk_density);
+    assert!(f.gyro_bias_sigma0 >= i.gyro.turn_on_sigma);
+    assert!(f.accel_bias_sigma0 >= i.accel.turn_on_sigma);
+}

@@ -2,6 +2,7 @@
 pub mod calib;
 pub mod demo;
 pub mod eval;
+pub mod fuse;
 pub mod imu;
 pub mod mean3d;
 pub mod mocap;

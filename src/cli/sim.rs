@@ -51,6 +51,13 @@ usage: egopose sim [CLIP] [options]
 usage: egopose sim --dataset DIR CLIP... [--seed N] [--side S] [--frames-per-clip K] ...
   writes the local model's training set (docs/dataset.md); the options of `egopose render dataset`";
 
+/// `T_cam_imu` as the session metadata stores it: `qx qy qz qw px py pz`, shortest round-trip
+/// decimal of each f64.
+pub fn t_cam_imu_text(t: &egopose::mocap::rig::RigidPose) -> String {
+    let (q, p) = (t.rotation, t.translation);
+    format!("{} {} {} {} {} {} {}", q.x, q.y, q.z, q.w, p.x, p.y, p.z)
+}
+
 /// The bundled default clip.
 fn default_clip() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mocap/cmu_131_01_bvh11.bvh")
@@ -227,6 +234,9 @@ pub fn write_session(o: &SimOptions) -> Result<String> {
         ("frame_fps", config.frame_fps.to_string()),
         ("imu_rate_hz", config.imu.rate_hz.to_string()),
         ("frame_side_px", size.to_string()),
+        // The IMU extrinsic the fusion needs (docs/recording.md): T_cam_imu as
+        // "qx qy qz qw px py pz" (the IMU in the camera frame, metres).
+        ("t_cam_imu", t_cam_imu_text(&config.imu.t_cam_imu)),
         (
             "frames",
             if frames_on { "rendered" } else { "none" }.to_string(),
