@@ -29,6 +29,7 @@ scale alignment), the scale error at 5 s, 10 s and the end, and the filter's cou
   --traj FILE         fused camera trajectory, TUM (t x y z qx qy qz qw, t in s)
   --gt-traj FILE      true camera trajectory, TUM
   --png FILE          top view: ground truth (white), VO at its best scale (yellow), fused (green)
+  --set FIELD=VALUE   override a FusionConfig field (tuning), e.g. --set gate_chi2=40; repeatable
   --query-delay-ms MS ask for frame t when the stream reaches t + MS (default 50, the VO latency)
 ";
 
@@ -38,6 +39,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     let mut parser = lexopt::Parser::from_args(args);
     let (mut rec_path, mut traj, mut gt_traj, mut png) = (None::<PathBuf>, None, None, None);
     let mut delay_ms = 50.0f64;
+    let mut tune: Vec<(String, f64)> = Vec::new();
     while let Some(arg) = parser.next()? {
         match arg {
             Short('h') | Long("help") => {
@@ -52,6 +54,16 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
                     .value()?
                     .parse()
                     .context("--query-delay-ms takes a number")?
+            }
+            Long("set") => {
+                let kv = parser.value()?.string()?;
+                let (k, v) = kv
+                    .split_once('=')
+                    .with_context(|| format!("--set {kv:?}: expected FIELD=VALUE"))?;
+                let v: f64 = v
+                    .parse()
+                    .with_context(|| format!("--set {kv:?}: {v:?} is not a number"))?;
+                tune.push((k.to_string(), v));
             }
             Value(v) if rec_path.is_none() => rec_path = Some(v.into()),
             _ => return Err(arg.unexpected().into()),
@@ -89,6 +101,9 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             )
         })?;
     }
+    for (k, v) in &tune {
+        set_field(&mut cfg, k, *v)?;
+    }
     let gt = rec.ground_truth();
     if gt.is_empty() {
         bail!(
@@ -118,7 +133,17 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     let est_p: Vec<Option<DVec3>> = est.iter().map(|e| e.map(|e| v3(e.p_world_cam))).collect();
     let te = trajectory_error(&est_p, &gt_p).context("fewer than two frames have an estimate")?;
     let gt_by_t: BTreeMap<i64, DVec3> = gt.iter().map(|g| (g.t_ns, v3(g.p_world_cam))).collect();
-    let truths = vo_map_scales(rec.vo(), |t| gt_by_t.get(&t).copied());
+    let best_fit = vo_map_scales(rec.vo(), |t| gt_by_t.get(&t).copied());
+    // The simulator's true scales when the metadata has them, else the VO's best fit.
+    let (truths, truth_name) = match session.get("vo_true_scales") {
+        Some(text) => (
+            parse_scales(text).with_context(|| {
+                format!("{}: metadata vo_true_scales {text:?}", rec_path.display())
+            })?,
+            "true scale (simulator)",
+        ),
+        None => (best_fit.clone(), "VO best-fit scale"),
+    };
     let t0 = gt[0].t_ns;
     let secs = |t: i64| (t - t0) as f64 * 1e-9;
     let mut map_start: BTreeMap<u32, i64> = BTreeMap::new();
@@ -153,7 +178,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         let e = est[k].as_ref()?;
         Some((scale_error(e, &truths)?, e))
     };
-    let mut line = String::from("scale error (estimate / VO best-fit - 1):");
+    let mut line = format!("scale error (estimate / {truth_name} - 1):");
     for (name, t_s) in [("5 s", 5.0), ("10 s", 10.0), ("end", dur)] {
         if t_s > dur + 1e-6 {
             continue;
@@ -220,7 +245,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     if let Some(p) = &png {
         // VO at its best similarity per map.
         let mut vo_world: Vec<Vec<DVec3>> = Vec::new();
-        for (id, _) in &truths {
+        for (id, _) in &best_fit {
             let (src, dst): (Vec<DVec3>, Vec<DVec3>) = rec
                 .vo()
                 .iter()
@@ -236,6 +261,52 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         println!("wrote {}", p.display());
     }
     Ok(())
+}
+
+/// Sets one numeric field of the configuration by its name.
+fn set_field(c: &mut FusionConfig, name: &str, v: f64) -> Result<()> {
+    match name {
+        "gyro_noise_density" => c.gyro_noise_density = v,
+        "accel_noise_density" => c.accel_noise_density = v,
+        "gyro_bias_walk" => c.gyro_bias_walk = v,
+        "accel_bias_walk" => c.accel_bias_walk = v,
+        "gyro_bias_sigma0" => c.gyro_bias_sigma0 = v,
+        "accel_bias_sigma0" => c.accel_bias_sigma0 = v,
+        "init_velocity_sigma_m_s" => c.init_velocity_sigma_m_s = v,
+        "init_tilt_sigma_rad" => c.init_tilt_sigma_rad = v,
+        "vo_position_sigma_m" => c.vo_position_sigma_m = v,
+        "vo_rotation_sigma_rad" => c.vo_rotation_sigma_rad = v,
+        "vo_yaw_walk_rad_per_sqrt_s" => c.vo_yaw_walk_rad_per_sqrt_s = v,
+        "vo_tilt_walk_rad_per_sqrt_s" => c.vo_tilt_walk_rad_per_sqrt_s = v,
+        "vo_drift_m2_per_m" => c.vo_drift_m2_per_m = v,
+        "vo_position_walk_m_per_sqrt_s" => c.vo_position_walk_m_per_sqrt_s = v,
+        "scale_prior" => c.scale_prior = v,
+        "scale_prior_rel_sigma" => c.scale_prior_rel_sigma = v,
+        "scale_walk_rel_per_sqrt_s" => c.scale_walk_rel_per_sqrt_s = v,
+        "gate_chi2" => c.gate_chi2 = v,
+        "max_vo_delay_s" => c.max_vo_delay_s = v,
+        "coast_after_s" => c.coast_after_s = v,
+        "lost_after_s" => c.lost_after_s = v,
+        _ => bail!("--set {name}: not a tunable FusionConfig field"),
+    }
+    Ok(())
+}
+
+/// Parses `id:scale id:scale ...`.
+pub fn parse_scales(text: &str) -> Result<Vec<(u32, f64)>> {
+    text.split_whitespace()
+        .map(|w| {
+            let (id, s) = w
+                .split_once(':')
+                .with_context(|| format!("{w:?} is not id:scale"))?;
+            Ok((
+                id.parse()
+                    .with_context(|| format!("{id:?} is not a map id"))?,
+                s.parse()
+                    .with_context(|| format!("{s:?} is not a number"))?,
+            ))
+        })
+        .collect()
 }
 
 /// Parses `qx qy qz qw px py pz`.

@@ -58,6 +58,22 @@ pub fn t_cam_imu_text(t: &egopose::mocap::rig::RigidPose) -> String {
     format!("{} {} {} {} {} {} {}", q.x, q.y, q.z, q.w, p.x, p.y, p.z)
 }
 
+/// The true scale of each VO map, `id:metres_per_map_unit` separated by spaces (the
+/// simulator's `1 / MapFromWorld::scale`).
+pub fn vo_true_scales_text(vo: &[egopose::sim::vo::VoMeasurement]) -> String {
+    let mut out: Vec<String> = Vec::new();
+    let mut last = None;
+    for m in vo {
+        if let Some(w) = m.map_from_world
+            && last != Some(m.pose.map_id)
+        {
+            last = Some(m.pose.map_id);
+            out.push(format!("{}:{}", m.pose.map_id, 1.0 / w.scale));
+        }
+    }
+    out.join(" ")
+}
+
 /// The bundled default clip.
 fn default_clip() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mocap/cmu_131_01_bvh11.bvh")
@@ -237,6 +253,8 @@ pub fn write_session(o: &SimOptions) -> Result<String> {
         // The IMU extrinsic the fusion needs (docs/recording.md): T_cam_imu as
         // "qx qy qz qw px py pz" (the IMU in the camera frame, metres).
         ("t_cam_imu", t_cam_imu_text(&config.imu.t_cam_imu)),
+        // Simulator truth for evaluating a scale estimate: "map_id:metres_per_unit ...".
+        ("vo_true_scales", vo_true_scales_text(&sim.vo)),
         (
             "frames",
             if frames_on { "rendered" } else { "none" }.to_string(),

@@ -56,7 +56,8 @@ struct Map {
     id: u32,
     q_wm: Uq,
     p_wm: V3,
-    log_s: f64,
+    /// Metres per map unit (linear: the position residual is then linear in it).
+    s: f64,
     rejections: u32,
 }
 
@@ -85,7 +86,7 @@ impl State {
         let map_ok = self.map.is_none_or(|m| {
             m.p_wm.iter().all(|x| x.is_finite())
                 && m.q_wm.coords.iter().all(|x| x.is_finite())
-                && m.log_s.is_finite()
+                && m.s.is_finite()
         });
         self.p.iter().all(|x| x.is_finite())
             && self.v.iter().all(|x| x.is_finite())
@@ -522,7 +523,8 @@ impl Core {
             for k in 0..3 {
                 st.cov[(IMP + k, IMP + k)] += q_pos;
             }
-            st.cov[(IMS, IMS)] += c.scale_walk_per_sqrt_s * c.scale_walk_per_sqrt_s * dt;
+            let ws = c.scale_walk_rel_per_sqrt_s * m.s;
+            st.cov[(IMS, IMS)] += ws * ws * dt;
         }
     }
 
@@ -561,8 +563,7 @@ impl Core {
         let q_mc = uq_xyzw(vo.q_map_cam.map(|x| x as f64));
         let q_wm = q_wc * q_mc.inverse();
         let old = st.map.filter(|_| keep_scale);
-        let log_s = old.map_or(libm::log(c.scale_prior), |m| m.log_s);
-        let s = libm::exp(log_s);
+        let s = old.map_or(c.scale_prior, |m| m.s);
         let rz = q_wm * v3(vo.p_map_cam);
         let p_wm = p_wc - rz * s;
         // e' = A e (+ noise): IMU errors unchanged; the map's errors follow the camera's.
@@ -581,7 +582,7 @@ impl Core {
             &(-(r_wi * skew(&self.p_ic)) + skew(&rz) * r_wi * s),
         );
         if old.is_some() {
-            a.fixed_view_mut::<3, 1>(IMP, IMS).copy_from(&(-rz * s));
+            a.fixed_view_mut::<3, 1>(IMP, IMS).copy_from(&(-rz));
             a[(IMS, IMS)] = 1.0;
         }
         let mut cov = a * st.cov * a.transpose();
@@ -598,8 +599,9 @@ impl Core {
         let mut blk = cov.fixed_view_mut::<3, 3>(IMT, IMP);
         blk += k.transpose() * sr2;
         if old.is_none() {
-            let sl2 = c.scale_prior_log_sigma * c.scale_prior_log_sigma;
-            let j = -rz * s;
+            let sl = c.scale_prior_rel_sigma * c.scale_prior;
+            let sl2 = sl * sl;
+            let j = -rz;
             cov[(IMS, IMS)] = sl2;
             cov.fixed_view_mut::<3, 1>(IMP, IMS).copy_from(&(j * sl2));
             cov.fixed_view_mut::<1, 3>(IMS, IMP)
@@ -612,7 +614,7 @@ impl Core {
             id: vo.map_id,
             q_wm,
             p_wm,
-            log_s,
+            s,
             rejections: 0,
         });
         st.last_vo_ns = Some(vo.t_ns);
@@ -629,30 +631,31 @@ impl Core {
         let r_wc = rot(&q_wc);
         let p_wc = st.p + r_wi * self.p_ic;
         let r_wm = rot(&m.q_wm);
-        let s = libm::exp(m.log_s);
-        let d = p_wc - m.p_wm;
-        let r_mw_s = r_wm.transpose() / s;
-        let zp = r_mw_s * d;
+        let s = m.s;
+        let z = v3(vo.p_map_cam);
+        let rz = r_wm * z;
+        // Position: the implicit measurement g(x) = p_wc - (s R_wm z + p_wm) = 0 in the world,
+        // metres, linear in s; the residual is -g(x_hat), H = dg/dx.
         let q_mc_pred = m.q_wm.inverse() * q_wc;
         let q_mc = uq_xyzw(vo.q_map_cam.map(|x| x as f64));
         let mut res = SVector::<f64, 6>::zeros();
         res.fixed_rows_mut::<3>(0)
-            .copy_from(&(v3(vo.p_map_cam) - zp));
+            .copy_from(&(rz * s + m.p_wm - p_wc));
         res.fixed_rows_mut::<3>(3)
             .copy_from(&(q_mc_pred.inverse() * q_mc).scaled_axis());
         let mut h = SMatrix::<f64, 6, N>::zeros();
-        h.fixed_view_mut::<3, 3>(0, IP).copy_from(&r_mw_s);
+        h.fixed_view_mut::<3, 3>(0, IP).copy_from(&M3::identity());
         h.fixed_view_mut::<3, 3>(0, ITH)
-            .copy_from(&(-(r_mw_s * r_wi * skew(&self.p_ic))));
-        h.fixed_view_mut::<3, 3>(0, IMT)
-            .copy_from(&(r_mw_s * skew(&d)));
-        h.fixed_view_mut::<3, 3>(0, IMP).copy_from(&(-r_mw_s));
-        h.fixed_view_mut::<3, 1>(0, IMS).copy_from(&(-zp));
+            .copy_from(&(-(r_wi * skew(&self.p_ic))));
+        h.fixed_view_mut::<3, 3>(0, IMT).copy_from(&(skew(&rz) * s));
+        h.fixed_view_mut::<3, 3>(0, IMP)
+            .copy_from(&(-M3::identity()));
+        h.fixed_view_mut::<3, 1>(0, IMS).copy_from(&(-rz));
         h.fixed_view_mut::<3, 3>(3, ITH)
             .copy_from(&self.r_ic.transpose());
         h.fixed_view_mut::<3, 3>(3, IMT)
             .copy_from(&(-r_wc.transpose()));
-        let sp = c.vo_position_sigma_m / s;
+        let sp = c.vo_position_sigma_m;
         let sr = c.vo_rotation_sigma_rad;
         let r = SMatrix::<f64, 6, 6>::from_diagonal(&SVector::<f64, 6>::from_column_slice(&[
             sp * sp,
@@ -687,7 +690,8 @@ impl Core {
         m.q_wm = Uq::from_scaled_axis(dx.fixed_rows::<3>(IMT).into_owned()) * m.q_wm;
         m.q_wm.renormalize();
         m.p_wm += dx.fixed_rows::<3>(IMP);
-        m.log_s += dx[IMS];
+        // A scale stays positive.
+        m.s = (m.s + dx[IMS]).max(1e-3 * c.scale_prior.abs().max(1e-9));
         m.rejections = 0;
         st.map = Some(m);
         true
@@ -702,7 +706,9 @@ impl Core {
             FusionHealth::Lost
         } else if since_s > self.cfg.coast_after_s {
             FusionHealth::ImuOnly
-        } else if libm::sqrt(st.cov[(IMS, IMS)]) > self.cfg.scale_converged_log_sigma {
+        } else if st.map.is_none_or(|m| {
+            libm::sqrt(st.cov[(IMS, IMS)]) > self.cfg.scale_converged_rel_sigma * m.s
+        }) {
             FusionHealth::Initialising
         } else {
             FusionHealth::Tracking
@@ -736,7 +742,7 @@ impl Core {
             t_ns: st.t_ns,
             p: [p_wc.x as f32, p_wc.y as f32, p_wc.z as f32],
             q: [qc[0] as f32, qc[1] as f32, qc[2] as f32, qc[3] as f32],
-            scale: st.map.map_or(self.cfg.scale_prior, |m| libm::exp(m.log_s)) as f32,
+            scale: st.map.map_or(self.cfg.scale_prior, |m| m.s) as f32,
             cov_p: [cp[(0, 0)] as f32, cp[(1, 1)] as f32, cp[(2, 2)] as f32],
             cov_th: [cth[(0, 0)] as f32, cth[(1, 1)] as f32, cth[(2, 2)] as f32],
             health: self.health(st),

@@ -12,12 +12,15 @@
 //! - `p`, `v`: the IMU's position and velocity in the world, m and m/s;
 //! - `q`: `q_world_imu`;
 //! - `b_g`, `b_a`: gyro and accelerometer biases, IMU frame, rad/s and m/s^2;
-//! - the VO map in the world: `q_world_map`, `p_world_map` (m) and the scale as
-//!   `log_s`, `s = exp(log_s)` metres per map unit, so that
-//!   `p_world = s * R_world_map * p_map + p_world_map`.
+//! - the VO map in the world: `q_world_map`, `p_world_map` (m) and the scale `s`, metres per
+//!   map unit, so that `p_world = s * R_world_map * p_map + p_world_map`. The scale is linear,
+//!   not `ln s`: with the position residual written in the world (below) the model is then
+//!   linear in `s`, and the estimate does not depend on the prior (a log-scale, map-unit
+//!   residual locked in 1-3 % errors, up to 39 % for a prior 2.6x off, in the EKF's first
+//!   linearisations).
 //!
 //! ## Error state (22)
-//! `[dp, dv, dtheta, db_g, db_a, dtheta_m, dp_m, dlog_s]`. `dtheta` is a right (IMU-frame)
+//! `[dp, dv, dtheta, db_g, db_a, dtheta_m, dp_m, ds]`. `dtheta` is a right (IMU-frame)
 //! perturbation, `R = R_hat Exp(dtheta)`; `dtheta_m` a left (world-frame) one,
 //! `R_world_map = Exp(dtheta_m) R_hat`; the others are additive. After each update the error
 //! is injected into the nominal state and reset to zero (the reset Jacobian is taken as the
@@ -36,10 +39,10 @@
 //! ## Measurement model
 //! A VO pose `(p_map_cam, q_map_cam)` is predicted from the state through `T_imu_cam` (the
 //! inverse of the extrinsic [`FusionConfig::q_cam_imu`] / [`FusionConfig::p_cam_imu`]):
-//! `p_map_cam = s^-1 R_world_map^T (p_world_cam - p_world_map)`,
-//! `R_map_cam = R_world_map^T R_world_cam`. The residual is the position difference (map units;
-//! its noise is the metric VO noise divided by the scale) and the rotation difference
-//! `Log(R_pred^T R_meas)` (camera frame). Update: Cholesky of the 6x6 innovation covariance,
+//! the position as the implicit measurement `g = p_world_cam - (s R_world_map p_map_cam +
+//! p_world_map) = 0` (world, metres, so its noise is the VO's metric noise), the rotation as
+//! `R_map_cam = R_world_map^T R_world_cam` with the residual `Log(R_pred^T R_meas)` (camera
+//! frame). Update: Cholesky of the 6x6 innovation covariance,
 //! Joseph-form covariance update, all f64.
 //!
 //! ## Gating, resets, faults
@@ -92,7 +95,7 @@
 //!
 //! ## Health
 //! [`FusionHealth::Initialising`] until a VO map is anchored and its scale's standard deviation
-//! is below [`FusionConfig::scale_converged_log_sigma`]; then [`FusionHealth::Tracking`] while a
+//! is below [`FusionConfig::scale_converged_rel_sigma`]; then [`FusionHealth::Tracking`] while a
 //! VO pose was used within [`FusionConfig::coast_after_s`], [`FusionHealth::ImuOnly`] (coasting)
 //! after that, and [`FusionHealth::Lost`] after [`FusionConfig::lost_after_s`] without VO.
 //!
@@ -163,10 +166,10 @@ pub struct FusionConfig {
     pub vo_position_walk_m_per_sqrt_s: f64,
     /// Prior of a new map's scale, metres per map unit.
     pub scale_prior: f64,
-    /// Standard deviation of `ln(scale)` for a new map.
-    pub scale_prior_log_sigma: f64,
-    /// Random walk of `ln(scale)`, 1/sqrt(s).
-    pub scale_walk_per_sqrt_s: f64,
+    /// Standard deviation of a new map's scale, relative to [`FusionConfig::scale_prior`].
+    pub scale_prior_rel_sigma: f64,
+    /// Random walk of the scale, relative, 1/sqrt(s).
+    pub scale_walk_rel_per_sqrt_s: f64,
     /// Gate: squared Mahalanobis distance of a 6-D VO innovation above which a pose is rejected
     /// (chi-square with 6 degrees of freedom: 22.5 is p = 0.001).
     pub gate_chi2: f64,
@@ -180,8 +183,8 @@ pub struct FusionConfig {
     pub coast_after_s: f64,
     /// Health becomes `Lost` this long after the last VO pose used, s.
     pub lost_after_s: f64,
-    /// Health leaves `Initialising` when the standard deviation of `ln(scale)` is below this.
-    pub scale_converged_log_sigma: f64,
+    /// Health leaves `Initialising` when the scale's relative standard deviation is below this.
+    pub scale_converged_rel_sigma: f64,
     /// [`Fusion::camera_at`] extrapolates at most this far beyond the newest IMU sample, s.
     pub max_extrapolation_s: f64,
 }
@@ -223,20 +226,23 @@ impl Default for FusionConfig {
             vo_rotation_sigma_rad: 0.2 * core::f64::consts::PI / 180.0,
             vo_yaw_walk_rad_per_sqrt_s: 0.3 * core::f64::consts::PI / 180.0,
             vo_tilt_walk_rad_per_sqrt_s: 0.02 * core::f64::consts::PI / 180.0,
-            // The VO's drift rate 1 %/m, correlated over 10 m: ~0.74 (0.01)^2 10^2 m^2 over 10 m.
-            vo_drift_m2_per_m: 1e-3,
+            // The VO's drift is 1 %/m correlated over 10 m, which a random walk fits badly: a
+            // walk loose enough for it lets the map soak up motion the scale should explain
+            // (scale errors of -2 to -6 % at 1e-3 m^2/m). Tuned on 8 seeds of the CMU 131_01
+            // walk: 3e-5 gives |scale error| < 0.3 % (see docs/fusion.md).
+            vo_drift_m2_per_m: 3e-5,
             vo_position_walk_m_per_sqrt_s: 1e-3,
             scale_prior: 1.0,
             // The VO's scale is anywhere in (0.5, 2) map units per metre.
-            scale_prior_log_sigma: 0.7,
-            scale_walk_per_sqrt_s: 1e-4,
+            scale_prior_rel_sigma: 0.7,
+            scale_walk_rel_per_sqrt_s: 1e-4,
             gate_chi2: 30.0,
             reanchor_after_rejections: 10,
             max_vo_delay_s: 0.5,
             imu_gap_periods: 2.5,
             coast_after_s: 0.3,
             lost_after_s: 3.0,
-            scale_converged_log_sigma: 0.03,
+            scale_converged_rel_sigma: 0.03,
             max_extrapolation_s: 0.05,
         }
     }
