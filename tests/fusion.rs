@@ -82,7 +82,7 @@ fn scale_err_at(r: &Run, t_s: f64) -> f64 {
 }
 
 #[test]
-fn walk_scale_and_trajectory() {
+fn walk_scale_within_3_percent_and_trajectory_within_5_percent() {
     let c = walk();
     let mut config = SensorConfig::default();
     config.vo.loss_mean_interval_s = None;
@@ -101,6 +101,14 @@ fn walk_scale_and_trajectory() {
             scale_err_at(&r, t_end),
             r.counters
         );
+        // The clip is 8.2 s: the scale must be within 3 % well before the 10 s of the target.
+        assert!(te.rms_percent <= 5.0, "seed {seed}: {} %", te.rms_percent);
+        for t in [5.0, t_end] {
+            let e = scale_err_at(&r, t);
+            assert!(e.abs() <= 0.03, "seed {seed}: scale error {e} at {t} s");
+        }
+        assert_eq!(r.counters.vo_rejected, 0);
+        assert_eq!(r.counters.filter_resets, 0);
     }
 }
 
@@ -124,7 +132,7 @@ fn gravity_direction_is_found() {
         if f.t_s - r.sim.frames[0].t_s < 3.0 {
             continue;
         }
-        let e = e.unwrap();
+        let e = e.expect("an estimate after 3 s");
         let a = down_in_cam(dquat(e.q_world_cam));
         let b = down_in_cam(f.t_world_cam.rotation);
         worst = worst.max(a.angle_between(b).to_degrees());
@@ -177,14 +185,27 @@ fn vo_reset_is_not_a_jump_and_scale_reconverges() {
     assert_eq!(r.counters.vo_resets, 2, "{:?}", r.counters);
     // Continuity: the frame-to-frame motion around the reset follows the truth.
     let k0 = frame_index(&r.sim, 3.0);
+    // The filter's world differs from the simulator's by the yaw gauge: rotate its steps.
+    let align = trajectory_error(&est_positions(&r.est), &gt_positions(&r.sim))
+        .unwrap()
+        .align;
+    let yaw = glam::DQuat::from_rotation_z(align.yaw_rad);
     let mut worst = 0.0f64;
     for k in k0 - 5..k0 + 25 {
         let (a, b) = (r.est[k].unwrap(), r.est[k + 1].unwrap());
-        let d_est = DVec3::from(b.p_world_cam.map(|x| x as f64))
-            - DVec3::from(a.p_world_cam.map(|x| x as f64));
+        let d_est = yaw
+            * (DVec3::from(b.p_world_cam.map(|x| x as f64))
+                - DVec3::from(a.p_world_cam.map(|x| x as f64)));
         let d_gt =
             r.sim.frames[k + 1].t_world_cam.translation - r.sim.frames[k].t_world_cam.translation;
-        worst = worst.max((d_est - d_gt).length());
+        let dev = (d_est - d_gt).length();
+        if dev > 0.02 {
+            println!(
+                "frame {k}: step deviation {dev:.4} m, health {:?}",
+                b.health
+            );
+        }
+        worst = worst.max(dev);
     }
     // The new map's truth: the old one divided by 1.6.
     let old = true_scales(&r.sim)[0].1;
@@ -277,6 +298,7 @@ fn vo_outlier_is_gated() {
     );
     let r = run_with(sim, &imu, &vo, &FusionConfig::default());
     let dev = (0..r.est.len())
+        .filter(|&i| r.est[i].is_some() || clean.est[i].is_some())
         .map(|i| {
             let (a, b) = (
                 r.est[i].unwrap().p_world_cam,
@@ -301,8 +323,12 @@ fn deterministic_bit_for_bit() {
     let b = run(&c, &SensorConfig::default(), 11);
     assert_eq!(a.counters, b.counters);
     assert_eq!(a.est.len(), b.est.len());
+    assert!(a.est.iter().filter(|e| e.is_some()).count() > 190);
     for (x, y) in a.est.iter().zip(&b.est) {
-        let (x, y) = (x.unwrap(), y.unwrap());
+        assert_eq!(x.is_some(), y.is_some());
+        let (Some(x), Some(y)) = (x, y) else {
+            continue;
+        };
         assert_eq!(x.t_ns, y.t_ns);
         for k in 0..3 {
             assert_eq!(x.p_world_cam[k].to_bits(), y.p_world_cam[k].to_bits());

@@ -322,7 +322,7 @@ pub fn parse_t_cam_imu(text: &str) -> Result<([f64; 4], [f64; 3])> {
         bail!("expected 7 numbers (qx qy qz qw px py pz), got {}", v.len());
     };
     let n = (qx * qx + qy * qy + qz * qz + qw * qw).sqrt();
-    if !((n - 1.0).abs() < 1e-6) || !v.iter().all(|x| x.is_finite()) {
+    if (n - 1.0).abs() >= 1e-6 || n.is_nan() || !v.iter().all(|x| x.is_finite()) {
         bail!("the quaternion is not unit length (|q| = {n})");
     }
     Ok(([*qx, *qy, *qz, *qw], [*px, *py, *pz]))

@@ -383,7 +383,7 @@ impl Core {
     fn initialise(&mut self, seq: u64) {
         let s = *self.sample(seq);
         let up = self.init_sum_a / self.init_count as f64;
-        if !(up.norm() > 1.0) {
+        if up.norm().is_nan() || up.norm() <= 1.0 {
             // No usable gravity (free fall or a dead sensor): try again.
             self.init_sum_a = V3::zeros();
             self.init_count = 0;
@@ -469,7 +469,7 @@ impl Core {
         let speed = st.v.norm();
         st.p += st.v * dt + acc * (0.5 * dt * dt);
         st.v += acc * dt;
-        st.q = st.q * dq;
+        st.q *= dq;
         st.q.renormalize();
         st.t_ns = t_ns;
         st.w_raw = w_raw;
@@ -672,7 +672,7 @@ impl Core {
         };
         let sinv_res = chol.solve(&res);
         let d2 = res.dot(&sinv_res);
-        if !(d2 <= c.gate_chi2) {
+        if d2.is_nan() || d2 > c.gate_chi2 {
             return false;
         }
         let k = chol.solve(&pht.transpose()).transpose();
@@ -682,7 +682,7 @@ impl Core {
         st.cov = symmetrise(&cov);
         st.p += dx.fixed_rows::<3>(IP);
         st.v += dx.fixed_rows::<3>(IV);
-        st.q = st.q * Uq::from_scaled_axis(dx.fixed_rows::<3>(ITH).into_owned());
+        st.q *= Uq::from_scaled_axis(dx.fixed_rows::<3>(ITH).into_owned());
         st.q.renormalize();
         st.bg += dx.fixed_rows::<3>(IBG);
         st.ba += dx.fixed_rows::<3>(IBA);
