@@ -25,6 +25,7 @@ commands (no command runs `demo`):
   render        simulated fisheye views: contact sheet, real-vs-sim comparison, training set
   prior         export the motion priors' training windows (prior windows --out DIR)
   solve         evaluate the motion-prior segment solver on noisy validation clips (solve eval)
+  local         the local pose CNN in tract: test-split metrics, overlays on real frames
 ";
 
 fn main() -> ExitCode {
@@ -51,6 +52,7 @@ fn main() -> ExitCode {
         Some("render") => cli::render::run(rest),
         Some("prior") => cli::prior::run(rest),
         Some("solve") => cli::solve::run(rest),
+        Some("local") => cli::local::run(rest),
         Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),
     };
     match result {

@@ -3,6 +3,7 @@ pub mod calib;
 pub mod demo;
 pub mod eval;
 pub mod imu;
+pub mod local;
 pub mod mean3d;
 pub mod mocap;
 pub mod overlay;

@@ -86,7 +86,7 @@ pub fn run(args: Vec<OsString>) -> anyhow::Result<()> {
 }
 
 /// JPEGs to draw on, each with an output name made of its path below the root.
-fn find_jpegs(root: &Path) -> anyhow::Result<Vec<(PathBuf, String)>> {
+pub(crate) fn find_jpegs(root: &Path) -> anyhow::Result<Vec<(PathBuf, String)>> {
     if root.is_file() {
         let stem = root
             .file_stem()
@@ -124,7 +124,7 @@ fn find_jpegs(root: &Path) -> anyhow::Result<Vec<(PathBuf, String)>> {
     Ok(out)
 }
 
-fn decode(path: &Path) -> anyhow::Result<Canvas> {
+pub(crate) fn decode(path: &Path) -> anyhow::Result<Canvas> {
     let f = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
     let mut dec = jpeg_decoder::Decoder::new(std::io::BufReader::new(f));
     let px = dec
@@ -145,7 +145,7 @@ fn decode(path: &Path) -> anyhow::Result<Canvas> {
 
 /// The calibration as it applies to a `w x h` image: itself, or shifted for a symmetric
 /// horizontal centre crop.
-fn fit_to_image(calib: &Calibration, w: u32, h: u32) -> anyhow::Result<Calibration> {
+pub(crate) fn fit_to_image(calib: &Calibration, w: u32, h: u32) -> anyhow::Result<Calibration> {
     let p = *calib.params();
     if (p.width, p.height) == (w, h) {
         return Ok(*calib);

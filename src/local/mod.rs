@@ -10,8 +10,32 @@
 //! implements with tract (the shipped CNN) and the simulator implements with a detector
 //! synthesised from ground truth (evaluation mode (b)). Buffers are the caller's: a
 //! [`LocalOutput`] is ~240 KiB, so make it once at start-up (boxed or static), never per frame.
+//!
+//! # The parts (per frame: preprocess → model → decode)
+//!
+//! - [`preprocess`] (core, no heap): a GREY8 or YUYV frame of the calibration's sensor size, or
+//!   one already at the `S × S` crop geometry (what `egopose sim` records), to the model input
+//!   through a sampling map made once at start-up ([`Preprocessor`]). The geometry is chosen by
+//!   the frame's size; any other size or an inconsistent buffer is [`LocalError::BadFrame`].
+//! - `tract` (std): `TractModel`, the embedded or manifest-checked ONNX model optimised once, with
+//!   its preprocessing; it implements [`LocalModel`]. Load errors (corrupt, truncated, wrong
+//!   shapes or names, wrong size or hash) are `ModelError`s naming the file and the problem.
+//! - [`decode`] (core, no heap): heatmap arg-max with a log-parabola subpixel refinement (exact
+//!   for the Gaussian training targets), confidence = the peak's height clamped to `[0, 1]`
+//!   (targets are unit-peak Gaussians), lift `p_cam = unproject(pixel) · depth` ([`LocalPose`]).
+//!
+//! Coordinates: image pixels ↔ crop (model input) by [`crate::camera::CropMap`] (pixel centres
+//! at integers in both); crop `q` ↔ heatmap `h = (q + ½)/4 − ½`.
 
 use crate::hal::Frame;
+
+pub mod decode;
+pub mod preprocess;
+#[cfg(feature = "std")]
+pub mod tract;
+
+pub use decode::{Decoder, LocalPose};
+pub use preprocess::{Geometry, INPUT_LEN, Preprocessor};
 
 /// Joints.
 pub const J: usize = crate::hal::NUM_JOINTS;

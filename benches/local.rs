@@ -1,0 +1,137 @@
+//! The local model per frame on one core: `taskset -c 0 cargo bench --bench local`.
+//!
+//! Measures tract inference (f32 and int8, embedded models, single-threaded executor) on a
+//! sensor-size GREY8 frame, preprocessing alone (GREY8 sensor frame, YUYV sensor frame, S × S
+//! crop frame) and decoding alone. Like `benches/solve.rs` it also prints the CPU time the thread
+//! actually ran per call (`/proc/thread-self/schedstat`), which on the shared build machine is
+//! the honest one-core cost where wall-clock medians include waiting for a core.
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use egopose::camera::Calibration;
+use egopose::hal::{Frame, PixelFormat};
+use egopose::local::decode::{Decoder, LocalPose};
+use egopose::local::preprocess::{INPUT_LEN, Preprocessor};
+use egopose::local::tract::{Precision, TractModel};
+use egopose::local::{LocalModel, LocalOutput};
+
+/// Nanoseconds this thread has run on a CPU (Linux schedstat), if available.
+fn cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
+/// CPU time per call of `f` over `n` calls, microseconds.
+fn cpu_us(n: u32, mut f: impl FnMut()) -> Option<f64> {
+    f();
+    let t0 = cpu_ns()?;
+    for _ in 0..n {
+        f();
+    }
+    Some((cpu_ns()? - t0) as f64 / n as f64 * 1e-3)
+}
+
+fn report(name: &str, n: u32, us: Option<f64>) {
+    match us {
+        Some(us) => println!("CPU time per call (schedstat, {n} calls): {name}: {us:.1} us"),
+        None => println!("CPU time per call: /proc/thread-self/schedstat not readable"),
+    }
+}
+
+/// A deterministic textured frame (a smooth pattern plus hash noise).
+fn grey_frame(w: usize, h: usize) -> Vec<u8> {
+    (0..w * h)
+        .map(|i| {
+            let (x, y) = ((i % w) as f32, (i / w) as f32);
+            let v = 110.0 + 60.0 * (x * 0.013).sin() * (y * 0.021).cos();
+            (v as u32 ^ ((i as u32).wrapping_mul(2654435761) >> 28)) as u8
+        })
+        .collect()
+}
+
+fn benches(c: &mut Criterion) {
+    let calib = Calibration::default_egowholemocap();
+    let (w, h) = (calib.width() as usize, calib.height() as usize);
+    let grey = grey_frame(w, h);
+    let yuyv: Vec<u8> = grey.iter().flat_map(|&g| [g, 128]).collect();
+    let crop = grey_frame(256, 256);
+    let f_grey = Frame::new_checked(
+        0,
+        0,
+        w as u32,
+        h as u32,
+        w as u32,
+        PixelFormat::Grey8,
+        &grey,
+    )
+    .unwrap();
+    let f_yuyv = Frame::new_checked(
+        0,
+        0,
+        w as u32,
+        h as u32,
+        2 * w as u32,
+        PixelFormat::Yuyv,
+        &yuyv,
+    )
+    .unwrap();
+    let f_crop = Frame::new_checked(0, 0, 256, 256, 256, PixelFormat::Grey8, &crop).unwrap();
+
+    let pre = Preprocessor::new(&calib).unwrap();
+    let mut input = Box::new([0.0f32; INPUT_LEN]);
+    for (name, f) in [
+        ("preprocess GREY8 1280x1024", &f_grey),
+        ("preprocess YUYV 1280x1024", &f_yuyv),
+        ("preprocess GREY8 256x256 crop", &f_crop),
+    ] {
+        c.bench_function(name, |b| {
+            b.iter(|| pre.run(black_box(f), &mut input).unwrap())
+        });
+        report(
+            name,
+            200,
+            cpu_us(200, || {
+                pre.run(black_box(f), &mut input).unwrap();
+            }),
+        );
+    }
+
+    let mut out = Box::new(LocalOutput::zeroed());
+    for precision in Precision::ALL {
+        let mut model = TractModel::from_embedded(precision, &calib).unwrap();
+        let name = format!(
+            "infer {} (preprocess + tract, GREY8 1280x1024)",
+            precision.name()
+        );
+        let mut g = c.benchmark_group("tract");
+        g.sample_size(20);
+        g.bench_function(&name, |b| {
+            b.iter(|| model.infer(black_box(&f_grey), &mut out).unwrap())
+        });
+        g.finish();
+        report(
+            &name,
+            20,
+            cpu_us(20, || {
+                model.infer(black_box(&f_grey), &mut out).unwrap();
+            }),
+        );
+    }
+
+    let dec = Decoder::new(&calib);
+    let mut pose = LocalPose::zeroed();
+    c.bench_function("decode (15 peaks + lift)", |b| {
+        b.iter(|| dec.decode(black_box(&out), &mut pose).unwrap())
+    });
+    report(
+        "decode",
+        1000,
+        cpu_us(1000, || {
+            dec.decode(black_box(&out), &mut pose).unwrap();
+        }),
+    );
+}
+
+criterion_group!(local, benches);
+criterion_main!(local);

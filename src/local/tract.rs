@@ -1,0 +1,464 @@
+//! The shipped local model run by tract (std edge): load, check, optimise once, run per frame.
+//!
+//! Three ways in, all ending in the same checks:
+//! - [`TractModel::from_embedded`]: the bytes `build.rs` checked against `models/manifest.toml`
+//!   (size, SHA-256, no Git LFS pointer) and the binary embeds (`include_bytes!` of the checked
+//!   files `models/local/pose_{f32,int8}.onnx`);
+//! - [`TractModel::from_path`]: a file on disk, checked against the manifest entry with the same
+//!   file name (size, then SHA-256) before it is parsed;
+//! - [`TractModel::from_onnx_bytes`]: unchecked bytes (a freshly trained model not yet in the
+//!   manifest; the tests' corrupt files).
+//!
+//! Then the graph is checked against the contract (module [`super`]): one input named `image`,
+//! f32 `[1, 1, S, S]` (a declared shape must be that one; an open one is fixed to it), outputs
+//! found **by name** `heatmaps` f32 `[1, 15, S/4, S/4]` and `depth` f32 `[1, 15]` (any order,
+//! other outputs ignored). The model is then optimised once (`into_optimized`) and made runnable;
+//! a [`tract_onnx::prelude::TypedSimpleState`] is kept and reused for every frame. Every failure
+//! is a [`ModelError`] naming the file and what is wrong; nothing here panics on bad bytes.
+//!
+//! Per frame ([`LocalModel::infer`]): the frame is preprocessed ([`Preprocessor`]) straight into
+//! the input tensor the runner owns (kept in an `Arc` that tract borrows for the run and hands
+//! back, so no input is allocated per frame), the plan runs single-threaded (tract's default
+//! executor), and both outputs are copied into the caller's [`LocalOutput`]. tract itself
+//! allocates during a run (its intermediate tensors); the test `tract_allocations_per_run`
+//! counts them.
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use tract_onnx::prelude::*;
+
+use super::preprocess::{INPUT_LEN, PreprocessError, Preprocessor};
+use super::{HEATMAP_LEN, HEATMAP_SIDE, INPUT_SIDE, J, LocalError, LocalModel, LocalOutput};
+use crate::camera::Calibration;
+use crate::hal::Frame;
+
+/// Name of the model's input.
+pub const INPUT_NAME: &str = "image";
+/// Name of the heatmap output.
+pub const HEATMAPS_NAME: &str = "heatmaps";
+/// Name of the depth output.
+pub const DEPTH_NAME: &str = "depth";
+
+/// Which of the two shipped exports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Precision {
+    /// The float model, `models/local/pose_f32.onnx`.
+    F32,
+    /// The int8 (QOperator) model, `models/local/pose_int8.onnx`.
+    Int8,
+}
+
+impl Precision {
+    /// Both, f32 first.
+    pub const ALL: [Precision; 2] = [Precision::F32, Precision::Int8];
+
+    /// Its manifest entry's name.
+    pub const fn artifact_name(self) -> &'static str {
+        match self {
+            Precision::F32 => "local_pose_f32",
+            Precision::Int8 => "local_pose_int8",
+        }
+    }
+
+    /// Its path below `models/`.
+    pub const fn model_path(self) -> &'static str {
+        match self {
+            Precision::F32 => "local/pose_f32.onnx",
+            Precision::Int8 => "local/pose_int8.onnx",
+        }
+    }
+
+    /// `"f32"` or `"int8"`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Precision::F32 => "f32",
+            Precision::Int8 => "int8",
+        }
+    }
+
+    /// The bytes embedded in this build (checked by `build.rs`).
+    pub fn embedded_bytes(self) -> &'static [u8] {
+        match self {
+            Precision::F32 => EMBEDDED_F32,
+            Precision::Int8 => EMBEDDED_INT8,
+        }
+    }
+}
+
+impl core::str::FromStr for Precision {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "f32" => Ok(Precision::F32),
+            "int8" => Ok(Precision::Int8),
+            other => Err(format!("precision {other:?}: expected f32 or int8")),
+        }
+    }
+}
+
+static EMBEDDED_F32: &[u8] = include_bytes!(concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/models/local/pose_f32.onnx"
+));
+static EMBEDDED_INT8: &[u8] = include_bytes!(concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/models/local/pose_int8.onnx"
+));
+
+/// Why a model could not be loaded; each names the model (file or embedded artifact).
+#[derive(Debug)]
+pub enum ModelError {
+    /// The file cannot be read.
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        error: std::io::Error,
+    },
+    /// No manifest entry has this file name.
+    NotInManifest {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The file's size differs from the manifest's.
+    WrongSize {
+        /// The file.
+        path: PathBuf,
+        /// Bytes on disk.
+        bytes: u64,
+        /// Bytes the manifest says.
+        expected: u64,
+    },
+    /// The file's SHA-256 differs from the manifest's.
+    WrongHash {
+        /// The file.
+        path: PathBuf,
+        /// SHA-256 of the file.
+        sha256: String,
+        /// SHA-256 the manifest says.
+        expected: String,
+    },
+    /// The bytes are not an ONNX model tract can read (corrupt, truncated, unsupported op).
+    Parse {
+        /// The model.
+        model: String,
+        /// tract's message chain.
+        detail: String,
+    },
+    /// The graph does not match the contract (input or output name, type or shape).
+    Contract {
+        /// The model.
+        model: String,
+        /// What differs.
+        detail: String,
+    },
+    /// tract could not type, optimise or plan the graph.
+    Optimize {
+        /// The model.
+        model: String,
+        /// tract's message chain.
+        detail: String,
+    },
+    /// The calibration's preprocessing cannot be built.
+    Preprocess(PreprocessError),
+}
+
+impl core::fmt::Display for ModelError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ModelError::Io { path, error } => write!(f, "{}: cannot read: {error}", path.display()),
+            ModelError::NotInManifest { path } => write!(
+                f,
+                "{}: no entry with this file name in models/manifest.toml (this build's manifest)",
+                path.display()
+            ),
+            ModelError::WrongSize {
+                path,
+                bytes,
+                expected,
+            } => write!(
+                f,
+                "{}: {bytes} bytes, the manifest says {expected} (truncated or another model)",
+                path.display()
+            ),
+            ModelError::WrongHash {
+                path,
+                sha256,
+                expected,
+            } => write!(
+                f,
+                "{}: sha256 {sha256} does not match the manifest's {expected}",
+                path.display()
+            ),
+            ModelError::Parse { model, detail } => {
+                write!(f, "{model}: not a readable ONNX model: {detail}")
+            }
+            ModelError::Contract { model, detail } => {
+                write!(
+                    f,
+                    "{model}: does not match the local model contract: {detail}"
+                )
+            }
+            ModelError::Optimize { model, detail } => {
+                write!(f, "{model}: tract cannot optimise or plan it: {detail}")
+            }
+            ModelError::Preprocess(e) => write!(f, "preprocessing: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for ModelError {}
+
+/// A loaded, optimised local model with its preprocessing: implements [`LocalModel`].
+pub struct TractModel {
+    label: String,
+    state: TypedSimpleState,
+    input: Arc<Tensor>,
+    heatmaps_ix: usize,
+    depth_ix: usize,
+    pre: Preprocessor,
+}
+
+impl core::fmt::Debug for TractModel {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("TractModel")
+            .field("label", &self.label)
+            .finish_non_exhaustive()
+    }
+}
+
+fn chain(e: &anyhow::Error) -> String {
+    format!("{e:#}")
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    use std::fmt::Write as _;
+    sha2::Sha256::digest(bytes)
+        .iter()
+        .fold(String::with_capacity(64), |mut s, b| {
+            let _ = write!(s, "{b:02x}");
+            s
+        })
+}
+
+impl TractModel {
+    /// The embedded model of `precision`, preprocessing for `calib`.
+    pub fn from_embedded(precision: Precision, calib: &Calibration) -> Result<Self, ModelError> {
+        let label = format!("embedded models/{}", precision.model_path());
+        Self::from_onnx_bytes(precision.embedded_bytes(), &label, calib)
+    }
+
+    /// The model at `path`, after checking its size and SHA-256 against the manifest entry with
+    /// the same file name.
+    pub fn from_path(path: &Path, calib: &Calibration) -> Result<Self, ModelError> {
+        let bytes = std::fs::read(path).map_err(|error| ModelError::Io {
+            path: path.to_path_buf(),
+            error,
+        })?;
+        check_against_manifest(path, &bytes)?;
+        Self::from_onnx_bytes(&bytes, &path.display().to_string(), calib)
+    }
+
+    /// Unchecked bytes (no manifest), `label` naming them in errors.
+    pub fn from_onnx_bytes(
+        bytes: &[u8],
+        label: &str,
+        calib: &Calibration,
+    ) -> Result<Self, ModelError> {
+        let pre = Preprocessor::new(calib).map_err(ModelError::Preprocess)?;
+        let model = label.to_string();
+        let contract = |detail: String| ModelError::Contract {
+            model: model.clone(),
+            detail,
+        };
+        let mut inf = tract_onnx::onnx()
+            .model_for_read(&mut &bytes[..])
+            .map_err(|e| ModelError::Parse {
+                model: model.clone(),
+                detail: chain(&e),
+            })?;
+        let optimize = |e: anyhow::Error| ModelError::Optimize {
+            model: model.clone(),
+            detail: chain(&e),
+        };
+
+        // Input: exactly one, named `image`, f32 [1, 1, S, S] if declared.
+        let inputs = inf.input_outlets().map_err(optimize)?.to_vec();
+        if inputs.len() != 1 {
+            return Err(contract(format!("{} inputs, expected 1", inputs.len())));
+        }
+        let in_name = inf.node(inputs[0].node).name.clone();
+        if in_name != INPUT_NAME {
+            return Err(contract(format!(
+                "input is named {in_name:?}, expected {INPUT_NAME:?}"
+            )));
+        }
+        let want_in = [1usize, 1, INPUT_SIDE, INPUT_SIDE];
+        let fact = inf.input_fact(0).map_err(optimize)?.clone();
+        if let Some(dt) = fact.datum_type.concretize()
+            && dt != f32::datum_type()
+        {
+            return Err(contract(format!(
+                "input {INPUT_NAME:?} is {dt:?}, expected f32"
+            )));
+        }
+        if let Ok(Some(shape)) = fact.shape.as_concrete_finite()
+            && shape.as_slice() != want_in
+        {
+            return Err(contract(format!(
+                "input {INPUT_NAME:?} has shape {shape:?}, expected {want_in:?}"
+            )));
+        }
+        inf.set_input_fact(0, f32::fact(want_in).into())
+            .map_err(optimize)?;
+
+        // Outputs by name.
+        let outlets = inf.output_outlets().map_err(optimize)?.to_vec();
+        let named = |name: &str| {
+            outlets
+                .iter()
+                .position(|o| inf.outlet_label(*o) == Some(name) || inf.node(o.node).name == name)
+        };
+        let heatmaps_ix = named(HEATMAPS_NAME)
+            .ok_or_else(|| contract(format!("no output named {HEATMAPS_NAME:?}")))?;
+        let depth_ix =
+            named(DEPTH_NAME).ok_or_else(|| contract(format!("no output named {DEPTH_NAME:?}")))?;
+
+        let typed = inf.into_typed().map_err(optimize)?;
+        for (ix, name, want) in [
+            (
+                heatmaps_ix,
+                HEATMAPS_NAME,
+                &[1usize, J, HEATMAP_SIDE, HEATMAP_SIDE][..],
+            ),
+            (depth_ix, DEPTH_NAME, &[1usize, J][..]),
+        ] {
+            let f = typed.output_fact(ix).map_err(optimize)?;
+            if f.datum_type != f32::datum_type() {
+                return Err(contract(format!(
+                    "output {name:?} is {:?}, expected f32",
+                    f.datum_type
+                )));
+            }
+            match f.shape.as_concrete() {
+                Some(s) if s == want => {}
+                other => {
+                    return Err(contract(format!(
+                        "output {name:?} has shape {}, expected {want:?}",
+                        other.map_or_else(|| format!("{}", f.shape), |s| format!("{s:?}"))
+                    )));
+                }
+            }
+        }
+        let plan = typed
+            .into_optimized()
+            .and_then(|m| m.into_runnable())
+            .map_err(optimize)?;
+        let state = plan.spawn().map_err(optimize)?;
+        let input = Arc::new(Tensor::zero::<f32>(&want_in).map_err(optimize)?);
+        Ok(TractModel {
+            label: model,
+            state,
+            input,
+            heatmaps_ix,
+            depth_ix,
+            pre,
+        })
+    }
+
+    /// What was loaded (file path or embedded artifact).
+    pub fn label(&self) -> &str {
+        &self.label
+    }
+
+    /// The preprocessing this runner applies to frames.
+    pub fn preprocessor(&self) -> &Preprocessor {
+        &self.pre
+    }
+
+    /// Runs the model on an already preprocessed input (`grey/255`, `S × S`, row-major).
+    pub fn run_input(
+        &mut self,
+        input: &[f32; INPUT_LEN],
+        out: &mut LocalOutput,
+    ) -> Result<(), LocalError> {
+        self.input_slice()?.copy_from_slice(input);
+        self.run(out)
+    }
+
+    /// The input tensor's elements, for writing (a fresh tensor if tract still holds the last).
+    fn input_slice(&mut self) -> Result<&mut [f32], LocalError> {
+        Arc::make_mut(&mut self.input)
+            .as_slice_mut::<f32>()
+            .map_err(|_| LocalError::Runtime)
+    }
+
+    fn run(&mut self, out: &mut LocalOutput) -> Result<(), LocalError> {
+        let outputs = self
+            .state
+            .run(tvec![Arc::clone(&self.input).into_tvalue()])
+            .map_err(|e| {
+                log::warn!("{}: tract run failed: {e:#}", self.label);
+                LocalError::Runtime
+            })?;
+        let get = |ix: usize, len: usize| -> Result<&[f32], LocalError> {
+            let s = outputs
+                .get(ix)
+                .ok_or(LocalError::Runtime)?
+                .as_slice::<f32>()
+                .map_err(|_| LocalError::Runtime)?;
+            if s.len() == len {
+                Ok(s)
+            } else {
+                Err(LocalError::Runtime)
+            }
+        };
+        out.heatmaps
+            .copy_from_slice(get(self.heatmaps_ix, HEATMAP_LEN)?);
+        out.depth_m.copy_from_slice(get(self.depth_ix, J)?);
+        if out.is_finite() {
+            Ok(())
+        } else {
+            Err(LocalError::NonFinite)
+        }
+    }
+}
+
+impl LocalModel for TractModel {
+    fn infer(&mut self, frame: &Frame<'_>, out: &mut LocalOutput) -> Result<(), LocalError> {
+        let slice = Arc::make_mut(&mut self.input)
+            .as_slice_mut::<f32>()
+            .map_err(|_| LocalError::Runtime)?;
+        let buf: &mut [f32; INPUT_LEN] = slice.try_into().map_err(|_| LocalError::Runtime)?;
+        self.pre.run(frame, buf)?;
+        self.run(out)
+    }
+}
+
+/// Checks `bytes` (read from `path`) against the manifest entry with the same file name.
+pub fn check_against_manifest(path: &Path, bytes: &[u8]) -> Result<(), ModelError> {
+    let file = path.file_name().and_then(|f| f.to_str()).unwrap_or("");
+    let entry = crate::manifest::ARTIFACTS
+        .iter()
+        .find(|a| Path::new(a.path).file_name().and_then(|f| f.to_str()) == Some(file))
+        .ok_or_else(|| ModelError::NotInManifest {
+            path: path.to_path_buf(),
+        })?;
+    if bytes.len() as u64 != entry.bytes {
+        return Err(ModelError::WrongSize {
+            path: path.to_path_buf(),
+            bytes: bytes.len() as u64,
+            expected: entry.bytes,
+        });
+    }
+    let sha256 = sha256_hex(bytes);
+    if sha256 != entry.sha256 {
+        return Err(ModelError::WrongHash {
+            path: path.to_path_buf(),
+            sha256,
+            expected: entry.sha256.to_string(),
+        });
+    }
+    Ok(())
+}

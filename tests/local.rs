@@ -1,0 +1,502 @@
+//! The local model's runner: parity of tract with onnxruntime on the committed goldens, bad
+//! frames and bad model files, preprocessing geometry and decoding (tests/data/local/).
+#![allow(clippy::needless_range_loop)] // (joint, row, col) index math reads plainer
+
+mod local_support;
+
+use egopose::camera::{Calibration, CropMap};
+use egopose::hal::{Frame, PixelFormat};
+use egopose::local::decode::{Decoder, LocalPose, crop_to_heatmap, peak};
+use egopose::local::preprocess::{Geometry, INPUT_LEN, Preprocessor};
+use egopose::local::tract::{ModelError, Precision, TractModel};
+use egopose::local::{HEATMAP_SIDE, INPUT_SIDE, J, LocalError, LocalModel, LocalOutput};
+use glam::{Vec2, Vec3};
+use local_support::{Lcg, data, npy, to_yuyv};
+
+const S: usize = INPUT_SIDE;
+const W: usize = HEATMAP_SIDE;
+
+fn calib() -> Calibration {
+    Calibration::default_egowholemocap()
+}
+
+fn frame(w: u32, h: u32, stride: u32, format: PixelFormat, data: &[u8]) -> Frame<'_> {
+    Frame {
+        seq: 0,
+        t_ns: 0,
+        width: w,
+        height: h,
+        stride,
+        format,
+        data,
+    }
+}
+
+fn max_abs(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+#[derive(serde::Deserialize)]
+struct GoldenMeta {
+    int8_heatmaps_step: f32,
+    int8_depth_step: f32,
+}
+
+/// tract against onnxruntime on the committed golden frames: f32 within 1e-4, int8 within one
+/// output quantization step. Inputs go through the runner's own frame path (GREY8 crops).
+#[test]
+fn tract_matches_onnxruntime_goldens() {
+    let meta: GoldenMeta =
+        serde_json::from_slice(&std::fs::read(data("golden.json")).unwrap()).unwrap();
+    let input = npy(&data("golden_input.npy"));
+    assert_eq!(&input.shape[1..], &[S, S]);
+    let n = input.shape[0];
+    for precision in Precision::ALL {
+        let p = precision.name();
+        let hm = npy(&data(&format!("golden_{p}_heatmaps.npy")));
+        let dp = npy(&data(&format!("golden_{p}_depth.npy")));
+        assert_eq!(hm.shape, vec![n, J, W, W]);
+        assert_eq!(dp.shape, vec![n, J]);
+        let (hm, dp) = (hm.f32(), dp.f32());
+        let (tol_hm, tol_d) = match precision {
+            Precision::F32 => (1e-4, 1e-4),
+            Precision::Int8 => (meta.int8_heatmaps_step, meta.int8_depth_step),
+        };
+        let mut model = TractModel::from_embedded(precision, &calib()).unwrap();
+        let mut out = Box::new(LocalOutput::zeroed());
+        let (mut worst_hm, mut worst_d) = (0.0f32, 0.0f32);
+        for k in 0..n {
+            let img = &input.u8()[k * S * S..(k + 1) * S * S];
+            let f = frame(S as u32, S as u32, S as u32, PixelFormat::Grey8, img);
+            model.infer(&f, &mut out).unwrap();
+            worst_hm = worst_hm.max(max_abs(
+                &out.heatmaps,
+                &hm[k * J * W * W..(k + 1) * J * W * W],
+            ));
+            worst_d = worst_d.max(max_abs(&out.depth_m, &dp[k * J..(k + 1) * J]));
+        }
+        println!(
+            "{p}: max |tract - onnxruntime| heatmaps {worst_hm:.3e} (tol {tol_hm:.3e}), depth {worst_d:.3e} m (tol {tol_d:.3e})"
+        );
+        assert!(worst_hm <= tol_hm, "{p} heatmaps {worst_hm} > {tol_hm}");
+        assert!(worst_d <= tol_d, "{p} depth {worst_d} > {tol_d}");
+    }
+}
+
+/// The crop path is exactly `grey / 255` for the simulator's crops (their zeros outside the
+/// circle are where the mask is), so feeding frames is feeding the contract's input.
+#[test]
+fn crop_frames_are_grey_over_255_and_the_mask_is_the_renderers() {
+    let c = calib();
+    let pre = Preprocessor::new(&c).unwrap();
+    let input = npy(&data("golden_input.npy"));
+    let img = &input.u8()[..S * S];
+    let mut out = Box::new([0.0f32; INPUT_LEN]);
+    let f = frame(S as u32, S as u32, S as u32, PixelFormat::Grey8, img);
+    assert_eq!(pre.run(&f, &mut out), Ok(Geometry::Crop));
+    for i in 0..S * S {
+        assert_eq!(out[i], img[i] as f32 / 255.0, "pixel {i}");
+    }
+    let renderer = egopose::sim::render::Renderer::new(&c, S as u32);
+    let mut inside = 0;
+    for row in 0..S {
+        for col in 0..S {
+            let want = renderer.ray(col, row).is_some();
+            assert_eq!(pre.is_inside(col, row), want, "({col}, {row})");
+            inside += want as usize;
+        }
+    }
+    // The circle is inscribed: about pi/4 of the square.
+    let frac = inside as f32 / (S * S) as f32;
+    assert!((frac - core::f32::consts::FRAC_PI_4).abs() < 0.01, "{frac}");
+}
+
+/// A sensor frame of a linear ramp: the area average of a linear function is its value at the
+/// footprint's centre, so the input must be the ramp sampled at `to_image(q)` (away from the
+/// sensor's edges, where taps are clamped), 0 outside the circle; YUYV (with random chroma and a
+/// padded stride) gives bit-identical input.
+#[test]
+fn sensor_frames_resample_the_image_circle() {
+    let c = calib();
+    let pre = Preprocessor::new(&c).unwrap();
+    let crop = CropMap::new(&c, S as u32);
+    let (w, h) = (c.width() as usize, c.height() as usize);
+    let ramp = |x: f32, y: f32| 20.0 + 0.15 * x + 0.05 * y;
+    let mut grey = vec![0u8; w * h];
+    // Integer ramp values need 0.15 * x exactly representable per pixel: use a float image
+    // rounded, and compare with the rounded ramp's own area average bound (0.5 grey levels).
+    for y in 0..h {
+        for x in 0..w {
+            grey[y * w + x] = ramp(x as f32, y as f32).round() as u8;
+        }
+    }
+    let mut out = Box::new([0.0f32; INPUT_LEN]);
+    let f = frame(w as u32, h as u32, w as u32, PixelFormat::Grey8, &grey);
+    assert_eq!(pre.run(&f, &mut out), Ok(Geometry::Sensor));
+    let mut worst = 0.0f32;
+    for row in 0..S {
+        for col in 0..S {
+            let v = out[row * S + col];
+            if !pre.is_inside(col, row) {
+                assert_eq!(v, 0.0);
+                continue;
+            }
+            let p = crop.to_image(Vec2::new(col as f32, row as f32));
+            if p.y > h as f32 - 4.0 || p.y < 3.0 {
+                continue; // clamped taps at the sensor's top and bottom rows
+            }
+            worst = worst.max((v * 255.0 - ramp(p.x, p.y)).abs());
+        }
+    }
+    assert!(worst <= 0.51, "worst {worst} grey levels");
+
+    let stride = 2 * w + 6;
+    let yuyv = to_yuyv(&grey, w, h, stride, &mut Lcg(7));
+    let mut out2 = Box::new([0.0f32; INPUT_LEN]);
+    let f = frame(w as u32, h as u32, stride as u32, PixelFormat::Yuyv, &yuyv);
+    assert_eq!(pre.run(&f, &mut out2), Ok(Geometry::Sensor));
+    assert!(out.iter().zip(out2.iter()).all(|(a, b)| a == b));
+}
+
+/// The circle's bottom runs past the shipped sensor's last row: those input pixels repeat the
+/// last row instead of going black, and a bright row below the sensor cannot exist.
+#[test]
+fn sensor_rows_past_the_edge_repeat_the_last_row() {
+    let c = calib();
+    let pre = Preprocessor::new(&c).unwrap();
+    let crop = CropMap::new(&c, S as u32);
+    let (w, h) = (c.width() as usize, c.height() as usize);
+    let mut grey = vec![10u8; w * h];
+    grey[(h - 1) * w..].fill(200);
+    let mut out = Box::new([0.0f32; INPUT_LEN]);
+    pre.run(
+        &frame(w as u32, h as u32, w as u32, PixelFormat::Grey8, &grey),
+        &mut out,
+    )
+    .unwrap();
+    let col = S / 2;
+    let last = (0..S).rev().find(|&r| pre.is_inside(col, r)).unwrap();
+    let p = crop.to_image(Vec2::new(col as f32, last as f32));
+    assert!(
+        p.y > h as f32,
+        "the circle's bottom row {last} is at image row {}",
+        p.y
+    );
+    assert!((out[last * S + col] * 255.0 - 200.0).abs() < 1e-3);
+    assert!((out[(S / 2) * S + col] * 255.0 - 10.0).abs() < 1e-3);
+}
+
+/// Wrong size or format, short buffers and bad strides are `BadFrame` naming the frame, from
+/// the preprocessor and from the runner; nothing panics and the next good frame still runs.
+#[test]
+fn bad_frames_are_flagged() {
+    let c = calib();
+    let mut model = TractModel::from_embedded(Precision::F32, &c).unwrap();
+    let mut out = Box::new(LocalOutput::zeroed());
+    let big = vec![0u8; 1280 * 1024 * 2];
+    let cases: Vec<(Frame<'_>, &str)> = vec![
+        (frame(640, 480, 640, PixelFormat::Grey8, &big), "other size"),
+        (
+            frame(1280, 1023, 1280, PixelFormat::Grey8, &big),
+            "one row short",
+        ),
+        (
+            frame(255, 256, 255, PixelFormat::Grey8, &big),
+            "not the crop size",
+        ),
+        (
+            frame(512, 512, 512, PixelFormat::Grey8, &big),
+            "another crop size",
+        ),
+        (
+            frame(1280, 1024, 1280, PixelFormat::Grey8, &big[..1280 * 1023]),
+            "short buffer",
+        ),
+        (
+            frame(1280, 1024, 1000, PixelFormat::Grey8, &big),
+            "stride below a row",
+        ),
+        (
+            frame(1280, 1024, 1280, PixelFormat::Yuyv, &big),
+            "YUYV stride of GREY8",
+        ),
+        (
+            frame(256, 256, 512, PixelFormat::Yuyv, &big[..512 * 255]),
+            "YUYV short buffer",
+        ),
+        (frame(0, 0, 0, PixelFormat::Grey8, &big), "empty"),
+    ];
+    for (f, why) in &cases {
+        let want = LocalError::BadFrame {
+            width: f.width,
+            height: f.height,
+            format: f.format.code(),
+        };
+        assert_eq!(model.infer(f, &mut out), Err(want), "{why}");
+        let msg = want.to_string();
+        assert!(
+            msg.contains(&format!("{} x {}", f.width, f.height)),
+            "{msg}"
+        );
+    }
+    let ok = vec![0u8; 256 * 256];
+    model
+        .infer(&frame(256, 256, 256, PixelFormat::Grey8, &ok), &mut out)
+        .unwrap();
+    let yuyv = vec![128u8; 1280 * 1024 * 2];
+    model
+        .infer(&frame(1280, 1024, 2560, PixelFormat::Yuyv, &yuyv), &mut out)
+        .unwrap();
+}
+
+fn load_err(bytes: &[u8], label: &str) -> ModelError {
+    match TractModel::from_onnx_bytes(bytes, label, &calib()) {
+        Ok(_) => panic!("{label} loaded"),
+        Err(e) => e,
+    }
+}
+
+/// Corrupt, truncated, wrong-contract, wrong-size and wrong-hash model files each give an
+/// error naming the file and what is wrong.
+#[test]
+fn bad_model_files_are_clear_errors() {
+    let good = Precision::F32.embedded_bytes();
+    // Truncated in the middle of the weights.
+    let e = load_err(&good[..good.len() / 2], "half.onnx");
+    assert!(matches!(e, ModelError::Parse { .. }), "{e}");
+    assert!(
+        e.to_string()
+            .starts_with("half.onnx: not a readable ONNX model"),
+        "{e}"
+    );
+    // Garbage.
+    let mut rng = Lcg(3);
+    let junk: Vec<u8> = (0..4096).map(|_| rng.byte()).collect();
+    let e = load_err(&junk, "junk.onnx");
+    assert!(matches!(e, ModelError::Parse { .. }), "{e}");
+    // Empty.
+    let e = load_err(&[], "empty.onnx");
+    assert!(
+        matches!(e, ModelError::Parse { .. } | ModelError::Contract { .. }),
+        "{e}"
+    );
+
+    for (file, needle) in [
+        (
+            "wrong_heatmap_shape.onnx",
+            "output \"heatmaps\" has shape [1, 15, 32, 32], expected [1, 15, 64, 64]",
+        ),
+        (
+            "wrong_input_shape.onnx",
+            "input \"image\" has shape [1, 3, 256, 256], expected [1, 1, 256, 256]",
+        ),
+        ("wrong_output_name.onnx", "no output named \"heatmaps\""),
+        (
+            "wrong_input_name.onnx",
+            "input is named \"input\", expected \"image\"",
+        ),
+    ] {
+        let bytes = std::fs::read(data(file)).unwrap();
+        let e = load_err(&bytes, file);
+        assert!(matches!(e, ModelError::Contract { .. }), "{file}: {e}");
+        let msg = e.to_string();
+        assert!(msg.starts_with(file) && msg.contains(needle), "{msg}");
+    }
+
+    // By path: the manifest's size, then its hash, then the file's existence.
+    let dir = std::env::temp_dir().join(format!("egopose_local_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("pose_f32.onnx");
+    std::fs::write(&p, &good[..good.len() - 1]).unwrap();
+    let e = TractModel::from_path(&p, &calib()).unwrap_err();
+    assert!(matches!(e, ModelError::WrongSize { .. }), "{e}");
+    assert!(
+        e.to_string().contains(&format!(
+            "{} bytes, the manifest says {}",
+            good.len() - 1,
+            good.len()
+        )),
+        "{e}"
+    );
+    let mut flipped = good.to_vec();
+    let mid = flipped.len() / 2;
+    flipped[mid] ^= 0x40; // a weight byte: still a valid ONNX file, caught by the hash only
+    std::fs::write(&p, &flipped).unwrap();
+    let e = TractModel::from_path(&p, &calib()).unwrap_err();
+    assert!(matches!(e, ModelError::WrongHash { .. }), "{e}");
+    assert!(
+        e.to_string().contains("does not match the manifest's"),
+        "{e}"
+    );
+    assert!(TractModel::from_onnx_bytes(&flipped, "flipped", &calib()).is_ok());
+    let other = dir.join("my_model.onnx");
+    std::fs::write(&other, good).unwrap();
+    let e = TractModel::from_path(&other, &calib()).unwrap_err();
+    assert!(matches!(e, ModelError::NotInManifest { .. }), "{e}");
+    let e = TractModel::from_path(&dir.join("missing/pose_f32.onnx"), &calib()).unwrap_err();
+    assert!(
+        matches!(e, ModelError::Io { .. }) && e.to_string().contains("missing"),
+        "{e}"
+    );
+    // The real file by path loads.
+    std::fs::write(&p, good).unwrap();
+    TractModel::from_path(&p, &calib()).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A unit-peak Gaussian (the training target) of width `sigma` cells at heatmap point `at`.
+fn gaussian(map: &mut [f32], at: Vec2, sigma: f32) {
+    for r in 0..W {
+        for c in 0..W {
+            let d = Vec2::new(c as f32, r as f32) - at;
+            map[r * W + c] = (-d.length_squared() / (2.0 * sigma * sigma)).exp();
+        }
+    }
+}
+
+/// The refined peak of sampled Gaussians is within 0.1 cell of the true centre, over random
+/// subpixel positions and widths and at the hard cases: on a cell, half way between two cells,
+/// one cell from the border.
+#[test]
+fn subpixel_peaks_of_gaussians_are_within_a_tenth_of_a_cell() {
+    let mut map = vec![0.0f32; W * W];
+    let mut rng = Lcg(11);
+    let mut worst = 0.0f32;
+    let mut centres: Vec<(Vec2, f32)> = vec![
+        (Vec2::new(20.0, 30.0), 1.5),
+        (Vec2::new(20.5, 30.5), 1.5),
+        (Vec2::new(1.0, 1.0), 1.5),
+        (Vec2::new(62.0, 1.3), 1.5),
+        (Vec2::new(1.2, 62.0), 1.0),
+        (Vec2::new(33.49, 40.51), 3.0),
+    ];
+    for _ in 0..200 {
+        let at = Vec2::new(1.0 + 61.0 * rng.next_f32(), 1.0 + 61.0 * rng.next_f32());
+        centres.push((at, 0.8 + 2.5 * rng.next_f32()));
+    }
+    for (at, sigma) in centres {
+        gaussian(&mut map, at, sigma);
+        let p = peak(&map, W).unwrap();
+        let e = (p.at - at).length();
+        worst = worst.max(e);
+        assert!(
+            e <= 0.1,
+            "centre {at} sigma {sigma}: found {} ({e} cells)",
+            p.at
+        );
+    }
+    println!("worst subpixel error on Gaussians: {worst:.2e} cells");
+    // Plain arg-max would be up to 0.71 cell off: the refinement is doing the work.
+    gaussian(&mut map, Vec2::new(10.4, 10.4), 1.5);
+    assert!((peak(&map, W).unwrap().at - Vec2::splat(10.4)).length() < 1e-3);
+}
+
+/// Heatmaps made from known camera-frame joints decode back to them: `pixels` within 0.01 px,
+/// `joints_cam` within 1 mm, `|joints_cam| = depth`; confidence is the peak height.
+#[test]
+fn decode_lifts_gaussian_heatmaps_back_to_the_joints() {
+    let c = calib();
+    let crop = CropMap::new(&c, S as u32);
+    let dec = Decoder::new(&c);
+    let mut out = Box::new(LocalOutput::zeroed());
+    let mut rng = Lcg(5);
+    let mut joints = [[0.0f32; 3]; J];
+    let mut pixels = [Vec2::ZERO; J];
+    for trial in 0..20 {
+        for j in 0..J {
+            // Random directions within 95 degrees of the axis, at 0.2..1.6 m.
+            let (joint, px) = loop {
+                let d = Vec3::new(
+                    2.0 * rng.next_f32() - 1.0,
+                    2.0 * rng.next_f32() - 1.0,
+                    2.0 * rng.next_f32() - 0.6,
+                );
+                let Some(d) = d.try_normalize() else { continue };
+                if d.z.acos().to_degrees() > 95.0 {
+                    continue;
+                }
+                let p = d * (0.2 + 1.4 * rng.next_f32());
+                let Some(px) = c.project(p) else { continue };
+                let h = crop_to_heatmap(crop.to_crop(px));
+                if h.min_element() < 1.0 || h.max_element() > (W - 2) as f32 {
+                    continue;
+                }
+                break (p, px);
+            };
+            joints[j] = joint.to_array();
+            pixels[j] = px;
+            let h = crop_to_heatmap(crop.to_crop(px));
+            let amp = 0.3 + 0.7 * (j as f32 / J as f32);
+            let n = W * W;
+            gaussian(&mut out.heatmaps[j * n..(j + 1) * n], h, 1.5);
+            out.heatmaps[j * n..(j + 1) * n]
+                .iter_mut()
+                .for_each(|v| *v *= amp);
+            out.depth_m[j] = joint.length();
+        }
+        let mut pose = LocalPose::zeroed();
+        dec.decode(&out, &mut pose).unwrap();
+        for j in 0..J {
+            let got = Vec3::from(pose.joints_cam[j]);
+            let want = Vec3::from(joints[j]);
+            let e_px = (Vec2::from(pose.pixels[j]) - pixels[j]).length();
+            assert!(e_px < 0.05, "trial {trial} joint {j}: {e_px} px");
+            assert!(
+                (got - want).length() < 1e-3,
+                "trial {trial} joint {j}: {got} vs {want}"
+            );
+            assert!((got.length() - out.depth_m[j]).abs() < 1e-5);
+            let amp = 0.3 + 0.7 * (j as f32 / J as f32);
+            assert!(
+                (pose.confidence[j] - amp).abs() < 0.02,
+                "{}",
+                pose.confidence[j]
+            );
+        }
+    }
+}
+
+/// Degenerate outputs: a peak in the crop's corner (outside the image circle) is pulled onto
+/// the circle; a non-positive depth has confidence 0; a NaN is `NonFinite`.
+#[test]
+fn decode_handles_corners_bad_depths_and_nans() {
+    let c = calib();
+    let dec = Decoder::new(&c);
+    let mut out = Box::new(LocalOutput::zeroed());
+    let n = W * W;
+    for j in 0..J {
+        gaussian(
+            &mut out.heatmaps[j * n..(j + 1) * n],
+            Vec2::new(1.0, 1.0),
+            1.5,
+        );
+        out.depth_m[j] = 1.0;
+    }
+    out.depth_m[3] = -0.5;
+    out.depth_m[4] = 0.0;
+    let mut pose = LocalPose::zeroed();
+    dec.decode(&out, &mut pose).unwrap();
+    let px = Vec2::from(pose.pixels[0]);
+    let r = (px - c.centre()).length();
+    assert!(
+        r <= c.radius() && r > c.radius() - 0.5,
+        "pulled to radius {r}"
+    );
+    assert!(c.unproject(px).is_some());
+    assert!((Vec3::from(pose.joints_cam[0]).length() - 1.0).abs() < 1e-5);
+    assert_eq!((pose.confidence[3], pose.confidence[4]), (0.0, 0.0));
+    assert!(pose.confidence[0] > 0.9);
+    // Heatmaps of 10 (an overconfident network) clamp to 1.
+    out.heatmaps[..n].iter_mut().for_each(|v| *v *= 10.0);
+    dec.decode(&out, &mut pose).unwrap();
+    assert_eq!(pose.confidence[0], 1.0);
+    out.heatmaps[n + 17] = f32::NAN;
+    assert_eq!(dec.decode(&out, &mut pose), Err(LocalError::NonFinite));
+    out.heatmaps[n + 17] = 0.0;
+    out.depth_m[9] = f32::INFINITY;
+    assert_eq!(dec.decode(&out, &mut pose), Err(LocalError::NonFinite));
+}
