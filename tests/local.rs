@@ -396,7 +396,7 @@ fn subpixel_peaks_of_gaussians_are_within_a_tenth_of_a_cell() {
 }
 
 /// Heatmaps made from known camera-frame joints decode back to them: `pixels` within 0.01 px,
-/// `joints_cam` within 1 mm, `|joints_cam| = depth`; confidence is the peak height.
+/// `joints_cam` within 1 mm, `|joints_cam| = depth`; confidence is the peak cell's height.
 #[test]
 fn decode_lifts_gaussian_heatmaps_back_to_the_joints() {
     let c = calib();
@@ -451,11 +451,9 @@ fn decode_lifts_gaussian_heatmaps_back_to_the_joints() {
             );
             assert!((got.length() - out.depth_m[j]).abs() < 1e-5);
             let amp = 0.3 + 0.7 * (j as f32 / J as f32);
-            assert!(
-                (pose.confidence[j] - amp).abs() < 0.02,
-                "{}",
-                pose.confidence[j]
-            );
+            // The peak cell's value: the amplitude times the Gaussian at most 0.71 cell off.
+            let conf = pose.confidence[j];
+            assert!(conf <= amp + 1e-6 && conf >= 0.89 * amp, "{conf} vs {amp}");
         }
     }
 }

@@ -494,7 +494,8 @@ fn eval(o: Opts) -> Result<()> {
                     INPUT_SIDE as u32,
                     PixelFormat::Grey8,
                     img,
-                )?;
+                )
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
                 model
                     .infer(&f, &mut out)
                     .with_context(|| format!("{} frame {k}", path.display()))?;
@@ -546,10 +547,11 @@ fn eval(o: Opts) -> Result<()> {
             precision.name(),
             model.label()
         );
+        let med = overall.median2d();
         println!(
             "overall: PCK@{PCK_PX}px {:.1} %, median 2D {:.2} px, MPJPE {:.1} mm, PA-MPJPE {:.1} mm, depth MAE {:.1} mm",
             overall.pck(),
-            overall.median2d(),
+            med,
             overall.mm(&overall.mpjpe),
             overall.mm(&overall.pa),
             overall.mm(&overall.depth_abs)
@@ -574,11 +576,12 @@ fn eval(o: Opts) -> Result<()> {
                 "frames", "PCK %", "med px", "MPJPE mm", "PA mm"
             );
             for (name, a) in groups.iter_mut() {
+                let med = a.median2d();
                 println!(
                     "{name:<32} {:>7} {:>7.1} {:>9.2} {:>9.1} {:>9.1}",
                     a.frames,
                     a.pck(),
-                    a.median2d(),
+                    med,
                     a.mm(&a.mpjpe),
                     a.mm(&a.pa)
                 );
@@ -709,7 +712,8 @@ fn overlay(o: Opts) -> Result<()> {
                 (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32).round() as u8
             })
             .collect();
-        let frame = Frame::new_checked(0, 0, w, h, w, PixelFormat::Grey8, &grey)?;
+        let frame = Frame::new_checked(0, 0, w, h, w, PixelFormat::Grey8, &grey)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
         let t0 = std::time::Instant::now();
         model
             .infer(&frame, &mut output)

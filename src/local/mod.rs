@@ -116,6 +116,8 @@ impl core::fmt::Display for LocalError {
     }
 }
 
+impl core::error::Error for LocalError {}
+
 /// A local pose model: one frame in, heatmaps and depths out, into the caller's buffer.
 pub trait LocalModel {
     /// Runs the model on `frame`, writing every element of `out`. On error `out` is unspecified.

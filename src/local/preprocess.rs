@@ -84,6 +84,8 @@ impl core::fmt::Display for PreprocessError {
     }
 }
 
+impl core::error::Error for PreprocessError {}
+
 /// The weights of one output index along one axis: source indices `first .. first + len`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Taps {

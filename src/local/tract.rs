@@ -26,6 +26,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use tract_onnx::prelude::*;
+use tract_onnx::tract_hir::infer::Factoid as _;
 
 use super::preprocess::{INPUT_LEN, PreprocessError, Preprocessor};
 use super::{HEATMAP_LEN, HEATMAP_SIDE, INPUT_SIDE, J, LocalError, LocalModel, LocalOutput};
@@ -346,7 +347,7 @@ impl TractModel {
                 other => {
                     return Err(contract(format!(
                         "output {name:?} has shape {}, expected {want:?}",
-                        other.map_or_else(|| format!("{}", f.shape), |s| format!("{s:?}"))
+                        other.map_or_else(|| format!("{:?}", f.shape), |s| format!("{s:?}"))
                     )));
                 }
             }
@@ -383,15 +384,16 @@ impl TractModel {
         input: &[f32; INPUT_LEN],
         out: &mut LocalOutput,
     ) -> Result<(), LocalError> {
-        self.input_slice()?.copy_from_slice(input);
+        {
+            // A fresh tensor only if tract still held the last one (it does not: see the
+            // allocation test).
+            let t = Arc::make_mut(&mut self.input);
+            let mut view = t.try_as_plain_ram_mut().map_err(|_| LocalError::Runtime)?;
+            view.as_slice_mut::<f32>()
+                .map_err(|_| LocalError::Runtime)?
+                .copy_from_slice(input);
+        }
         self.run(out)
-    }
-
-    /// The input tensor's elements, for writing (a fresh tensor if tract still holds the last).
-    fn input_slice(&mut self) -> Result<&mut [f32], LocalError> {
-        Arc::make_mut(&mut self.input)
-            .as_slice_mut::<f32>()
-            .map_err(|_| LocalError::Runtime)
     }
 
     fn run(&mut self, out: &mut LocalOutput) -> Result<(), LocalError> {
@@ -406,7 +408,8 @@ impl TractModel {
             let s = outputs
                 .get(ix)
                 .ok_or(LocalError::Runtime)?
-                .as_slice::<f32>()
+                .try_as_plain_ram()
+                .and_then(|v| v.as_slice::<f32>())
                 .map_err(|_| LocalError::Runtime)?;
             if s.len() == len {
                 Ok(s)
@@ -427,11 +430,15 @@ impl TractModel {
 
 impl LocalModel for TractModel {
     fn infer(&mut self, frame: &Frame<'_>, out: &mut LocalOutput) -> Result<(), LocalError> {
-        let slice = Arc::make_mut(&mut self.input)
-            .as_slice_mut::<f32>()
-            .map_err(|_| LocalError::Runtime)?;
-        let buf: &mut [f32; INPUT_LEN] = slice.try_into().map_err(|_| LocalError::Runtime)?;
-        self.pre.run(frame, buf)?;
+        {
+            let t = Arc::make_mut(&mut self.input);
+            let mut view = t.try_as_plain_ram_mut().map_err(|_| LocalError::Runtime)?;
+            let slice = view
+                .as_slice_mut::<f32>()
+                .map_err(|_| LocalError::Runtime)?;
+            let buf: &mut [f32; INPUT_LEN] = slice.try_into().map_err(|_| LocalError::Runtime)?;
+            self.pre.run(frame, buf)?;
+        }
         self.run(out)
     }
 }
