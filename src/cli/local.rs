@@ -26,6 +26,8 @@
 //! a given calibration and draws the decoded skeleton (right red, left blue, neck green; joint
 //! discs sized by confidence) with the image circle, plus `<name>_input.png`: the 256 × 256
 //! input the model saw, with the skeleton in crop coordinates.
+#![allow(clippy::needless_range_loop)] // (frame, joint) index math over parallel arrays reads plainer
+
 use anyhow::{Context, Result, bail};
 use egopose::camera::Calibration;
 use egopose::hal::{Frame, PixelFormat};
