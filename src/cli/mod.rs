@@ -4,6 +4,7 @@ pub mod demo;
 pub mod eval;
 pub mod fuse;
 pub mod imu;
+pub mod local;
 pub mod mean3d;
 pub mod mocap;
 pub mod overlay;

@@ -10,8 +10,46 @@
 //! implements with tract (the shipped CNN) and the simulator implements with a detector
 //! synthesised from ground truth (evaluation mode (b)). Buffers are the caller's: a
 //! [`LocalOutput`] is ~240 KiB, so make it once at start-up (boxed or static), never per frame.
+//!
+//! # The parts (per frame: preprocess → model → decode)
+//!
+//! - [`preprocess`] (core, no heap): a GREY8 or YUYV frame of the calibration's sensor size, or
+//!   one already at the `S × S` crop geometry (what `egopose sim` records), to the model input
+//!   through a sampling map made once at start-up ([`Preprocessor`]). The geometry is chosen by
+//!   the frame's size; any other size or an inconsistent buffer is [`LocalError::BadFrame`].
+//! - `tract` (std): `TractModel`, the embedded or manifest-checked ONNX model optimised once, with
+//!   its preprocessing; it implements [`LocalModel`]. Load errors (corrupt, truncated, wrong
+//!   shapes or names, wrong size or hash) are `ModelError`s naming the file and the problem.
+//! - [`decode`] (core, no heap): heatmap arg-max with a log-parabola subpixel refinement (exact
+//!   for the Gaussian training targets), confidence = the peak's height clamped to `[0, 1]`
+//!   (targets are unit-peak Gaussians), lift `p_cam = unproject(pixel) · depth` ([`LocalPose`]).
+//!
+//! Coordinates: image pixels ↔ crop (model input) by [`crate::camera::CropMap`] (pixel centres
+//! at integers in both); crop `q` ↔ heatmap `h = (q + ½)/4 − ½`.
+//!
+//! # Measured (UNTRAINED bring-up models; the lead's trained export replaces them)
+//!
+//! - Parity (`cargo test --test local -- --nocapture`, 2 golden frames): f32 max |tract −
+//!   onnxruntime| 2.1e-6 (heatmaps), 8.7e-6 m (depth); int8 0 (heatmaps) and 1.3e-5 m (depth)
+//!   against steps of 1.3e-2 / 1.1e-2.
+//! - Subpixel error on sampled Gaussians: 4.8e-7 cells worst (206 cases incl. border-adjacent).
+//! - Allocations (`cargo test --test local_alloc -- --nocapture`): preprocess + decode 0; one
+//!   tract run on a sensor frame: f32 141 allocations / 7.6 MB, int8 9,806 / 11.1 MB.
+//! - Speed: not yet measured in release (`taskset -c 0 cargo bench --bench local`); the debug
+//!   CLI (tract at opt-level 2, this crate at 0) on the shared 2-core machine under load ~10
+//!   took 75 ms (f32) and 102 ms (int8) per frame wall clock: not a single-core number.
+//! - Test split (`egopose local eval --data /work/data/sim --stride 20`, 261 frames): chance level
+//!   for untrained weights (PCK@10px 1.9 % f32, 2.2 % int8).
 
 use crate::hal::Frame;
+
+pub mod decode;
+pub mod preprocess;
+#[cfg(feature = "std")]
+pub mod tract;
+
+pub use decode::{Decoder, LocalPose};
+pub use preprocess::{Geometry, INPUT_LEN, Preprocessor};
 
 /// Joints.
 pub const J: usize = crate::hal::NUM_JOINTS;
@@ -91,6 +129,8 @@ impl core::fmt::Display for LocalError {
         }
     }
 }
+
+impl core::error::Error for LocalError {}
 
 /// A local pose model: one frame in, heatmaps and depths out, into the caller's buffer.
 pub trait LocalModel {
