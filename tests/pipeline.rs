@@ -169,8 +169,7 @@ fn a_duplicate_frame_is_answered_at_once_as_a_bad_frame() {
     ));
     let px = vec![0u8; INPUT_SIDE * INPUT_SIDE];
     let s = INPUT_SIDE as u32;
-    let mut n = 0;
-    for seq in [0u64, 1, 2, 2, 1, 3] {
+    for (n, seq) in [0u64, 1, 2, 2, 1, 3].into_iter().enumerate() {
         let g = &gt[seq as usize];
         let f = Frame::new_checked(seq, g.t_ns, s, s, s, PixelFormat::Grey8, &px).unwrap();
         pipe.model_mut()
@@ -190,7 +189,6 @@ fn a_duplicate_frame_is_answered_at_once_as_a_bad_frame() {
         } else {
             assert!(o.is_empty());
         }
-        n += 1;
     }
     assert_eq!(pipe.finish(gt[3].t_ns).len(), 4);
     let c = pipe.counters();

@@ -103,6 +103,8 @@ fn replay_writes_one_row_per_frame_or_gap_and_repeats_bit_for_bit() {
             csv("gt_cam.txt"),
             "--camera".into(),
             "truth".into(),
+            "--detector".into(),
+            "noisy".into(),
             "--no-progress".into(),
         ]
     };

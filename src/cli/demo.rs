@@ -195,24 +195,40 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         frames_png.display()
     );
 
-    // 7. The paper's table on the simulated walk.
-    let run_dir = out.join("table");
-    std::fs::create_dir_all(&run_dir)?;
+    // 7. The paper's table on the simulated walk, once per detector: (b) the noisy detector
+    //    synthesised from the truth, (a) the shipped local CNN on the rendered frames.
+    for (detector, dir, what) in [
+        ("noisy", "table", "noisy detector (mode b)"),
+        (
+            "model",
+            "table_model",
+            "the shipped local CNN in tract, f32 (mode a)",
+        ),
+    ] {
+        paper_table(&first.out, &out.join(dir), detector, what)?;
+    }
+    Ok(())
+}
+
+/// Replays `rec` once per row of the paper's table with `detector` into `run_dir`, prints the
+/// table and writes its PNG.
+fn paper_table(rec: &Path, run_dir: &Path, detector: &str, what: &str) -> Result<()> {
+    std::fs::create_dir_all(run_dir)?;
     let variants = ["raw", "smooth", "no-local", "no-global", "full"];
     println!(
-        "[7/7] replaying {} once per row ({}), noisy detector:",
-        first.out.display(),
+        "[7/7] replaying {} once per row ({}), {what}:",
+        rec.display(),
         variants.join(", ")
     );
     for v in variants {
         let mut args: Vec<OsString> = vec![
-            first.out.clone().into(),
+            rec.into(),
             "--out".into(),
             run_dir.join(format!("{v}.csv")).into(),
             "--variant".into(),
             v.into(),
             "--detector".into(),
-            "noisy".into(),
+            detector.into(),
             "--no-progress".into(),
         ];
         if v == "raw" {
@@ -228,7 +244,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         super::replay::run(args).with_context(|| format!("replaying variant {v}"))?;
     }
     let topt = TableOptions::default();
-    let runs = [RunData::read(RunFiles::from_dir(&run_dir)?)?];
+    let runs = [RunData::read(RunFiles::from_dir(run_dir)?)?];
     let t = table::build(&runs, &topt)?;
     print!("{}", table::text(&t));
     let png = run_dir.join("eval.png");

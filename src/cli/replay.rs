@@ -16,8 +16,11 @@ use anyhow::{Context, Result, bail};
 use egopose::camera::Calibration;
 use egopose::csv::{PoseRow, write_pose_csv};
 use egopose::fusion::{Fusion, FusionConfig};
+use egopose::hal::Frame;
 use egopose::hal::TrackStatus;
 use egopose::hal::recording::Recording;
+use egopose::local::LocalModel;
+use egopose::local::tract::{Precision, TractModel};
 use egopose::pipeline::replay::{self, ReplayResult, TruthCamera, TruthIndex, camera_frame_truth};
 use egopose::pipeline::{CameraTracker, Config, Pipeline, Variant, heatmap_ring};
 use egopose::sim::detector::{NoisyConfig, NoisyDetector};
@@ -30,7 +33,9 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --traj FILE          TUM trajectory of the camera poses the pipeline lifted with
   --gt-traj FILE       TUM trajectory of the true camera
   --variant V          raw | smooth | no-local | no-global | full (default full)
-  --detector D         noisy (default; synthesised from the ground truth, evaluation mode b)
+  --detector D         model (default): the shipped local CNN in tract on the recorded frames
+                       (evaluation mode a); noisy: synthesised from the ground truth (mode b)
+  --precision P        the model's precision: f32 (default) or int8
   --camera C           fused (default): the ESKF over the recording's IMU and VO, as on the
                        device; truth: the recording's true camera poses (an oracle)
   --hop N              frames between segment solves, 1..10 (default 5)
@@ -48,6 +53,7 @@ struct Opts {
     gt_traj: Option<PathBuf>,
     variant: Variant,
     detector: String,
+    precision: Precision,
     camera: String,
     hop: usize,
     seed: u64,
@@ -68,7 +74,8 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         traj: None,
         gt_traj: None,
         variant: Variant::Full,
-        detector: "noisy".into(),
+        detector: "model".into(),
+        precision: Precision::F32,
         camera: "fused".into(),
         hop: 5,
         seed: 1,
@@ -92,6 +99,13 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
                 })?;
             }
             Long("detector") => o.detector = p.value()?.parse()?,
+            Long("precision") => {
+                o.precision = match p.value()?.to_string_lossy().as_ref() {
+                    "f32" => Precision::F32,
+                    "int8" => Precision::Int8,
+                    other => bail!("--precision {other:?}: expected f32 or int8"),
+                }
+            }
             Long("camera") => o.camera = p.value()?.parse()?,
             Long("hop") => o.hop = p.value()?.parse()?,
             Long("seed") => o.seed = p.value()?.parse()?,
@@ -111,11 +125,8 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
     if !(1..=egopose::pipeline::B).contains(&o.hop) {
         bail!("--hop {}: must be 1..={}", o.hop, egopose::pipeline::B);
     }
-    if o.detector != "noisy" {
-        bail!(
-            "--detector {:?}: this build has the noisy detector only (noisy)",
-            o.detector
-        );
+    if o.detector != "noisy" && o.detector != "model" {
+        bail!("--detector {:?}: expected model or noisy", o.detector);
     }
     if o.camera != "truth" && o.camera != "fused" {
         bail!("--camera {:?}: expected fused or truth", o.camera);
@@ -133,7 +144,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     };
     let rec = Recording::open(&o.rec).with_context(|| format!("opening {}", o.rec.display()))?;
     let calib = calibration(&rec, o.calib.as_deref(), &o.rec)?;
-    if rec.ground_truth().is_empty() {
+    if rec.ground_truth().is_empty() && (o.detector == "noisy" || o.camera == "truth") {
         bail!(
             "{}: no /ground_truth channel: the noisy detector and the truth camera need it",
             o.rec.display()
@@ -165,12 +176,32 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     );
     bar.set_prefix("replay");
     let progress = |n: usize| bar.set_position(n as u64);
-    let res = if o.camera == "truth" {
-        let tracker = TruthCamera::new(rec.ground_truth());
-        run_noisy(&rec, &calib, &cfg, detector, tracker, &truth, progress)?
-    } else {
-        let tracker = Fusion::new(&FusionConfig::default());
-        run_noisy(&rec, &calib, &cfg, detector, tracker, &truth, progress)?
+    let feed = |m: &mut NoisyDetector, frame: &Frame<'_>| {
+        if let Some(g) = truth.get(frame.seq) {
+            m.set_truth(frame.seq, frame.t_ns, &camera_frame_truth(g));
+        }
+    };
+    let res = match (o.detector.as_str(), o.camera.as_str()) {
+        ("noisy", "truth") => {
+            let tracker = TruthCamera::new(rec.ground_truth());
+            run_with(&rec, &calib, &cfg, detector, tracker, feed, progress)?
+        }
+        ("noisy", _) => {
+            let tracker = Fusion::new(&FusionConfig::default());
+            run_with(&rec, &calib, &cfg, detector, tracker, feed, progress)?
+        }
+        (_, cam) => {
+            let model = TractModel::from_embedded(o.precision, &calib)
+                .context("loading the embedded local model")?;
+            let none = |_: &mut TractModel, _: &Frame<'_>| {};
+            if cam == "truth" {
+                let tracker = TruthCamera::new(rec.ground_truth());
+                run_with(&rec, &calib, &cfg, model, tracker, none, progress)?
+            } else {
+                let tracker = Fusion::new(&FusionConfig::default());
+                run_with(&rec, &calib, &cfg, model, tracker, none, progress)?
+            }
+        }
     };
     bar.finish_and_clear();
 
@@ -215,29 +246,20 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     Ok(())
 }
 
-/// The pipeline over `rec` with the noisy detector fed from `truth`.
-pub fn run_noisy<C: CameraTracker>(
+/// The pipeline over `rec` with `model`; `before` sees each frame before its tick (the noisy
+/// detector takes its truth there).
+pub fn run_with<M: LocalModel, C: CameraTracker>(
     rec: &Recording,
     calib: &Calibration,
     cfg: &Config,
-    detector: NoisyDetector,
+    model: M,
     tracker: C,
-    truth: &TruthIndex,
+    before: impl FnMut(&mut M, &Frame<'_>),
     progress: impl FnMut(usize),
 ) -> Result<ReplayResult> {
     let mut ring = heatmap_ring();
-    let mut pipe = Box::new(Pipeline::new(cfg, calib, detector, tracker, &mut ring));
-    let res = replay::run(
-        rec,
-        &mut pipe,
-        |m, frame| {
-            if let Some(g) = truth.get(frame.seq) {
-                m.set_truth(frame.seq, frame.t_ns, &camera_frame_truth(g));
-            }
-        },
-        progress,
-    )?;
-    Ok(res)
+    let mut pipe = Box::new(Pipeline::new(cfg, calib, model, tracker, &mut ring));
+    Ok(replay::run(rec, &mut pipe, before, progress)?)
 }
 
 fn calibration(rec: &Recording, path: Option<&Path>, rec_path: &Path) -> Result<Calibration> {

@@ -188,22 +188,22 @@ fn synthesize(
         heatmaps: vec![0.0f32; T * HEATMAP_LEN],
     };
     let crop = det.crop();
-    for t in 0..T {
+    for (t, truth_t) in truth.iter().enumerate() {
         let seq = first + t as u64;
         let t_ns = seq as i64 * (1e9 / prior::FPS) as i64;
         let s = INPUT_SIDE as u32;
         let frame = Frame::new_checked(seq, t_ns, s, s, s, PixelFormat::Grey8, &pixels)
             .expect("a full crop buffer");
-        det.set_truth(seq, t_ns, &truth[t]);
+        det.set_truth(seq, t_ns, truth_t);
         det.infer(&frame, out)
             .map_err(|e| anyhow::anyhow!("noisy detector, frame {seq}: {e}"))?;
         let pose = decode(out, calib, &crop);
-        for j in 0..J {
+        for (j, last_j) in last.iter_mut().enumerate() {
             if is_decoded(&pose, j) {
-                last[j] = pose.joints_cam[j];
+                *last_j = pose.joints_cam[j];
                 n.keypoints[t][j] = pose.pixels[j];
             }
-            n.detected[t][j] = last[j];
+            n.detected[t][j] = *last_j;
         }
         n.heatmaps[t * HEATMAP_LEN..(t + 1) * HEATMAP_LEN].copy_from_slice(&out.heatmaps);
     }
