@@ -7,7 +7,7 @@
 //! 1. IMU samples and VO poses go to the camera tracker ([`CameraTracker`]: the ESKF fusion on
 //!    the device, or the ground-truth camera of a simulated recording for oracle runs).
 //! 2. The frame (if any) is checked, its sequence number compared with the expected one, and run
-//!    through the [`LocalModel`]; the output is decoded ([`decode`]) into camera-frame joints and
+//!    through the [`LocalModel`]; the output is decoded ([`decode()`]) into camera-frame joints and
 //!    per-joint confidences, and its heatmaps copied into the segment ring.
 //! 3. The **segment ring** holds the last `B` = [`B`] frames (the prior's `T`) and their
 //!    heatmaps. When it is full the segment is solved and the ring slides by `hop` frames
