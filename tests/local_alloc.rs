@@ -1,12 +1,11 @@
 //! Preprocessing (GREY8 and YUYV sensor frames, crop frames) and decoding allocate nothing; the
 //! tract run's own allocations are counted and printed (tract allocates its intermediate
 //! tensors; that count is a measurement, asserted only to be sane and steady).
+mod alloc_support;
 
 mod local_support;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
+use alloc_support::count_bytes as count;
 use egopose::camera::Calibration;
 use egopose::hal::{Frame, PixelFormat};
 use egopose::local::decode::{Decoder, LocalPose};
@@ -15,54 +14,8 @@ use egopose::local::tract::{Precision, TractModel};
 use egopose::local::{LocalModel, LocalOutput};
 use local_support::{Lcg, to_yuyv};
 
-struct Counting;
-
-thread_local! {
-    /// Allocations (and bytes) made by this thread: the harness's threads allocate as they like.
-    static ALLOCS: Cell<(usize, usize)> = const { Cell::new((0, 0)) };
-}
-
-fn bump(bytes: usize) {
-    let _ = ALLOCS.try_with(|c| {
-        let (n, b) = c.get();
-        c.set((n + 1, b + bytes));
-    });
-}
-
-// SAFETY: every method forwards to `System` with the caller's arguments unchanged, so `System`'s
-// guarantees hold; the only addition is a thread-local counter (a const-initialised `Cell`, which
-// never allocates), which cannot affect memory safety.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        bump(layout.size());
-        // SAFETY: same contract as `GlobalAlloc::alloc`, forwarded.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        bump(layout.size());
-        // SAFETY: forwarded.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        bump(new_size);
-        // SAFETY: forwarded.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn count<R>(f: impl FnOnce() -> R) -> (R, (usize, usize)) {
-    let before = ALLOCS.with(Cell::get);
-    let r = f();
-    let after = ALLOCS.with(Cell::get);
-    (r, (after.0 - before.0, after.1 - before.1))
-}
+static GLOBAL: alloc_support::Counting = alloc_support::Counting;
 
 fn frame(w: u32, h: u32, stride: u32, format: PixelFormat, data: &[u8]) -> Frame<'_> {
     Frame {

@@ -2,12 +2,11 @@
 //! `System` and the counter must not move across 1000 frame ticks (with the noisy detector,
 //! sequence gaps bridged and flushed, bad frames, model failures) and the final flush. The
 //! ground truth handed to the detector is computed before each counted window.
+mod alloc_support;
 
 mod pipeline_support;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
+use alloc_support::count;
 use egopose::camera::Calibration;
 use egopose::hal::{Frame, PixelFormat};
 use egopose::local::INPUT_SIDE;
@@ -16,50 +15,8 @@ use egopose::pipeline::{Config, Inputs, Pipeline, Variant, heatmap_ring};
 use egopose::sim::detector::{NoisyConfig, NoisyDetector};
 use pipeline_support::{ScriptedCamera, long_truth};
 
-struct Counting;
-
-thread_local! {
-    /// Allocations made by this thread (the harness's other threads allocate as they like).
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn bump() {
-    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-}
-
-// SAFETY: every method forwards to `System` with the caller's arguments unchanged, so `System`'s
-// guarantees hold; the only addition is a thread-local counter (a const-initialised `Cell`,
-// which itself never allocates), which cannot affect memory safety.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        bump();
-        // SAFETY: same contract as `GlobalAlloc::alloc`, forwarded.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        bump();
-        // SAFETY: forwarded.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        bump();
-        // SAFETY: forwarded.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
-    let before = ALLOCS.with(Cell::get);
-    let r = f();
-    (r, ALLOCS.with(Cell::get) - before)
-}
+static GLOBAL: alloc_support::Counting = alloc_support::Counting;
 
 /// One test function only: another test's setup would allocate inside this one's windows.
 #[test]

@@ -1,67 +1,22 @@
 //! Zero heap allocations inside encode, decode, the decoder Jacobian and the local and global
 //! solves: a counting global allocator wraps `System`, and the counter must not move across
 //! the calls (the solver and its inputs are set up before the count starts).
+mod alloc_support;
 
 mod prior_support;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
+use alloc_support::count;
 use egopose::camera::{Calibration, CropMap};
 use egopose::prior::{self, C, J, Scratch, SeqVae, T};
 use egopose::solve::{Config, HeatmapView, Observation, Solver, Status};
 use prior_support::{Net, moving_mean_segment};
 
-struct Counting;
-
-thread_local! {
-    /// Allocations made by this thread. Per thread, because the test harness's own threads
-    /// allocate whenever they like (a process-wide counter made this test flaky).
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn bump() {
-    // `try_with`: the slot may already be gone while a thread is being torn down.
-    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-}
-
-// SAFETY: every method forwards to `System` with the caller's arguments unchanged, so `System`'s
-// guarantees hold; the only addition is a thread-local counter (a const-initialised `Cell`, which
-// itself never allocates), which cannot affect memory safety.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        bump();
-        // SAFETY: same contract as `GlobalAlloc::alloc`, forwarded.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        bump();
-        // SAFETY: forwarded.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        bump();
-        // SAFETY: forwarded.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: alloc_support::Counting = alloc_support::Counting;
 
 const H: usize = 16;
 const D: usize = 8;
 const SIDE: usize = 64;
-
-fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
-    let before = ALLOCS.with(Cell::get);
-    let r = f();
-    (r, ALLOCS.with(Cell::get) - before)
-}
 
 /// One test function only: the harness runs tests on threads, and another test's setup would
 /// allocate inside this one's window.
