@@ -119,6 +119,7 @@ mod prior {
             ("enc.conv1.b", vec![h], true),
             ("enc.mu.w", vec![d, h * T], true),
             ("enc.mu.b", vec![d], true),
+            ("enc.lin.w", vec![d, T * C], true),
             ("enc.logvar.w", vec![d, h * T], false),
             ("enc.logvar.b", vec![d], false),
             ("dec.fc.w", vec![h * T, d], true),
@@ -127,6 +128,7 @@ mod prior {
             ("dec.conv0.b", vec![h], true),
             ("dec.conv1.w", vec![C, h, 3], true),
             ("dec.conv1.b", vec![C], true),
+            ("dec.lin.w", vec![T * C, d], true),
         ]
     }
 
@@ -211,7 +213,7 @@ mod prior {
                 ));
             }
         };
-        expect("format", "egopose-seqvae-v1");
+        expect("format", "egopose-seqvae-v2");
         expect("frame", frame);
         expect("T", "10");
         expect("J", "15");

@@ -129,7 +129,8 @@ fn wrong_slice_lengths_are_named() {
 
 #[test]
 fn flop_counts_follow_the_architecture() {
-    // conv0 H*H and conv1 C*H taps, 3T-2 of the 3T per output row touch data.
+    // conv0 H*H and conv1 C*H taps, 3T-2 of the 3T per output row touch data; the linear
+    // skip is T*C rows of D (its Jacobian is a copy, not counted there).
     assert_eq!(jacobian_macs(32, 16), 28 * 32 * (32 + 45) * 16);
-    assert_eq!(decoder_macs(32, 16), 10 * 32 * 16 + 28 * 32 * 77);
+    assert_eq!(decoder_macs(32, 16), 10 * 32 * 16 + 28 * 32 * 77 + 450 * 16);
 }

@@ -162,6 +162,8 @@ fn net_of(vae: &Vae) -> Net {
             w.dec_conv0_b,
             w.dec_conv1_w,
             w.dec_conv1_b,
+            w.enc_lin_w,
+            w.dec_lin_w,
         ]
         .iter()
         .map(|s| s.to_vec())

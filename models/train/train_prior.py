@@ -8,9 +8,16 @@
             writes <frame>_vae.safetensors, <frame>_decoder.onnx, parity_<frame>.json and
             prints a JSON summary (sizes, sha256, validation MPJPE) for the manifest.
 
-Architecture (the contract's, leaky slope 0.2, "same" kernel-3 convs over the 10 frames):
+Architecture (format egopose-seqvae-v2; leaky slope 0.2, "same" kernel-3 convs over 10 frames):
     enc: conv(C->H) lrelu conv(H->H) lrelu flatten(channel-major) -> dense mu, dense logvar (D)
+         mu += enc.lin.w @ x_n (linear skip over the flattened [T][C] window)
     dec: dense(D->H*T) lrelu reshape [H][T] conv(H->H) lrelu conv(H->C)
+         y_n += dec.lin.w @ z (linear skip to the flattened [T][C] window)
+The linear skips start as whitened PCA of the training windows (encoder = projection, decoder =
+basis scaled by the square root of each component's variance, so z ~ N(0, I) decodes to the
+data's covariance): the conv paths then learn what a linear basis of size D cannot, and the
+VAE starts at, and can only improve on, the PCA error (v1, without the skips, needed 500 epochs
+to reach it).
 Inputs are normalised per feature with the training set's mean/std (stored in the weights);
 the loss is in metres: SSE_window / (2 sigma_x^2) + beta * KL, sigma_x = --sigma-m.
 """
@@ -34,7 +41,23 @@ def log(*a):
 
 
 # ---------------------------------------------------------------- model (jax)
-def init_params(key, D, H):
+def pca_init(x, mean, std, D):
+    """Whitened PCA of the training windows x [N, T, C] (metres) as the linear skips, in the
+    normalised units the network works in: dec.lin.w = diag(1/std) U sqrt(lam),
+    enc.lin.w = diag(1/sqrt(lam)) U^T diag(std) (U: top-D eigenvectors of the covariance of
+    x - mean about the per-feature mean, lam: their variances)."""
+    xc = (x - mean).reshape(len(x), T * C).astype(np.float64)
+    cov = xc.T @ xc / len(xc)
+    lam, u = np.linalg.eigh(cov)
+    order = np.argsort(lam)[::-1][:D]
+    lam, u = np.maximum(lam[order], 1e-12), u[:, order]
+    s_tc = np.tile(std.astype(np.float64), T)  # std of feature (t, c) = std[c]
+    dec = (u * np.sqrt(lam)[None, :]) / s_tc[:, None]
+    enc = (u.T / np.sqrt(lam)[:, None]) * s_tc[None, :]
+    return enc.astype(np.float32), dec.astype(np.float32)
+
+
+def init_params(key, D, H, skip=None):
     import jax
     import jax.numpy as jnp
 
@@ -43,21 +66,27 @@ def init_params(key, D, H):
         return jax.random.normal(k, shape, jnp.float32) * np.sqrt(2.0 / fan_in)
 
     ks = jax.random.split(key, 7)
+    if skip is None:
+        lin_enc, lin_dec = np.zeros((D, T * C), np.float32), np.zeros((T * C, D), np.float32)
+    else:
+        lin_enc, lin_dec = skip
     p = {
         "enc.conv0.w": lin(ks[0], (H, C, 3), C * 3),
         "enc.conv0.b": jnp.zeros((H,), jnp.float32),
         "enc.conv1.w": lin(ks[1], (H, H, 3), H * 3),
         "enc.conv1.b": jnp.zeros((H,), jnp.float32),
-        "enc.mu.w": lin(ks[2], (D, H * T), H * T) * 0.5,
+        "enc.mu.w": lin(ks[2], (D, H * T), H * T) * 0.05,
         "enc.mu.b": jnp.zeros((D,), jnp.float32),
         "enc.logvar.w": lin(ks[3], (D, H * T), H * T) * 0.1,
-        "enc.logvar.b": jnp.zeros((D,), jnp.float32),
+        "enc.logvar.b": jnp.full((D,), -4.0, jnp.float32),
         "dec.fc.w": lin(ks[4], (H * T, D), D),
         "dec.fc.b": jnp.zeros((H * T,), jnp.float32),
         "dec.conv0.w": lin(ks[5], (H, H, 3), H * 3),
         "dec.conv0.b": jnp.zeros((H,), jnp.float32),
-        "dec.conv1.w": lin(ks[6], (C, H, 3), H * 3) * 0.5,
+        "dec.conv1.w": lin(ks[6], (C, H, 3), H * 3) * 0.05,
         "dec.conv1.b": jnp.zeros((C,), jnp.float32),
+        "enc.lin.w": jnp.asarray(lin_enc),
+        "dec.lin.w": jnp.asarray(lin_dec),
     }
     return p
 
@@ -88,7 +117,7 @@ def encode(p, x_n):
     h = lrelu(conv1d(h, p["enc.conv0.w"], p["enc.conv0.b"]))
     h = lrelu(conv1d(h, p["enc.conv1.w"], p["enc.conv1.b"]))
     f = h.reshape(h.shape[0], -1)  # channel-major: f[c*T + t] = h[c][t]
-    mu = f @ p["enc.mu.w"].T + p["enc.mu.b"]
+    mu = f @ p["enc.mu.w"].T + p["enc.mu.b"] + x_n.reshape(x_n.shape[0], -1) @ p["enc.lin.w"].T
     logvar = f @ p["enc.logvar.w"].T + p["enc.logvar.b"]
     return mu, logvar
 
@@ -99,7 +128,7 @@ def decode(p, z):
     g = lrelu(z @ p["dec.fc.w"].T + p["dec.fc.b"]).reshape(z.shape[0], H, T)
     g = lrelu(conv1d(g, p["dec.conv0.w"], p["dec.conv0.b"]))
     y = conv1d(g, p["dec.conv1.w"], p["dec.conv1.b"])
-    return jnp_t(y)
+    return jnp_t(y) + (z @ p["dec.lin.w"].T).reshape(z.shape[0], T, C)
 
 
 def jnp_t(x):
@@ -109,11 +138,11 @@ def jnp_t(x):
 
 
 def decoder_macs(D, H):
-    return D * H * T + H * H * 3 * T + C * H * 3 * T
+    return D * H * T + H * H * 3 * T + C * H * 3 * T + T * C * D
 
 
 def encoder_macs(D, H):
-    return C * H * 3 * T + H * H * 3 * T + D * H * T
+    return C * H * 3 * T + H * H * 3 * T + D * H * T + D * T * C
 
 
 # ---------------------------------------------------------------- data
@@ -152,7 +181,7 @@ def train(args):
     sched = optax.warmup_cosine_decay_schedule(0.0, args.lr, min(500, total // 20), total, args.lr * 0.01)
     opt = optax.adam(sched)
     ckpt = os.path.join(args.run, "ckpt.pkl")
-    cfg = dict(frame=args.frame, latent=D, hidden=H, epochs=args.epochs, seed=args.seed,
+    cfg = dict(arch="seqvae-v2-linear-skip", frame=args.frame, latent=D, hidden=H, epochs=args.epochs, seed=args.seed,
                batch=args.batch, lr=args.lr, sigma_m=args.sigma_m, beta=args.beta,
                windows=args.windows, n_train=int(n), n_val=int(xv.shape[0]))
     if os.path.exists(ckpt):
@@ -166,7 +195,7 @@ def train(args):
         secs0 = st.get("train_seconds", 0.0)
         log(f"resumed {ckpt} at epoch {epoch0}")
     else:
-        params = init_params(jax.random.PRNGKey(args.seed), D, H)
+        params = init_params(jax.random.PRNGKey(args.seed), D, H, pca_init(x, mean, std, D))
         ostate = opt.init(params)
         epoch0 = 0
         secs0 = 0.0
@@ -271,7 +300,7 @@ def export(args):
     # safetensors, exactly the contract's names and metadata
     tensors = {"norm.mean": mean, "norm.std": std}
     tensors.update(p)
-    meta = {"format": "egopose-seqvae-v1", "frame": args.frame, "T": str(T), "J": str(J),
+    meta = {"format": "egopose-seqvae-v2", "frame": args.frame, "T": str(T), "J": str(J),
             "latent": str(D), "hidden": str(H), "leaky_slope": str(SLOPE), "fps": "25",
             "seed": str(cfg["seed"]), "train_clips": str(index["clips_train"]),
             "git_recipe": RECIPE}

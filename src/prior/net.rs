@@ -11,10 +11,19 @@
 //! - `dec.fc`: the tangent of `g1 = lrelu(W z + b)` is `W` itself, row-masked by the LeakyReLU
 //!   derivative (1 or the slope): no multiply-accumulate at all;
 //! - each conv: `ġ[o][t][·] = Σ_i Σ_k w[o][i][k] · ġ_in[i][t+k−1][·]`, masked for `dec.conv0`;
+//! - the linear skip `dec.lin` adds its own rows, `∂y[t][c]/∂z = dec.lin.w[t·C + c][·]`: an
+//!   add per entry, no multiply;
 //! - de-normalisation scales channel `c` by `std[c]`.
 //!
 //! Cost (multiply-adds) per Jacobian: `3·T·H·(H + C)·D` minus the zero-padded edge taps
-//! (a factor `(3T − 2)/(3T)`), see [`jacobian_macs`].
+//! (a factor `(3T − 2)/(3T)`), see [`jacobian_macs`]; the skip's `T·C·D` adds are not counted.
+//!
+//! # Linear skips (format `egopose-seqvae-v2`)
+//! Both halves carry a linear path beside the conv path: `μ += enc.lin.w · x̂` over the
+//! flattened normalised window `x̂[t·C + c]`, and `ŷ += dec.lin.w · z`. Training starts them
+//! at the whitened PCA of the training windows, so the conv paths only learn what a linear
+//! basis of size `D` misses (`models/train/README.md`): without them the conv VAE needed 500
+//! epochs to reach the PCA error of its latent size and went no further.
 
 use super::{C, Segment, T};
 
@@ -48,6 +57,8 @@ pub struct Weights<'w> {
     pub enc_mu_w: &'w [f32],
     /// `enc.mu.b [D]`.
     pub enc_mu_b: &'w [f32],
+    /// `enc.lin.w [D, T*C]`: the encoder's linear skip over the normalised window `[t][c]`.
+    pub enc_lin_w: &'w [f32],
     /// `dec.fc.w [H*T, D]`.
     pub dec_fc_w: &'w [f32],
     /// `dec.fc.b [H*T]`.
@@ -60,6 +71,8 @@ pub struct Weights<'w> {
     pub dec_conv1_w: &'w [f32],
     /// `dec.conv1.b [C]`.
     pub dec_conv1_b: &'w [f32],
+    /// `dec.lin.w [T*C, D]`: the decoder's linear skip, row `t*C + c`.
+    pub dec_lin_w: &'w [f32],
     /// LeakyReLU slope for negative inputs.
     pub leaky_slope: f32,
 }
@@ -132,9 +145,9 @@ pub const fn jacobian_macs(h: usize, d: usize) -> usize {
     (3 * T - 2) * h * (h + C) * d
 }
 
-/// Multiply-adds of one decoder pass (value only).
+/// Multiply-adds of one decoder pass (value only), the linear skip included.
 pub const fn decoder_macs(h: usize, d: usize) -> usize {
-    T * h * d + (3 * T - 2) * h * (h + C)
+    T * h * d + (3 * T - 2) * h * (h + C) + T * C * d
 }
 
 impl<'w, const H: usize, const D: usize> SeqVae<'w, H, D> {
@@ -148,12 +161,14 @@ impl<'w, const H: usize, const D: usize> SeqVae<'w, H, D> {
         tri!(check("enc.conv1.b", w.enc_conv1_b, H));
         tri!(check("enc.mu.w", w.enc_mu_w, D * H * T));
         tri!(check("enc.mu.b", w.enc_mu_b, D));
+        tri!(check("enc.lin.w", w.enc_lin_w, D * T * C));
         tri!(check("dec.fc.w", w.dec_fc_w, H * T * D));
         tri!(check("dec.fc.b", w.dec_fc_b, H * T));
         tri!(check("dec.conv0.w", w.dec_conv0_w, H * H * 3));
         tri!(check("dec.conv0.b", w.dec_conv0_b, H));
         tri!(check("dec.conv1.w", w.dec_conv1_w, C * H * 3));
         tri!(check("dec.conv1.b", w.dec_conv1_b, C));
+        tri!(check("dec.lin.w", w.dec_lin_w, T * C * D));
         Ok(SeqVae { w })
     }
 
@@ -204,6 +219,12 @@ impl<'w, const H: usize, const D: usize> SeqVae<'w, H, D> {
                     acc += row[c * T + t] * hv;
                 }
             }
+            let lin = &w.enc_lin_w[d * T * C..(d + 1) * T * C];
+            for (t, lt) in lin.chunks_exact(C).enumerate() {
+                for (c, lv) in lt.iter().enumerate() {
+                    acc += lv * xn[c][t];
+                }
+            }
             *m = acc;
         }
         mu
@@ -239,7 +260,12 @@ impl<'w, const H: usize, const D: usize> SeqVae<'w, H, D> {
             for (j, p) in frame.iter_mut().enumerate() {
                 for (a, v) in p.iter_mut().enumerate() {
                     let c = 3 * j + a;
-                    *v = y[c][t] * w.norm_std[c] + w.norm_mean[c];
+                    let row = &w.dec_lin_w[(t * C + c) * D..(t * C + c + 1) * D];
+                    let mut lin = 0.0f32;
+                    for (wv, zv) in row.iter().zip(z) {
+                        lin += wv * zv;
+                    }
+                    *v = (y[c][t] + lin) * w.norm_std[c] + w.norm_mean[c];
                 }
             }
         }
@@ -275,9 +301,9 @@ impl<'w, const H: usize, const D: usize> SeqVae<'w, H, D> {
         conv_tangent(&s.ta, w.dec_conv0_w, |o, t, d, v| {
             s.tb[o][t][d] = v * s.m2[o][t]
         });
-        // dec.conv1, de-normalised straight into the output layout.
+        // dec.conv1 plus the linear skip's row, de-normalised straight into the output layout.
         conv_tangent(&s.tb, w.dec_conv1_w, |o, t, d, v| {
-            jac[t][o][d] = v * w.norm_std[o];
+            jac[t][o][d] = (v + w.dec_lin_w[(t * C + o) * D + d]) * w.norm_std[o];
         });
     }
 }
@@ -308,6 +334,11 @@ fn conv<const I: usize, const O: usize>(
     }
 }
 
+/// Latent components per pass of [`conv_tangent`]: a 16-float accumulator stays in registers
+/// (four SSE or two AVX registers; at D = 64 a whole-`D` accumulator spilled to the stack and
+/// halved the Jacobian's speed).
+const LANES: usize = 16;
+
 /// The same conv applied to `D` tangents per input (no bias); `put(o, t, d, value)` stores
 /// each output tangent component.
 fn conv_tangent<const I: usize, const D: usize>(
@@ -319,26 +350,39 @@ fn conv_tangent<const I: usize, const D: usize>(
     for o in 0..outs {
         let wo = &w[o * I * 3..(o + 1) * I * 3];
         for t in 0..T {
-            let mut acc = [0.0f32; D];
-            for (xi, wk) in x.iter().zip(wo.chunks_exact(3)) {
-                if t > 0 {
-                    axpy(&mut acc, wk[0], &xi[t - 1]);
+            let mut d0 = 0;
+            while d0 < D {
+                let n = LANES.min(D - d0);
+                let mut acc = [0.0f32; LANES];
+                for (xi, wk) in x.iter().zip(wo.chunks_exact(3)) {
+                    if t > 0 {
+                        axpy(&mut acc, wk[0], &xi[t - 1][d0..d0 + n]);
+                    }
+                    axpy(&mut acc, wk[1], &xi[t][d0..d0 + n]);
+                    if t + 1 < T {
+                        axpy(&mut acc, wk[2], &xi[t + 1][d0..d0 + n]);
+                    }
                 }
-                axpy(&mut acc, wk[1], &xi[t]);
-                if t + 1 < T {
-                    axpy(&mut acc, wk[2], &xi[t + 1]);
+                for (k, v) in acc[..n].iter().enumerate() {
+                    put(o, t, d0 + k, *v);
                 }
-            }
-            for (d, v) in acc.iter().enumerate() {
-                put(o, t, d, *v);
+                d0 += LANES;
             }
         }
     }
 }
 
+/// `acc[..x.len()] += a · x` (`x` is at most [`LANES`] long).
 #[inline(always)]
-fn axpy<const D: usize>(acc: &mut [f32; D], a: f32, x: &[f32; D]) {
-    for (y, xv) in acc.iter_mut().zip(x) {
-        *y += a * xv;
+fn axpy(acc: &mut [f32; LANES], a: f32, x: &[f32]) {
+    if let Some(x) = x.first_chunk::<LANES>() {
+        // The full chunk: fixed length, vectorised.
+        for (y, xv) in acc.iter_mut().zip(x) {
+            *y += a * xv;
+        }
+    } else {
+        for (y, xv) in acc.iter_mut().zip(x) {
+            *y += a * xv;
+        }
     }
 }

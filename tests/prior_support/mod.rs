@@ -30,7 +30,7 @@ pub struct Net {
     pub t: Vec<Vec<f32>>,
 }
 
-pub const NAMES: [&str; 14] = [
+pub const NAMES: [&str; 16] = [
     "norm.mean",
     "norm.std",
     "enc.conv0.w",
@@ -45,6 +45,8 @@ pub const NAMES: [&str; 14] = [
     "dec.conv0.b",
     "dec.conv1.w",
     "dec.conv1.b",
+    "enc.lin.w",
+    "dec.lin.w",
 ];
 
 impl Net {
@@ -70,6 +72,8 @@ impl Net {
             g.vec(h, 0.1),
             g.vec(C * h * 3, fan(3 * h)),
             g.vec(C, 0.1),
+            g.vec(d * T * C, fan(T * C)),
+            g.vec(T * C * d, fan(d)),
         ];
         Net { h, d, slope, t }
     }
@@ -91,6 +95,8 @@ impl Net {
             dec_conv0_b: &t[11],
             dec_conv1_w: &t[12],
             dec_conv1_b: &t[13],
+            enc_lin_w: &t[14],
+            dec_lin_w: &t[15],
             leaky_slope: self.slope,
         }
     }
@@ -160,7 +166,11 @@ impl Net {
         (0..T)
             .map(|tt| {
                 (0..C)
-                    .map(|c| y[c][tt] * t[1][c] as f64 + t[0][c] as f64)
+                    .map(|c| {
+                        let r = tt * C + c;
+                        let lin: f64 = (0..d).map(|k| t[15][r * d + k] as f64 * z[k]).sum();
+                        (y[c][tt] + lin) * t[1][c] as f64 + t[0][c] as f64
+                    })
                     .collect()
             })
             .collect()
@@ -190,6 +200,11 @@ impl Net {
                 for c in 0..h {
                     for tt in 0..T {
                         s += t[6][k * h * T + c * T + tt] as f64 * h2[c][tt];
+                    }
+                }
+                for tt in 0..T {
+                    for c in 0..C {
+                        s += t[14][k * T * C + tt * C + c] as f64 * x[c][tt];
                     }
                 }
                 s
