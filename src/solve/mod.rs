@@ -14,13 +14,16 @@
 //! | pose `E_J` | `P_tj − P̃_tj` (3 per joint) | metres | `λJ` 0.01 | 1 |
 //! | acceleration `E_T` | `P_t − 2P_{t−1} + P_{t−2}` | metres per frame² (25 fps) | `λT` 1 | 1 |
 //! | bone `E_B` | `L_b(P_t) − mean_s L_b(P_s)` per bone | metres | `λB` 0.01 | 0.01 |
-//! | latent | `z_d` (the VAE's `N(0, I)` prior) | latent units | — | 0 (off) |
+//! | latent | `z_d` (the VAE's `N(0, I)` prior) | latent units | — | 0.03 |
 //!
 //! The defaults ([`Weights::TUNED`]) were chosen with `egopose solve eval --part tune` (the
 //! even-numbered validation clips only; the odd ones are reported): against the paper's
-//! weights only `λJ` moved (0.01 → 1 per m²; with our unit-peak heatmaps and metres the
-//! paper's value let the prior's reconstruction bias through), and 3 iterations reach the
-//! same result as 5 or 10.
+//! weights `λJ` moved (0.01 → 1 per m²; with our unit-peak heatmaps and metres the paper's
+//! value let the prior's reconstruction bias through) and the latent prior came on. With the
+//! D = 80 priors (`models/train/README.md`), which reconstruct windows to 11-12 mm, the latent
+//! is expressive enough to follow detector noise too: `λ_z` = 0.03 per unit² keeps the
+//! solution near the prior's mode (tune half, PA-MPJPE: 68.7 mm without it, 49.6 with 0.03,
+//! 53.0 with 0.1, 84.2 with 1). 2 iterations reach what 3 do (49.6 mm both).
 //!
 //! **The heatmap term as least squares.** The paper's `E_R = −Σ ‖HM(Π(P))‖²` rewards heatmap
 //! value and is not a sum of squares. egopose uses `r = √λR · (1 − h(u))` with `h` the heatmap
@@ -199,10 +202,11 @@ impl Weights {
         latent: 0.0,
     };
 
-    /// The defaults: the paper's with `λJ` = 1 per m² (tuned on the validation clips' tune
-    /// half; see the module doc).
+    /// The defaults: the paper's with `λJ` = 1 per m² and the latent prior at 0.03 per unit²
+    /// (tuned on the validation clips' tune half; see the module doc).
     pub const TUNED: Weights = Weights {
         pose: 1.0,
+        latent: 0.03,
         ..Weights::PAPER
     };
 }
@@ -224,7 +228,7 @@ impl Config {
     /// Default settings for the local and global solves.
     pub const DEFAULT: Config = Config {
         weights: Weights::TUNED,
-        iterations: 3,
+        iterations: 2,
         lambda_init: 1e-3,
         max_damping_retries: 4,
     };
@@ -305,38 +309,110 @@ impl Report {
     }
 }
 
+/// Rows buffered by [`Normal`] before they are folded into `JᵀJ`.
+const BLOCK: usize = 64;
+
 /// Damped normal equations `JᵀJ` (lower triangle) and `Jᵀr`, f64.
+///
+/// Rows arrive one residual at a time and are buffered; every [`BLOCK`] rows the block `R`
+/// (`BLOCK × D`, f32) is folded in as `JᵀJ += RᵀR`, `Jᵀr += Rᵀr`. The product is computed in
+/// register tiles of 4 × 8 entries of `JᵀJ` (each row of `R` loads 8 values and broadcasts 4,
+/// for 32 multiply-adds that stay in registers), in f32 over the block, then added to the f64
+/// sums. A rank-1 f64 update per row, as before, does the same multiply-adds but loads and
+/// stores `JᵀJ` for each of them: at D = 64 and about 1,100 rows per linearisation that was
+/// half of a solve's time. The f32 sums run over at most 64 terms, so their rounding (~1e-6
+/// relative) stays far below the damping; the order of operations is fixed, so results are
+/// bit-identical from run to run.
 #[derive(Clone, Debug)]
 struct Normal<const D: usize> {
     jtj: [[f64; D]; D],
     jtr: [f64; D],
+    rows: [[f32; D]; BLOCK],
+    res: [f32; BLOCK],
+    pending: usize,
 }
 
 impl<const D: usize> Normal<D> {
+    const fn new() -> Self {
+        Normal {
+            jtj: [[0.0; D]; D],
+            jtr: [0.0; D],
+            rows: [[0.0; D]; BLOCK],
+            res: [0.0; BLOCK],
+            pending: 0,
+        }
+    }
+
     fn clear(&mut self) {
         for r in self.jtj.iter_mut() {
             r.fill(0.0);
         }
         self.jtr.fill(0.0);
+        self.pending = 0;
     }
 
     #[inline]
     fn add(&mut self, r: f32, row: &[f32; D]) {
-        let r = r as f64;
-        let mut rd = [0.0f64; D];
-        for (o, v) in rd.iter_mut().zip(row) {
-            *o = *v as f64;
+        self.rows[self.pending] = *row;
+        self.res[self.pending] = r;
+        self.pending += 1;
+        if self.pending == BLOCK {
+            self.flush();
         }
-        for a in 0..D {
-            let ra = rd[a];
-            if ra == 0.0 {
-                continue;
-            }
-            self.jtr[a] += ra * r;
-            for (o, rb) in self.jtj[a][..=a].iter_mut().zip(&rd[..=a]) {
-                *o += ra * rb;
+    }
+
+    /// Folds the buffered rows in; call before reading `jtj` / `jtr`.
+    fn flush(&mut self) {
+        let n = self.pending;
+        if n == 0 {
+            return;
+        }
+        let rows = &self.rows[..n];
+        for (k, row) in rows.iter().enumerate() {
+            let r = self.res[k];
+            for (o, v) in self.jtr.iter_mut().zip(row) {
+                *o += (v * r) as f64;
             }
         }
+        // Lower triangle in 4-row × 8-column tiles; ragged edges (D not a multiple of 4 or 8,
+        // and the tiles the diagonal cuts) entry by entry.
+        let mut a0 = 0;
+        while a0 < D {
+            let a1 = (a0 + 4).min(D);
+            let mut b0 = 0;
+            while b0 + 8 <= a1 && a1 - a0 == 4 {
+                let mut acc = [[0.0f32; 8]; 4];
+                for row in rows {
+                    let rb: &[f32; 8] = row[b0..].first_chunk().expect("b0 + 8 <= D");
+                    for (i, acc_i) in acc.iter_mut().enumerate() {
+                        let ra = row[a0 + i];
+                        for (o, v) in acc_i.iter_mut().zip(rb) {
+                            *o += ra * v;
+                        }
+                    }
+                }
+                for (i, acc_i) in acc.iter().enumerate() {
+                    let a = a0 + i;
+                    for (j, v) in acc_i.iter().enumerate() {
+                        if b0 + j <= a {
+                            self.jtj[a][b0 + j] += *v as f64;
+                        }
+                    }
+                }
+                b0 += 8;
+            }
+            for a in a0..a1 {
+                for b in b0..=a {
+                    let mut acc = 0.0f32;
+                    for row in rows {
+                        acc += row[a] * row[b];
+                    }
+                    self.jtj[a][b] += acc as f64;
+                }
+            }
+            a0 = a1;
+        }
+        self.pending = 0;
     }
 }
 
@@ -371,10 +447,7 @@ impl<P: Prior<D>, const D: usize> Solver<P, D> {
             cand: [[[0.0; 3]; J]; T],
             jac: [[[0.0; D]; C]; T],
             bone_g: [[[0.0; D]; NUM_BONES]; T],
-            normal: Normal {
-                jtj: [[0.0; D]; D],
-                jtr: [0.0; D],
-            },
+            normal: Normal::new(),
             l: [[0.0; D]; D],
         }
     }
@@ -465,7 +538,7 @@ impl<P: Prior<D>, const D: usize> Solver<P, D> {
             return None;
         }
         self.normal.clear();
-        Some(residuals(
+        let cost = residuals(
             inp,
             z,
             &self.seg,
@@ -475,7 +548,9 @@ impl<P: Prior<D>, const D: usize> Solver<P, D> {
                 normal: &mut self.normal,
             }),
             bad_samples,
-        ))
+        );
+        self.normal.flush();
+        Some(cost)
     }
 
     fn run(&mut self, inp: &Inputs<'_>, cfg: &Config) -> Report {
