@@ -497,4 +497,12 @@ fn decode_handles_corners_bad_depths_and_nans() {
     out.heatmaps[n + 17] = 0.0;
     out.depth_m[9] = f32::INFINITY;
     assert_eq!(dec.decode(&out, &mut pose), Err(LocalError::NonFinite));
+    out.depth_m[9] = 1.0;
+    // An empty map (all zero) or an all-negative one: confidence 0, the pipeline's "not
+    // detected"; the other joints are untouched.
+    out.heatmaps[2 * n..3 * n].fill(0.0);
+    out.heatmaps[5 * n..6 * n].fill(-0.2);
+    dec.decode(&out, &mut pose).unwrap();
+    assert_eq!((pose.confidence[2], pose.confidence[5]), (0.0, 0.0));
+    assert!(pose.confidence[6] > 0.9);
 }

@@ -288,3 +288,48 @@ fn each_variant_improves_on_raw_the_way_its_row_says() {
     assert!(no_global < raw && full < raw, "local solve must help");
     assert!(full_j < raw_j);
 }
+
+/// The true camera whose position runs away like a diverged monocular scale (`p · (1 + 4 t²)`,
+/// tens of metres per frame within seconds).
+struct RunawayCamera(ScriptedCamera);
+
+impl egopose::pipeline::CameraTracker for RunawayCamera {
+    fn push_imu(&mut self, _: &egopose::hal::ImuSample) {}
+    fn push_vo(&mut self, _: &egopose::hal::VoPose) {}
+    fn camera_at(&self, t_ns: i64) -> Option<egopose::pipeline::CameraPose> {
+        let mut c = self.0.camera_at(t_ns)?;
+        let t = t_ns as f32 * 1e-9;
+        for v in c.p_world_cam.iter_mut() {
+            *v *= 1.0 + 4.0 * t * t + 100.0 * t;
+        }
+        Some(c)
+    }
+}
+
+/// A camera path no head can make skips the global solve: the full method then emits exactly
+/// the lifted local solve (the no-global row), while on the true camera it does not.
+#[test]
+fn an_implausible_camera_path_skips_the_global_solve() {
+    let gt = walk_truth();
+    let run = |variant: Variant, runaway: bool| -> Vec<[[f32; 3]; 15]> {
+        let cfg = Config {
+            variant,
+            ..Config::DEFAULT
+        };
+        let cam = ScriptedCamera::plain(&gt);
+        let out = if runaway {
+            drive(&cfg, &gt, RunawayCamera(cam), 1, |_| Fate::Good)
+        } else {
+            drive(&cfg, &gt, cam, 1, |_| Fate::Good)
+        };
+        out.iter().map(|(_, o)| o.record.joints_world).collect()
+    };
+    let (full, no_global) = (run(Variant::Full, true), run(Variant::NoGlobal, true));
+    assert_eq!(full.len(), gt.len());
+    assert_eq!(
+        full, no_global,
+        "runaway camera: the global solve must be skipped"
+    );
+    let (full, no_global) = (run(Variant::Full, false), run(Variant::NoGlobal, false));
+    assert_ne!(full, no_global, "true camera: the global solve runs");
+}

@@ -43,6 +43,9 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --noise-scale X      multiply the noisy detector's noise levels (default 1)
   --calib FILE         the calibration (default: the recording's, if it is the shipped one)
   --anchor             the global solve sees the overlap's emitted poses (measured worse; off)
+  --global-w NAME=X    a weight of the global solve (pose, accel, bone, latent; units in
+                       egopose::solve), e.g. --global-w pose=4; repeatable
+  --local-w NAME=X     the same for the local solve (also heatmap)
   --no-progress        no progress bar";
 
 struct Opts {
@@ -61,6 +64,8 @@ struct Opts {
     calib: Option<PathBuf>,
     progress: bool,
     anchor: bool,
+    global_w: egopose::solve::Weights,
+    local_w: egopose::solve::Weights,
 }
 
 fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
@@ -83,6 +88,8 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         calib: None,
         progress: true,
         anchor: false,
+        global_w: Config::DEFAULT.global.weights,
+        local_w: Config::DEFAULT.local.weights,
     };
     let mut out = None;
     while let Some(arg) = p.next()? {
@@ -113,6 +120,8 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
             Long("calib") => o.calib = Some(p.value()?.into()),
             Long("no-progress") => o.progress = false,
             Long("anchor") => o.anchor = true,
+            Long("global-w") => set_weight(&mut o.global_w, &p.value()?.string()?)?,
+            Long("local-w") => set_weight(&mut o.local_w, &p.value()?.string()?)?,
             Long("help") | Short('h') => {
                 println!("{USAGE}");
                 return Ok(None);
@@ -162,6 +171,14 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         variant: o.variant,
         hop: o.hop,
         anchor_emitted: o.anchor,
+        local: egopose::solve::Config {
+            weights: o.local_w,
+            ..Config::DEFAULT.local
+        },
+        global: egopose::solve::Config {
+            weights: o.global_w,
+            ..Config::DEFAULT.global
+        },
         ..Config::DEFAULT
     };
     let bar = if o.progress {
@@ -262,6 +279,30 @@ pub fn run_with<M: LocalModel, C: CameraTracker>(
     Ok(replay::run(rec, &mut pipe, before, progress)?)
 }
 
+/// `NAME=X` into one field of `w`.
+fn set_weight(w: &mut egopose::solve::Weights, arg: &str) -> Result<()> {
+    let (name, v) = arg
+        .split_once('=')
+        .with_context(|| format!("{arg:?}: expected NAME=X, e.g. pose=4"))?;
+    let v: f32 = v
+        .parse()
+        .ok()
+        .filter(|v: &f32| v.is_finite() && *v >= 0.0)
+        .with_context(|| format!("{arg:?}: the weight must be a number >= 0"))?;
+    match name {
+        "heatmap" => w.heatmap = v,
+        "pose" => w.pose = v,
+        "accel" => w.accel = v,
+        "bone" => w.bone = v,
+        "latent" => w.latent = v,
+        "keypoint" => w.keypoint = v,
+        _ => {
+            bail!("{arg:?}: unknown weight {name:?} (heatmap, pose, accel, bone, latent, keypoint)")
+        }
+    }
+    Ok(())
+}
+
 fn calibration(rec: &Recording, path: Option<&Path>, rec_path: &Path) -> Result<Calibration> {
     if let Some(p) = path {
         return Ok(egopose::camera::load::load(p)?.calibration);
@@ -358,10 +399,11 @@ fn summary(o: &Opts, res: &ReplayResult) -> String {
         c.model_failures
     );
     s += &format!(
-        "  segments {}, flagged local {} / global {}, flushes {}; emit latency mean {:.1} ms, max {:.1} ms (frame time to emission, replay clock)\n",
+        "  segments {}, flagged local {} / global {}, global skipped (implausible camera) {}, flushes {}; emit latency mean {:.1} ms, max {:.1} ms (frame time to emission, replay clock)\n",
         c.segments,
         c.local_flagged,
         c.global_flagged,
+        c.global_skipped,
         c.flushes,
         c.latency_sum_ns as f64 / c.latency_count.max(1) as f64 * 1e-6,
         c.max_latency_ns as f64 * 1e-6

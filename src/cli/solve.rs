@@ -7,7 +7,7 @@
 //! ([`egopose::sim::detector`]: 2D heatmaps and depths with occlusion-dependent, temporally
 //! correlated error, heavier on the lower body; `--noise-m` its base σ, `--outliers` its outlier
 //! probability), and its output is decoded as the pipeline decodes it
-//! ([`egopose::pipeline::decode`]): the detections `P̃` and the heatmaps of each 10-frame segment.
+//! ([`egopose::local::Decoder`]): the detections `P̃` and the heatmaps of each 10-frame segment.
 //! The raw rows' PA-MPJPE on these clips is what the detector's noise is calibrated on
 //! (`--part all`, about 100 mm, like Mo2Cap2 in the paper).
 //!
@@ -22,10 +22,10 @@
 use anyhow::{Context, Result, bail};
 use egopose::camera::{Calibration, CropMap};
 use egopose::hal::{Frame, PixelFormat};
+use egopose::local::{Decoder, LocalPose};
 use egopose::local::{HEATMAP_LEN, HEATMAP_SIDE, INPUT_SIDE, LocalModel, LocalOutput};
 use egopose::metrics::{self, Pose};
 use egopose::mocap::{ImportOptions, import_path};
-use egopose::pipeline::decode::{decode, is_decoded};
 use egopose::prior::{self, J, Segment, T};
 use egopose::sim::detector::{NoisyConfig, NoisyDetector};
 use egopose::skeleton::MEAN3D_CAM;
@@ -38,7 +38,7 @@ const USAGE: &str = "\
 usage: egopose solve eval [--data ../shared/data] [--split models/train/split.toml]
                           [--part report|tune|all] [--seed 1] [--noise-m S] [--outliers P]
                           [--white-fraction W] [--tau-s T]
-                          [--iterations 5] [--w-heatmap X] [--w-pose X] [--w-accel X]
+                          [--iterations N] [--w-heatmap X] [--w-pose X] [--w-accel X]
                           [--w-bone X] [--w-latent X] [--w-keypoint X] [--ablations]
 
 eval   runs the noisy detector (evaluation mode b) over the validation clips' camera-frame
@@ -171,8 +171,8 @@ struct Noisy {
 }
 
 /// Runs `det` over the 10 frames of `truth` (frame numbers from `first`), decoding each output
-/// as the pipeline does; a joint that does not decode keeps its last decoded position (the
-/// standard pose before any).
+/// as the pipeline does; a joint of confidence 0 keeps its last decoded position (the standard
+/// pose before any).
 fn synthesize(
     truth: &Segment,
     first: u64,
@@ -187,7 +187,8 @@ fn synthesize(
         keypoints: [[[f32::NAN; 2]; J]; T],
         heatmaps: vec![0.0f32; T * HEATMAP_LEN],
     };
-    let crop = det.crop();
+    let decoder = Decoder::new(calib);
+    let mut pose = LocalPose::zeroed();
     for (t, truth_t) in truth.iter().enumerate() {
         let seq = first + t as u64;
         let t_ns = seq as i64 * (1e9 / prior::FPS) as i64;
@@ -197,9 +198,11 @@ fn synthesize(
         det.set_truth(seq, t_ns, truth_t);
         det.infer(&frame, out)
             .map_err(|e| anyhow::anyhow!("noisy detector, frame {seq}: {e}"))?;
-        let pose = decode(out, calib, &crop);
+        decoder
+            .decode(out, &mut pose)
+            .map_err(|e| anyhow::anyhow!("noisy detector, frame {seq}: {e}"))?;
         for (j, last_j) in last.iter_mut().enumerate() {
-            if is_decoded(&pose, j) {
+            if pose.confidence[j] > 0.0 {
                 *last_j = pose.joints_cam[j];
                 n.keypoints[t][j] = pose.pixels[j];
             }

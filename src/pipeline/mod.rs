@@ -7,8 +7,11 @@
 //! 1. IMU samples and VO poses go to the camera tracker ([`CameraTracker`]: the ESKF fusion on
 //!    the device, or the ground-truth camera of a simulated recording for oracle runs).
 //! 2. The frame (if any) is checked, its sequence number compared with the expected one, and run
-//!    through the [`LocalModel`]; the output is decoded ([`decode()`]) into camera-frame joints and
-//!    per-joint confidences, and its heatmaps copied into the segment ring.
+//!    through the [`LocalModel`]; the output is decoded by the local model's own
+//!    [`Decoder`] (log-parabola subpixel peak, confidence, lift) into camera-frame joints and
+//!    per-joint confidences, and its heatmaps copied into the segment ring. A joint of
+//!    confidence 0 (an empty map or a depth that is not positive) counts as not detected: the
+//!    segment solve carries it from the nearest frame that has it.
 //! 3. The **segment ring** holds the last `B` = [`B`] frames (the prior's `T`) and their
 //!    heatmaps. When it is full the segment is solved and the ring slides by `hop` frames
 //!    (overlap `B − hop`, [`Config::hop`]).
@@ -17,7 +20,13 @@
 //!    tracker's camera pose at that frame's time, `P_world = R_world_cam · P_cam + p_world_cam`
 //!    (asked at solve time, when the VO of most of the segment has arrived); global solve over
 //!    the global VAE in the canonical frame of the segment's first camera
-//!    ([`crate::prior::window::global_frame`]).
+//!    ([`crate::prior::window::global_frame`]). The global solve is skipped (the lifted local
+//!    result goes out, counted in [`Counters::global_skipped`]) when the segment's camera
+//!    moves faster than [`MAX_CAMERA_SPEED`] between two frames: a head does not, so the fused
+//!    camera has diverged (monocular VO with almost no translation, e.g. dancing or karate in
+//!    place, leaves the scale unobservable and the filter can run away), and a world-frame
+//!    window kilometres long is far outside what the global prior was trained on. The
+//!    per-frame pose is still the local solve's; the record stays `coasting` (fusion health).
 //! 5. The frames of the segment **not yet emitted** get their record; nothing emitted is ever
 //!    changed (no "refined" stream in this build). Optionally ([`Config::anchor_emitted`], off)
 //!    frames already emitted enter the global solve as their emitted poses, so that new frames
@@ -77,9 +86,12 @@
 //! | fused | raw | 112.4 | 99.1 | 96.4 | 340 |
 //! | fused | full | 85.7 | 67.4 | 60.0 | 182 |
 //!
-//! (mm; fused: 138 tracked, 60 coasting while the scale converges, 3 `no_camera_pose`.) On
-//! this walk the global solve after the local one does not help (full is 5 mm behind
-//! no-global). Those rows had anchoring on; off (now the default), full (truth camera) is
+//! (mm; fused: 138 tracked, 60 coasting while the scale converges, 3 `no_camera_pose`.) Those
+//! rows are from the D = 32 priors with the local solve's weights in the global solve, where
+//! the global stage did not help (full 5 mm behind no-global). With the D = 80 priors and
+//! [`Config::GLOBAL_SOLVE`] the fused full row is 69.5 / 52.7 / 43.7 mm against no-global's
+//! 69.7 / 52.8 / 43.7, with less jitter and foot skate (`cargo run --release`, README).
+//! Anchoring (rows above had it on; off is the default): full (truth camera, D = 32)
 //! 75.1 / 65.8 / 57.7 at hop 5 and 82.1 / 70.8 / 62.4 at hop 1 (on, hop 1: 119.7 / 97.7 / 84.1:
 //! the error carries from segment to segment). `step` per frame: median ≈ 0.4 ms (detector only), p99 ≈ 30-40 ms at this
 //! load (the ticks that solve a segment), peak RSS of a replay ≈ 22 MiB.
@@ -87,22 +99,26 @@
 // The segment blocks index parallel arrays by frame and joint; index loops say that plainly.
 #![allow(clippy::needless_range_loop)]
 
-pub mod decode;
 #[cfg(feature = "std")]
 pub mod replay;
 
-use crate::camera::{Calibration, CropMap};
+use crate::camera::Calibration;
 use crate::hal::{Frame, ImuSample, InvalidReason, PoseRecord, TrackStatus, VoPose};
-use crate::local::{HEATMAP_LEN, HEATMAP_SIDE, INPUT_SIDE, J, LocalError, LocalModel, LocalOutput};
+use crate::local::{
+    Decoder, HEATMAP_LEN, HEATMAP_SIDE, J, LocalError, LocalModel, LocalOutput, LocalPose,
+};
 use crate::prior::net::SeqVae;
 use crate::prior::{self, Segment, T};
 use crate::skeleton::MEAN3D_CAM;
 use crate::solve::{self, Observation, Solver, Status};
-use decode::{LocalPose, decode};
 use glam::{DQuat, DVec3, Quat, Vec3};
 
 /// Frames per segment (the priors' `T`).
 pub const B: usize = T;
+
+/// Fastest camera motion, m/s between consecutive frames of a segment, that the global solve
+/// accepts (module doc, step 4): a sprinting head moves at about 10 m/s, a walking one at 1-2.
+pub const MAX_CAMERA_SPEED: f32 = 12.0;
 /// Longest sequence gap bridged inside the ring ([`Config::max_filled_gap`] is clamped to it).
 pub const MAX_FILLED_GAP: usize = B;
 /// Most records one tick can emit besides a gap run: `B` waiting frames and `B + 1` new slots.
@@ -197,15 +213,36 @@ pub struct Config {
 }
 
 impl Config {
-    /// The shipped settings: full method, hop 5, bridging gaps up to 5 frames, no anchoring.
+    /// The shipped settings: full method, hop 5, bridging gaps up to 5 frames, no anchoring;
+    /// the local solve at [`solve::Config::DEFAULT`], the global one at
+    /// [`Config::GLOBAL_SOLVE`].
     pub const DEFAULT: Config = Config {
         variant: Variant::Full,
         hop: 5,
         max_filled_gap: 5,
         anchor_emitted: false,
         local: solve::Config::DEFAULT,
-        global: solve::Config::DEFAULT,
+        global: Config::GLOBAL_SOLVE,
         frame_period_ns: 40_000_000,
+    };
+}
+
+impl Config {
+    /// The global solve's settings: the local defaults without the latent prior and with the
+    /// bone term at 1 per m². Tuned with `egopose replay --global-w NAME=X` on the bundled CMU
+    /// 131_01 walk (a training clip of the priors, not a reported validation clip), noisy
+    /// detector: with the latent prior at the local solve's 0.03 the global stage made
+    /// PA-MPJPE worse than skipping it (61.1 against 52.8 mm), as world-frame windows of
+    /// walking sit far from the global prior's mode; without it and with the firmer bone term
+    /// it scores 52.7 mm and lowers jitter (15.4 against 17.7 m/s²) and foot skate (19.5
+    /// against 24.7 mm per frame).
+    pub const GLOBAL_SOLVE: solve::Config = solve::Config {
+        weights: solve::Weights {
+            latent: 0.0,
+            bone: 1.0,
+            ..solve::Weights::TUNED
+        },
+        ..solve::Config::DEFAULT
     };
 }
 
@@ -399,6 +436,9 @@ pub struct Counters {
     pub local_flagged: u64,
     /// Global solves flagged.
     pub global_flagged: u64,
+    /// Segments whose global solve was skipped for an implausible camera path
+    /// ([`MAX_CAMERA_SPEED`]).
+    pub global_skipped: u64,
     /// Ring flushes (long gaps and [`Pipeline::finish`]).
     pub flushes: u64,
     /// Records that did not fit a tick's output (must stay 0: [`OUT_CAP`] is a proven bound).
@@ -464,7 +504,8 @@ type GlobalSolver = Solver<
 pub struct Pipeline<'r, M: LocalModel, C: CameraTracker> {
     cfg: Config,
     calib: Calibration,
-    crop: CropMap,
+    decoder: Decoder,
+    pose: LocalPose,
     model: M,
     tracker: C,
     local: LocalSolver,
@@ -501,7 +542,8 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
             period_ns: cfg.frame_period_ns,
             cfg,
             calib: *calib,
-            crop: CropMap::new(calib, INPUT_SIDE as u32),
+            decoder: Decoder::new(calib),
+            pose: LocalPose::zeroed(),
             model,
             tracker,
             local: Solver::new(prior::LOCAL),
@@ -661,13 +703,20 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
                 slot.kind = SlotKind::ModelFailure;
             }
             Ok(()) => {
-                let pose: LocalPose = decode(&self.scratch, &self.calib, &self.crop);
-                if pose.confidence.iter().all(|c| *c <= 0.0) {
+                let decoded = self.decoder.decode(&self.scratch, &mut self.pose);
+                if decoded.is_err() || self.pose.confidence.iter().all(|c| *c <= 0.0) {
                     self.counters.model_failures += 1;
                     slot.kind = SlotKind::ModelFailure;
                 } else {
-                    slot.detected = pose.joints_cam;
-                    slot.confidence = pose.confidence;
+                    for j in 0..J {
+                        // Confidence 0: nothing there to trust (module doc, step 2).
+                        slot.detected[j] = if self.pose.confidence[j] > 0.0 {
+                            self.pose.joints_cam[j]
+                        } else {
+                            [f32::NAN; 3]
+                        };
+                    }
+                    slot.confidence = self.pose.confidence;
                     heatmaps = true;
                 }
             }
@@ -799,8 +848,9 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
             // 3. Local solve.
             let mut local = det;
             if self.cfg.variant.local() {
-                let maps = solve::HeatmapView::new(&self.ring[..], HEATMAP_SIDE, self.crop)
-                    .expect("the ring holds B frames of HEATMAP_LEN");
+                let maps =
+                    solve::HeatmapView::new(&self.ring[..], HEATMAP_SIDE, self.decoder.crop_map())
+                        .expect("the ring holds B frames of HEATMAP_LEN");
                 let obs = Observation::Heatmaps {
                     calib: &self.calib,
                     maps,
@@ -823,8 +873,22 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
             if self.cfg.variant == Variant::Smooth {
                 world = smooth(&world, |t| slots[t].kind == SlotKind::Frame);
             }
-            // 5. Global solve.
-            if self.cfg.variant.global() {
+            // 5. Global solve, over a camera path a head can make.
+            let dt_s = (self.period_ns.max(1) as f32) * 1e-9;
+            let plausible = (1..B).all(|t| match (cam_of(t - 1), cam_of(t)) {
+                (Some(a), Some(b)) => {
+                    let step = (Vec3::from(b.p_world_cam) - Vec3::from(a.p_world_cam)).length();
+                    let frames =
+                        libm::roundf((slots[t].t_ns - slots[t - 1].t_ns) as f32 * 1e-9 / dt_s)
+                            .max(1.0);
+                    step <= MAX_CAMERA_SPEED * dt_s * frames
+                }
+                _ => true,
+            });
+            if self.cfg.variant.global() && !plausible {
+                self.counters.global_skipped += 1;
+            }
+            if self.cfg.variant.global() && plausible {
                 let mut input = world;
                 if self.cfg.anchor_emitted {
                     for (i, s) in input.iter_mut().zip(&slots) {
