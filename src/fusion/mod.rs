@@ -148,7 +148,11 @@ pub struct FusionConfig {
     /// Initial velocity standard deviation per axis, m/s (the wearer may already be walking).
     pub init_velocity_sigma_m_s: f64,
     /// Initial tilt (roll, pitch) standard deviation, rad (the mean specific force of a moving
-    /// head is not exactly gravity).
+    /// head is not exactly gravity). 0.5 rad: a dancing or fighting head accelerates by several
+    /// m/s² while the start-up average is taken, and a tilt error outside the prior made every
+    /// VO pose fail the gate for good (validation clips of dance, karate and playground
+    /// climbing: 3,500-8,100 % trajectory error at 0.1 rad, 0.7-1.9 % at 0.5; walks unchanged
+    /// within 0.4 points, `egopose fuse REC --set init_tilt_sigma_rad=X`).
     pub init_tilt_sigma_rad: f64,
     /// Initial yaw standard deviation, rad: the gauge, tiny.
     pub init_yaw_sigma_rad: f64,
@@ -219,7 +223,7 @@ impl Default for FusionConfig {
             accel_bias_sigma0: 30e-3 * STANDARD_GRAVITY,
             init_samples: 40,
             init_velocity_sigma_m_s: 1.0,
-            init_tilt_sigma_rad: 0.1,
+            init_tilt_sigma_rad: 0.5,
             init_yaw_sigma_rad: 1e-3,
             // VO white noise 2 mm / 0.1 deg; doubled (the drift is correlated, not white).
             vo_position_sigma_m: 0.004,

@@ -523,7 +523,7 @@ pub struct Pipeline<'r, M: LocalModel, C: CameraTracker> {
 
 impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
     /// A pipeline for `calib`'s camera (the model's crop is its image circle at
-    /// [`INPUT_SIDE`]), lending `ring` for the segment heatmaps.
+    /// [`crate::local::INPUT_SIDE`]), lending `ring` for the segment heatmaps.
     pub fn new(
         cfg: &Config,
         calib: &Calibration,
