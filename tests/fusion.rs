@@ -383,3 +383,32 @@ fn defaults_are_the_simulators_sensors() {
     assert!(f.gyro_bias_sigma0 >= i.gyro.turn_on_sigma);
     assert!(f.accel_bias_sigma0 >= i.accel.turn_on_sigma);
 }
+
+/// The first 3 s of CMU 135_06 (karate): the head accelerates by several m/s² while the filter
+/// averages its start-up gravity, so its initial tilt is off by far more than on a walk. With
+/// the tilt prior at the old 0.1 rad every VO pose after the anchor failed the gate (3 of 75
+/// used) and the filter dead-reckoned away (900 % of the path); the default keeps the VO.
+#[test]
+fn a_karate_start_keeps_the_vo() {
+    let c = clip("tests/data/mocap/cmu_135_06_daz_3s.bvh");
+    let sim = SensorSim::new(&c, &SensorConfig::default(), 1).unwrap();
+    let imu = sim.imu.samples.clone();
+    let vo = vo_stream(&sim);
+    let used = |cfg: &FusionConfig| {
+        let sim = SensorSim::new(&c, &SensorConfig::default(), 1).unwrap();
+        let r = run_with(sim, &imu, &vo, cfg);
+        r.counters.vo_used as f64 / r.counters.vo_received as f64
+    };
+    let default = used(&FusionConfig::default());
+    let tight = used(&FusionConfig {
+        init_tilt_sigma_rad: 0.1,
+        ..FusionConfig::default()
+    });
+    println!("karate start: VO used {default:.2} (default), {tight:.2} (tilt prior 0.1 rad)");
+    assert!(default > 0.7, "default config used {default:.2} of the VO");
+    assert!(
+        tight < 0.2,
+        "the clip no longer exercises the start-up tilt ({tight:.2})"
+    );
+    drop(sim);
+}

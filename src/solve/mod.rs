@@ -23,7 +23,10 @@
 //! D = 80 priors (`models/train/README.md`), which reconstruct windows to 11-12 mm, the latent
 //! is expressive enough to follow detector noise too: `λ_z` = 0.03 per unit² keeps the
 //! solution near the prior's mode (tune half, PA-MPJPE: 68.7 mm without it, 49.6 with 0.03,
-//! 53.0 with 0.1, 84.2 with 1). 2 iterations reach what 3 do (49.6 mm both).
+//! 53.0 with 0.1, 84.2 with 1). One iteration from the encoder mean reaches nearly what more
+//! do (tune half: 49.9 mm with 1, 49.6 with 2 or 3) for half the work (one decoder Jacobian
+//! instead of two), so the default is 1: this is what brings a D = 80 segment within the
+//! 2 ms budget.
 //!
 //! **The heatmap term as least squares.** The paper's `E_R = −Σ ‖HM(Π(P))‖²` rewards heatmap
 //! value and is not a sum of squares. egopose uses `r = √λR · (1 − h(u))` with `h` the heatmap
@@ -228,7 +231,7 @@ impl Config {
     /// Default settings for the local and global solves.
     pub const DEFAULT: Config = Config {
         weights: Weights::TUNED,
-        iterations: 2,
+        iterations: 1,
         lambda_init: 1e-3,
         max_damping_retries: 4,
     };
@@ -809,13 +812,17 @@ fn residuals<const D: usize>(
         _ => {}
     }
 
-    // Latent prior.
+    // Latent prior: residual √λ z_d with the unit row √λ e_d, added straight to the diagonal
+    // of JᵀJ and to Jᵀr (as D dense rows it was 7 % of the normal equations' work at D = 80).
     if w.latent > 0.0 {
-        let s = libm::sqrtf(w.latent);
-        for d in 0..D {
-            row.fill(0.0);
-            row[d] = s;
-            push(&mut cost, s * z[d], &row, &mut normal);
+        let lam = w.latent as f64;
+        for (d, zd) in z.iter().enumerate() {
+            let zd = *zd as f64;
+            cost += lam * zd * zd;
+            if let Some(n) = normal.as_deref_mut() {
+                n.jtj[d][d] += lam;
+                n.jtr[d] += lam * zd;
+            }
         }
     }
     cost
