@@ -5,8 +5,9 @@
 //! The local model is wrapped in [`Measured`], which counts the allocations made inside each
 //! `infer` (tract's intermediate tensors) on its own; the test asserts that every allocation
 //! `step` made was one of those, and prints tract's count (a measurement: the README reports
-//! it). The recording is made by `egopose sim` and read into memory before the count starts,
-//! so the file reader is not in the counted window either. The bundled walk (CMU 131_01) is
+//! it). The recording is made by `egopose sim` and read into memory, its IMU and VO sorted into
+//! ticks, before the count starts; each frame is borrowed from the file buffer outside the
+//! counted call, so the file reader is not in the counted window. The bundled walk (CMU 131_01) is
 //! 8.3 s; the test walks it forth, back and forth again (a BVH of the clip's frames in
 //! palindrome order, so the motion stays continuous for the IMU) to get 41 s, 1000+ frames.
 mod alloc_support;
@@ -15,9 +16,7 @@ use alloc_support::count_bytes;
 use egopose::camera::Calibration;
 use egopose::fusion::{Fusion, FusionConfig};
 use egopose::hal::recording::Recording;
-use egopose::hal::{
-    Frame, FrameSource, ImuSample, ImuSource, OdometrySource, PixelFormat, TrackStatus, VoPose,
-};
+use egopose::hal::{Frame, FrameSource, ImuSample, ImuSource, OdometrySource, TrackStatus, VoPose};
 use egopose::local::tract::{Precision, TractModel};
 use egopose::local::{LocalError, LocalModel, LocalOutput};
 use egopose::pipeline::{Config, Inputs, Pipeline, heatmap_ring};
@@ -43,21 +42,14 @@ impl<M: LocalModel> LocalModel for Measured<M> {
     }
 }
 
-/// One tick's inputs, owned.
+/// One tick's IMU and VO (what had arrived by its frame's time); the frame is the recording's.
 struct Tick {
-    seq: u64,
     t_ns: i64,
-    width: u32,
-    height: u32,
-    stride: u32,
-    format: PixelFormat,
-    data: Vec<u8>,
     imu: Vec<ImuSample>,
     vo: Vec<VoPose>,
 }
 
-fn load(path: &std::path::Path) -> Vec<Tick> {
-    let rec = Recording::open(path).unwrap();
+fn load(rec: &Recording) -> Vec<Tick> {
     let mut src = rec.replay();
     let mut ticks = Vec::new();
     loop {
@@ -73,13 +65,7 @@ fn load(path: &std::path::Path) -> Vec<Tick> {
                     vo.push(v);
                 }
                 ticks.push(Tick {
-                    seq: f.seq,
                     t_ns: f.t_ns,
-                    width: f.width,
-                    height: f.height,
-                    stride: f.stride,
-                    format: f.format,
-                    data: f.data.to_vec(),
                     imu,
                     vo,
                 });
@@ -159,8 +145,9 @@ fn body() {
         "egopose sim: {}",
         String::from_utf8_lossy(&sim.stderr)
     );
-    let ticks = load(&rec);
+    let rec = Recording::open(&rec).unwrap();
     let _ = std::fs::remove_dir_all(&dir);
+    let ticks = load(&rec);
     assert!(ticks.len() >= 1000, "{} frames", ticks.len());
 
     let calib = Calibration::default_egowholemocap();
@@ -189,10 +176,8 @@ fn body() {
             let m = pipe.model_mut();
             tract_before = (m.runs, m.allocs, m.bytes);
         }
-        let frame = Frame::new_checked(
-            t.seq, t.t_ns, t.width, t.height, t.stride, t.format, &t.data,
-        )
-        .unwrap();
+        let frame = rec.frame(i).unwrap();
+        assert_eq!(frame.t_ns, t.t_ns, "frame {i} is the tick's frame");
         let ((n, k), (a, b)) = count_bytes(|| {
             let o = pipe.step(
                 t.t_ns,
