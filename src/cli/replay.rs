@@ -289,17 +289,13 @@ fn set_weight(w: &mut egopose::solve::Weights, arg: &str) -> Result<()> {
         .ok()
         .filter(|v: &f32| v.is_finite() && *v >= 0.0)
         .with_context(|| format!("{arg:?}: the weight must be a number >= 0"))?;
-    match name {
-        "heatmap" => w.heatmap = v,
-        "pose" => w.pose = v,
-        "accel" => w.accel = v,
-        "bone" => w.bone = v,
-        "latent" => w.latent = v,
-        "keypoint" => w.keypoint = v,
-        _ => {
-            bail!("{arg:?}: unknown weight {name:?} (heatmap, pose, accel, bone, latent, keypoint)")
-        }
-    }
+    let field = w.field_mut(name).with_context(|| {
+        format!(
+            "{arg:?}: unknown weight {name:?} ({})",
+            egopose::solve::Weights::NAMES.join(", ")
+        )
+    })?;
+    *field = v;
     Ok(())
 }
 

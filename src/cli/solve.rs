@@ -110,12 +110,17 @@ fn parse(args: Vec<OsString>) -> Result<Opts> {
             Long("white-fraction") => o.white_fraction = p.value()?.parse()?,
             Long("tau-s") => o.tau_s = p.value()?.parse()?,
             Long("iterations") => o.cfg.iterations = p.value()?.parse()?,
-            Long("w-heatmap") => w.heatmap = p.value()?.parse()?,
-            Long("w-keypoint") => w.keypoint = p.value()?.parse()?,
-            Long("w-pose") => w.pose = p.value()?.parse()?,
-            Long("w-accel") => w.accel = p.value()?.parse()?,
-            Long("w-bone") => w.bone = p.value()?.parse()?,
-            Long("w-latent") => w.latent = p.value()?.parse()?,
+            Long(flag)
+                if flag
+                    .strip_prefix("w-")
+                    .is_some_and(|n| Weights::NAMES.contains(&n)) =>
+            {
+                let name = flag[2..].to_string();
+                let v = p.value()?.parse()?;
+                if let Some(field) = w.field_mut(&name) {
+                    *field = v;
+                }
+            }
             Long("ablations") => o.ablations = true,
             Long("help") | Short('h') => {
                 print!("{USAGE}");
