@@ -384,10 +384,11 @@ fn defaults_are_the_simulators_sensors() {
     assert!(f.accel_bias_sigma0 >= i.accel.turn_on_sigma);
 }
 
-/// The first 3 s of CMU 135_06 (karate): the head accelerates by several m/s² while the filter
-/// averages its start-up gravity, so its initial tilt is off by far more than on a walk. With
-/// the tilt prior at the old 0.1 rad every VO pose after the anchor failed the gate (3 of 75
-/// used) and the filter dead-reckoned away (900 % of the path); the default keeps the VO.
+/// The first 3 s of CMU 135_06 (karate): the head turns and accelerates by several m/s² while
+/// the filter finds gravity. The former start-up (40 samples averaged as they came, tilt prior
+/// 0.1 rad, no alignment) lost every VO pose after the anchor to the gate (3 of 75 used) and
+/// dead-reckoned away (900 % of the path); the default (0.5 s of gyro-compensated samples, a
+/// 0.5 rad prior, the first map aligned) uses the VO it is given.
 #[test]
 fn a_karate_start_keeps_the_vo() {
     let c = clip("tests/data/mocap/cmu_135_06_daz_3s.bvh");
@@ -397,18 +398,72 @@ fn a_karate_start_keeps_the_vo() {
     let used = |cfg: &FusionConfig| {
         let sim = SensorSim::new(&c, &SensorConfig::default(), 1).unwrap();
         let r = run_with(sim, &imu, &vo, cfg);
-        r.counters.vo_used as f64 / r.counters.vo_received as f64
+        let k = r.counters;
+        // Poses before the filter has gravity are late, lost ones never usable.
+        let usable = k.vo_received - k.vo_lost - k.vo_late;
+        (k.vo_used as f64 / usable as f64, rms(&r))
     };
-    let default = used(&FusionConfig::default());
-    let tight = used(&FusionConfig {
+    let (default, rms_default) = used(&FusionConfig::default());
+    let (old, rms_old) = used(&FusionConfig {
+        init_samples: 40,
         init_tilt_sigma_rad: 0.1,
+        align_min_poses: 0,
         ..FusionConfig::default()
     });
-    println!("karate start: VO used {default:.2} (default), {tight:.2} (tilt prior 0.1 rad)");
-    assert!(default > 0.7, "default config used {default:.2} of the VO");
+    println!(
+        "karate start: VO used {default:.2} of the usable (default, rms {rms_default:.3} m), \
+         {old:.2} (former start-up, rms {rms_old:.3} m)"
+    );
+    assert!(default > 0.9, "default config used {default:.2} of the VO");
+    assert!(rms_default < 0.1, "default config: rms {rms_default} m");
     assert!(
-        tight < 0.2,
-        "the clip no longer exercises the start-up tilt ({tight:.2})"
+        old < 0.2,
+        "the clip no longer exercises the start-up ({old:.2})"
     );
     drop(sim);
+}
+
+/// The first 3 s of CMU 135_03 (karate): a start on which the filter's own linearisation goes
+/// wrong. Without the first map's visual-inertial alignment the scale runs onto its floor within
+/// eight poses and the gate then rejects the VO (seeds 1-3: 21-267 % of the path, the scale
+/// -1 to -99.8 % off); with it, the map is re-run from its first pose with the fitted scale,
+/// velocity and tilt (2.0-3.5 %).
+#[test]
+fn a_start_that_loses_the_scale_is_realigned() {
+    let c = clip("tests/data/mocap/cmu_135_03_daz_3s.bvh");
+    let go = |cfg: &FusionConfig| {
+        let sim = SensorSim::new(&c, &SensorConfig::default(), 2).unwrap();
+        let imu = sim.imu.samples.clone();
+        let vo = vo_stream(&sim);
+        let r = run_with(sim, &imu, &vo, cfg);
+        let e = trajectory_error(&est_positions(&r.est), &gt_positions(&r.sim)).unwrap();
+        let end = r.est.last().unwrap().unwrap();
+        let truth = true_scales(&r.sim)[0].1;
+        (e, end.scale as f64 / truth - 1.0, r.counters)
+    };
+    let (e, scale_err, k) = go(&FusionConfig::default());
+    let (e_off, scale_off, _) = go(&FusionConfig {
+        align_min_poses: 0,
+        ..FusionConfig::default()
+    });
+    println!(
+        "karate 135_03 start ({:.2} m): aligned {:.2} % of the path, scale {:+.2} %; \
+         without the alignment {:.2} %, scale {:+.2} %",
+        e.path_m,
+        e.rms_percent,
+        100.0 * scale_err,
+        e_off.rms_percent,
+        100.0 * scale_off
+    );
+    assert!(k.vo_alignments >= 1, "{k:?}");
+    assert!(
+        e.rms_percent < 6.0,
+        "aligned: {:.2} % of the path",
+        e.rms_percent
+    );
+    assert!(scale_err.abs() < 0.05, "aligned: scale {scale_err:+.4}");
+    assert!(
+        scale_off < -0.5,
+        "the clip no longer exercises the failure (scale {scale_off:+.3} without alignment)"
+    );
 }

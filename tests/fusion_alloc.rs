@@ -1,5 +1,5 @@
 //! Zero heap allocations in the filter: `Fusion::new`, `push_imu`, `push_vo` (anchoring,
-//! updates, gating, resets) and `camera_at` under a counting global allocator. The session is
+//! updates, gating, resets, the first map's alignment) and `camera_at` under a counting global allocator. The session is
 //! simulated before the count starts.
 mod alloc_support;
 
@@ -56,4 +56,10 @@ fn push_and_query_allocate_nothing() {
     assert!(hits > imu.len() / 2);
     let c = f.counters();
     assert!(c.vo_resets >= 2 && c.vo_used > 50, "{c:?}");
+    // The first map's visual-inertial alignment (snapshot, window, re-run) ran in the window.
+    assert!(c.vo_alignments >= 1, "{c:?}");
+    println!(
+        "Fusion: {} bytes by value; counters {c:?}",
+        std::mem::size_of::<Fusion>()
+    );
 }

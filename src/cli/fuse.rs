@@ -287,6 +287,17 @@ fn set_field(c: &mut FusionConfig, name: &str, v: f64) -> Result<()> {
         "max_vo_delay_s" => c.max_vo_delay_s = v,
         "coast_after_s" => c.coast_after_s = v,
         "lost_after_s" => c.lost_after_s = v,
+        "scale_converged_rel_sigma" => c.scale_converged_rel_sigma = v,
+        "align_min_poses" if v >= 0.0 && v.fract() == 0.0 && v <= u32::MAX as f64 => {
+            c.align_min_poses = v as u32
+        }
+        "align_min_poses" => bail!("--set align_min_poses={v}: not a whole number of poses"),
+        "init_samples" if v >= 1.0 && v.fract() == 0.0 && v <= u32::MAX as f64 => {
+            c.init_samples = v as u32
+        }
+        "init_samples" => bail!("--set init_samples={v}: not a whole number of samples"),
+        "align_rel_sigma" => c.align_rel_sigma = v,
+        "align_velocity_sigma_m_s" => c.align_velocity_sigma_m_s = v,
         _ => bail!("--set {name}: not a tunable FusionConfig field"),
     }
     Ok(())

@@ -10,6 +10,9 @@ pub const IMU_HISTORY: usize = 1024;
 /// newest IMU sample).
 pub const VO_PENDING: usize = 4;
 
+/// VO poses of a new map kept for its visual-inertial alignment (1.28 s at 25 Hz).
+pub const ALIGN_MAX: usize = 32;
+
 /// Error-state dimension.
 const N: usize = 22;
 const IP: usize = 0;
@@ -98,6 +101,25 @@ impl State {
     }
 }
 
+/// A new map's first poses and the filter just before it was anchored, for the one-off
+/// visual-inertial alignment of that map (parent module doc, "Aligning a new map").
+#[derive(Clone, Debug)]
+struct Align {
+    /// The filter at the map's first pose, before anchoring (`None`: nothing to align).
+    snap: Option<State>,
+    /// The map's poses so far, the first one included.
+    poses: heapless::Vec<VoPose, ALIGN_MAX>,
+}
+
+/// The alignment's answer: scale, velocity and acceleration corrections, the scale's relative
+/// standard deviation.
+struct AlignFit {
+    s: f64,
+    dv: V3,
+    da: V3,
+    rel_sigma: f64,
+}
+
 /// One recorded camera estimate (at an IMU sample).
 #[derive(Clone, Copy, Debug)]
 struct Entry {
@@ -145,7 +167,10 @@ pub(super) struct Core {
     /// Accepted IMU samples so far (= sequence number of the next one).
     n_imu: u64,
     last_imu_ns: Option<i64>,
+    /// Sum of the start-up accelerometer samples, each rotated by the gyro into the frame of
+    /// the first one, and that rotation (first sample's frame <- current sample's frame).
     init_sum_a: V3,
+    init_q: Uq,
     init_count: u32,
     /// Sequence number of the first estimate (`None`: not initialised).
     init_seq: Option<u64>,
@@ -155,6 +180,7 @@ pub(super) struct Core {
     front: State,
     out: [Entry; IMU_HISTORY],
     pending: heapless::Deque<VoPose, VO_PENDING>,
+    align: Align,
     pub(super) counters: FusionCounters,
 }
 
@@ -191,12 +217,17 @@ impl Core {
             n_imu: 0,
             last_imu_ns: None,
             init_sum_a: V3::zeros(),
+            init_q: Uq::identity(),
             init_count: 0,
             init_seq: None,
             filt: empty_state(),
             front: empty_state(),
             out: [ENTRY_ZERO; IMU_HISTORY],
             pending: heapless::Deque::new(),
+            align: Align {
+                snap: None,
+                poses: heapless::Vec::new(),
+            },
             counters: FusionCounters::default(),
         }
     }
@@ -261,7 +292,16 @@ impl Core {
         self.counters.imu_samples += 1;
 
         if self.init_seq.is_none() {
-            self.init_sum_a += v3(s.accel_m_s2);
+            if self.init_count > 0 {
+                // The head turns while gravity is averaged: rotate each reading into the first
+                // sample's frame (trapezoidal gyro, no bias known yet) before summing.
+                let prev = *self.sample(seq - 1);
+                let dt = (s.t_ns - prev.t_ns) as f64 * 1e-9;
+                let w = (v3(prev.gyro_rad_s) + v3(s.gyro_rad_s)) * 0.5;
+                self.init_q *= Uq::from_scaled_axis(w * dt);
+                self.init_q.renormalize();
+            }
+            self.init_sum_a += self.init_q * v3(s.accel_m_s2);
             self.init_count += 1;
             if self.init_count >= self.cfg.init_samples.max(1) {
                 self.initialise(seq);
@@ -342,21 +382,41 @@ impl Core {
         self.advance(&mut filt, vo.t_ns);
         match filt.map {
             Some(m) if m.id == vo.map_id => {
-                if self.update(&mut filt, vo) {
+                let used = self.update(&mut filt, vo);
+                if used {
                     self.counters.vo_used += 1;
                     filt.last_vo_ns = Some(vo.t_ns);
                 } else {
                     self.counters.vo_rejected += 1;
                     let m = filt.map.as_mut().expect("map checked above");
                     m.rejections += 1;
-                    if m.rejections >= self.cfg.reanchor_after_rejections.max(1) {
-                        self.anchor(&mut filt, vo, true);
-                        self.counters.vo_reanchors += 1;
-                    }
+                }
+                if self.align.snap.is_some() {
+                    // A new map's window: failures are answered by the alignment.
+                    self.try_align(&mut filt, vo, used);
+                } else if filt
+                    .map
+                    .is_some_and(|m| m.rejections >= self.cfg.reanchor_after_rejections.max(1))
+                {
+                    self.anchor(&mut filt, vo, true, self.cfg.scale_prior);
+                    self.counters.vo_reanchors += 1;
                 }
             }
             _ => {
-                self.anchor(&mut filt, vo, false);
+                self.align.poses.clear();
+                // Align only a map the filter cannot take on alone: one that starts while the
+                // velocity is still unknown (start-up, or after long coasting).
+                let v_sigma = libm::sqrt(
+                    (0..3)
+                        .map(|k| filt.cov[(IV + k, IV + k)])
+                        .fold(0.0, f64::max),
+                );
+                self.align.snap = (self.cfg.align_min_poses > 0
+                    && v_sigma > self.cfg.align_velocity_sigma_m_s)
+                    .then_some(filt);
+                // Cannot fail: just cleared, and ALIGN_MAX > 0.
+                let _ = self.align.poses.push(*vo);
+                self.anchor(&mut filt, vo, false, self.cfg.scale_prior);
                 self.counters.vo_resets += 1;
             }
         }
@@ -382,10 +442,12 @@ impl Core {
     /// Gravity from the mean specific force; the gauge (see the module doc).
     fn initialise(&mut self, seq: u64) {
         let s = *self.sample(seq);
-        let up = self.init_sum_a / self.init_count as f64;
+        // The mean specific force, brought from the first sample's frame to this one's.
+        let up = self.init_q.inverse() * (self.init_sum_a / self.init_count as f64);
         if up.norm().is_nan() || up.norm() <= 1.0 {
             // No usable gravity (free fall or a dead sensor): try again.
             self.init_sum_a = V3::zeros();
+            self.init_q = Uq::identity();
             self.init_count = 0;
             return;
         }
@@ -553,9 +615,9 @@ impl Core {
     }
 
     /// Anchors a map at `vo` from the current IMU state (state augmentation). `keep_scale`:
-    /// the same map jumped (keep the scale and its covariance); otherwise a new map with the
-    /// scale prior.
-    fn anchor(&self, st: &mut State, vo: &VoPose, keep_scale: bool) {
+    /// the same map jumped (keep the scale and its covariance); otherwise a new map whose scale
+    /// is `scale_mean` with the prior's relative standard deviation.
+    fn anchor(&self, st: &mut State, vo: &VoPose, keep_scale: bool, scale_mean: f64) {
         let c = &self.cfg;
         let r_wi = rot(&st.q);
         let q_wc = st.q * self.q_ic;
@@ -563,7 +625,7 @@ impl Core {
         let q_mc = uq_xyzw(vo.q_map_cam.map(|x| x as f64));
         let q_wm = q_wc * q_mc.inverse();
         let old = st.map.filter(|_| keep_scale);
-        let s = old.map_or(c.scale_prior, |m| m.s);
+        let s = old.map_or(scale_mean, |m| m.s);
         let rz = q_wm * v3(vo.p_map_cam);
         let p_wm = p_wc - rz * s;
         // e' = A e (+ noise): IMU errors unchanged; the map's errors follow the camera's.
@@ -599,7 +661,7 @@ impl Core {
         let mut blk = cov.fixed_view_mut::<3, 3>(IMT, IMP);
         blk += k.transpose() * sr2;
         if old.is_none() {
-            let sl = c.scale_prior_rel_sigma * c.scale_prior;
+            let sl = c.scale_prior_rel_sigma * scale_mean;
             let sl2 = sl * sl;
             let j = -rz;
             cov[(IMS, IMS)] = sl2;
@@ -691,10 +753,136 @@ impl Core {
         m.q_wm.renormalize();
         m.p_wm += dx.fixed_rows::<3>(IMP);
         // A scale stays positive.
-        m.s = (m.s + dx[IMS]).max(1e-3 * c.scale_prior.abs().max(1e-9));
+        m.s = (m.s + dx[IMS]).max(self.scale_floor());
         m.rejections = 0;
         st.map = Some(m);
         true
+    }
+
+    /// Adds `vo` (just processed in `filt`'s map; `used`: passed the gate) to the alignment
+    /// window. The map is re-run from its first pose with the fit (scale, velocity, tilt) as
+    /// the starting point once the fit pins the scale down, which ends the window; or, with
+    /// the window kept open, as soon as the filter fails on the map (a rejected pose or the
+    /// scale at its floor: the start-up linearisation went wrong); and with the last fit when
+    /// the window is full.
+    fn try_align(&mut self, filt: &mut State, vo: &VoPose, used: bool) {
+        let full = self.align.poses.push(*vo).is_err() || self.align.poses.len() == ALIGN_MAX;
+        let n = self.align.poses.len();
+        let floor = self.scale_floor();
+        let failing = !used || filt.map.is_some_and(|m| m.s <= floor * 1.5);
+        if n < (self.cfg.align_min_poses as usize).max(3) {
+            return;
+        }
+        let Some(fit) = self.align_fit() else {
+            if full {
+                self.align.snap = None;
+            }
+            return;
+        };
+        let confident = fit.rel_sigma <= self.cfg.align_rel_sigma;
+        if (confident || failing)
+            && let Some(st) = self.realign(&fit)
+        {
+            *filt = st;
+            self.counters.vo_alignments += 1;
+        }
+        if confident || full {
+            self.align.snap = None;
+        }
+    }
+
+    /// The smallest scale the filter keeps (a scale stays positive).
+    fn scale_floor(&self) -> f64 {
+        1e-3 * self.cfg.scale_prior.abs().max(1e-9)
+    }
+
+    /// The visual-inertial alignment of the window (parent module doc): dead-reckons the
+    /// snapshot through the window's IMU samples and fits, by linear least squares,
+    /// `s R_wm (z_k - z_0) - dv t_k - da t_k^2 / 2 = c_k - c_0` for the scale `s`, the velocity
+    /// correction `dv` and a constant world acceleration error `da` (a tilt or bias error),
+    /// with weak priors on `dv` and `da`. `None` when the window left the IMU ring, the fit is
+    /// singular, or the scale comes out non-positive.
+    fn align_fit(&self) -> Option<AlignFit> {
+        let snap = self.align.snap?;
+        let poses = &self.align.poses;
+        if self.n_imu - snap.next_seq >= IMU_HISTORY as u64 {
+            return None;
+        }
+        let c = &self.cfg;
+        let first = poses.first()?;
+        let q_wm = snap.q * self.q_ic * uq_xyzw(first.q_map_cam.map(|x| x as f64)).inverse();
+        let r_wm = rot(&q_wm);
+        let cam = |st: &State| st.p + rot(&st.q) * self.p_ic;
+        let c0 = cam(&snap);
+        let z0 = v3(first.p_map_cam);
+        let mut st = snap;
+        let mut m = SMatrix::<f64, 7, 7>::zeros();
+        let mut r = SVector::<f64, 7>::zeros();
+        let mut bb = 0.0;
+        for vo in poses.iter().skip(1) {
+            self.advance(&mut st, vo.t_ns);
+            let tau = (vo.t_ns - first.t_ns) as f64 * 1e-9;
+            let mut a = SMatrix::<f64, 3, 7>::zeros();
+            a.fixed_view_mut::<3, 1>(0, 0)
+                .copy_from(&(r_wm * (v3(vo.p_map_cam) - z0)));
+            a.fixed_view_mut::<3, 3>(0, 1)
+                .copy_from(&(M3::identity() * -tau));
+            a.fixed_view_mut::<3, 3>(0, 4)
+                .copy_from(&(M3::identity() * (-0.5 * tau * tau)));
+            let b = cam(&st) - c0;
+            m += a.transpose() * a;
+            r += a.transpose() * b;
+            bb += b.dot(&b);
+        }
+        // Priors relative to the VO noise: the velocity within 3x its initial sigma, the
+        // acceleration error within what the tilt prior and the bias tolerance allow.
+        let sv = 3.0 * c.init_velocity_sigma_m_s;
+        let sa = c.gravity_m_s2 * c.init_tilt_sigma_rad + c.accel_bias_sigma0;
+        let s2 = c.vo_position_sigma_m * c.vo_position_sigma_m;
+        for k in 1..4 {
+            m[(k, k)] += s2 / (sv * sv);
+            m[(k + 3, k + 3)] += s2 / (sa * sa);
+        }
+        let chol = m.cholesky()?;
+        let x = chol.solve(&r);
+        let s = x[0];
+        if !s.is_finite() || s <= 0.0 {
+            return None;
+        }
+        // Noise from the fit's own residuals (model errors included), floored at the VO's.
+        let rows = 3 * (poses.len() - 1);
+        let ssr = (bb - 2.0 * x.dot(&r) + (x.transpose() * m * x)[0]).max(0.0);
+        let sigma2 = (ssr / (rows.saturating_sub(7).max(1)) as f64).max(s2);
+        let var_s = sigma2 * chol.inverse()[(0, 0)];
+        Some(AlignFit {
+            s,
+            dv: x.fixed_rows::<3>(1).into_owned(),
+            da: x.fixed_rows::<3>(4).into_owned(),
+            rel_sigma: libm::sqrt(var_s) / s,
+        })
+    }
+
+    /// The map re-run from its first pose: the snapshot with the velocity and tilt corrected,
+    /// anchored with the aligned scale, then every pose of the window as an ordinary update.
+    fn realign(&self, f: &AlignFit) -> Option<State> {
+        let mut st = self.align.snap?;
+        let poses = &self.align.poses;
+        let g = self.cfg.gravity_m_s2;
+        // A world tilt phi makes the gravity-compensated acceleration err by
+        // (phi_y g, -phi_x g, 0); the fit's `da` is minus that error.
+        let phi = V3::new(f.da.y / g, -f.da.x / g, 0.0);
+        st.q = Uq::from_scaled_axis(-phi) * st.q;
+        st.q.renormalize();
+        st.v += f.dv;
+        let first = poses.first()?;
+        self.anchor(&mut st, first, false, f.s);
+        for vo in poses.iter().skip(1) {
+            self.advance(&mut st, vo.t_ns);
+            if self.update(&mut st, vo) {
+                st.last_vo_ns = Some(vo.t_ns);
+            }
+        }
+        st.finite().then_some(st)
     }
 
     fn health(&self, st: &State) -> FusionHealth {

@@ -65,6 +65,41 @@
 //!   (the covariance grows with the step, so the next VO poses pull the state back).
 //!   A non-finite filter state (never seen; a guard) restarts the filter (`filter_resets`).
 //!
+//! ## Aligning a new map (start-up)
+//! At start-up the filter knows neither the wearer's velocity (prior 0 +- 1 m/s; a session may
+//! start mid-stride) nor the map's scale (prior 1 +- 70 %), and its first VO updates linearise
+//! about both. Usually that converges; on some starts it does not: the scale estimate runs
+//! onto its positivity floor within a few poses and the gate then rejects the VO for good
+//! (karate 135_03, 21-267 % of the path). So a map that begins while the velocity is still
+//! unknown ([`FusionConfig::align_velocity_sigma_m_s`]) also gets a **visual-inertial
+//! alignment**, in the manner of VINS-Mono's initialisation but linear and tiny. The filter
+//! state just before the map was anchored is kept, with the map's first poses (up to
+//! [`ALIGN_MAX`]). From [`FusionConfig::align_min_poses`] poses on, the snapshot is
+//! dead-reckoned through the window's IMU samples (the filter's own propagation, no VO) and a
+//! 7-unknown linear least-squares problem is solved:
+//!
+//! `s R_wm (z_k - z_0) - dv t_k - da t_k^2 / 2 = c_k - c_0`,
+//!
+//! where `z_k` are the VO positions, `c_k` the dead-reckoned camera positions, `t_k` the time
+//! since the first pose, `R_wm` the anchor rotation, and the unknowns the scale `s`, the
+//! velocity correction `dv` and a constant world acceleration error `da` (what a tilt or
+//! accelerometer-bias error does to the gravity-compensated acceleration). `dv` and `da` get
+//! weak priors. The scale's standard deviation comes from the fit's residuals.
+//!
+//! If the scale is known to [`FusionConfig::align_rel_sigma`], or the filter is failing on
+//! the map (a pose gated out, or the scale at its floor), the map is **re-run from its first
+//! pose**. The snapshot gets the fitted velocity and the tilt implied by `da`, the map is
+//! anchored with the fitted scale (the usual prior width around it), and the window's poses go
+//! through the ordinary update. The filter then starts from a linearisation point that agrees
+//! with the data. A confident fit ends the window; a failure-triggered one leaves it open,
+//! so a later, better fit can re-run the map again. A window that fills without either
+//! changes nothing.
+//!
+//! Measured on training clips (`egopose fuse`, docs/fusion.md): the karate starts that lost
+//! the scale go to 2.0-3.5 % of the path. Nothing gets worse: a VO reset of a converged filter
+//! is not aligned (its velocity is known), and the reset test's step bound holds. The re-run
+//! costs about one IMU step per buffered sample, at most once per triggering pose.
+//!
 //! ## Latency: a lagging filter and a re-propagated front
 //! VO poses arrive tens of milliseconds after their image time. The filter proper (the
 //! **core**: nominal state and covariance) is kept at the image time of the last VO pose
@@ -85,9 +120,12 @@
 //! velocity and rate up to [`FusionConfig::max_extrapolation_s`] beyond it.
 //!
 //! ## Gauge
-//! Yaw and the origin are unobservable from IMU and VO. They are fixed at initialisation
-//! ([`FusionConfig::init_samples`] accelerometer samples averaged for gravity): the world
-//! origin is the camera's position then, world +z is up (against the mean specific force),
+//! Yaw and the origin are unobservable from IMU and VO. They are fixed at initialisation: the
+//! first [`FusionConfig::init_samples`] accelerometer samples (0.5 s at 400 Hz, about a step
+//! of a walk, so the gait's accelerations largely cancel) are averaged for gravity, each
+//! rotated by the integrated gyro into one frame first (the head turns meanwhile). Before that
+//! there is no estimate (health none; the VO poses meanwhile are counted late). The world
+//! origin is the camera's position at the end of that average, world +z is up (against the mean specific force),
 //! and world +x is the horizontal direction of the camera's +x axis (the wearer's right), so
 //! world +y is roughly the wearer's forward. The yaw is given a tiny initial variance and
 //! drifts afterwards only as gyro and VO yaw drift allow; evaluations align yaw and translation
@@ -100,8 +138,9 @@
 //! after that, and [`FusionHealth::Lost`] after [`FusionConfig::lost_after_s`] without VO.
 //!
 //! ## Memory and determinism
-//! [`Fusion`] is a fixed-size value (about 110 kB: the IMU ring, the output ring, two 22x22
-//! f64 covariances); nothing allocates. Plain f64 arithmetic in a fixed order: the same inputs
+//! [`Fusion`] is a fixed-size value (154,168 bytes, printed by `cargo test --test fusion_alloc
+//! -- --nocapture`: the IMU ring, the output ring, three filter states with their 22x22 f64
+//! covariances, the alignment window); nothing allocates, the alignment included. Plain f64 arithmetic in a fixed order: the same inputs
 //! give bit-identical outputs.
 //!
 //! ## Tuning and measured numbers
@@ -112,7 +151,7 @@ mod eskf;
 #[cfg(feature = "std")]
 pub mod eval;
 
-pub use eskf::{IMU_HISTORY, VO_PENDING};
+pub use eskf::{ALIGN_MAX, IMU_HISTORY, VO_PENDING};
 
 use crate::hal::{ImuSample, VoPose};
 use eskf::Core;
@@ -143,7 +182,9 @@ pub struct FusionConfig {
     pub gyro_bias_sigma0: f64,
     /// Initial accelerometer bias standard deviation per axis, m/s^2.
     pub accel_bias_sigma0: f64,
-    /// Accelerometer samples averaged to find gravity at start-up.
+    /// Accelerometer samples averaged (gyro-compensated) to find gravity at start-up. 200
+    /// (0.5 s): on 3 s walks 40 samples (0.1 s, tilted by the stride's accelerations) gave
+    /// 2-82 % of the path, 200 gave 0.7-5.3 % (with the alignment; docs/fusion.md).
     pub init_samples: u32,
     /// Initial velocity standard deviation per axis, m/s (the wearer may already be walking).
     pub init_velocity_sigma_m_s: f64,
@@ -189,6 +230,16 @@ pub struct FusionConfig {
     pub lost_after_s: f64,
     /// Health leaves `Initialising` when the scale's relative standard deviation is below this.
     pub scale_converged_rel_sigma: f64,
+    /// Poses of a new map before its visual-inertial alignment is tried (0: never align;
+    /// see the module doc, "Aligning a new map").
+    pub align_min_poses: u32,
+    /// The alignment is applied once its scale's relative standard deviation is below this
+    /// (or when its window of [`ALIGN_MAX`] poses is full).
+    pub align_rel_sigma: f64,
+    /// A new map is aligned only if the filter's velocity standard deviation (largest axis)
+    /// at its first pose is above this, m/s: at start-up or after long coasting, not after a
+    /// VO reset of a converged filter (which the filter handles without a jump).
+    pub align_velocity_sigma_m_s: f64,
     /// [`Fusion::camera_at`] extrapolates at most this far beyond the newest IMU sample, s.
     pub max_extrapolation_s: f64,
 }
@@ -221,7 +272,7 @@ impl Default for FusionConfig {
             // Turn-on tolerances +-0.5 dps, +-20 mg, as 1.5 sigma margins.
             gyro_bias_sigma0: 0.75 * core::f64::consts::PI / 180.0,
             accel_bias_sigma0: 30e-3 * STANDARD_GRAVITY,
-            init_samples: 40,
+            init_samples: 200,
             init_velocity_sigma_m_s: 1.0,
             init_tilt_sigma_rad: 0.5,
             init_yaw_sigma_rad: 1e-3,
@@ -247,6 +298,9 @@ impl Default for FusionConfig {
             coast_after_s: 0.3,
             lost_after_s: 3.0,
             scale_converged_rel_sigma: 0.03,
+            align_min_poses: 8,
+            align_rel_sigma: 0.05,
+            align_velocity_sigma_m_s: 0.2,
             max_extrapolation_s: 0.05,
         }
     }
@@ -322,6 +376,8 @@ pub struct FusionCounters {
     pub vo_resets: u64,
     /// Maps re-anchored after repeated gate rejections (an unannounced VO jump).
     pub vo_reanchors: u64,
+    /// New maps re-run from their first pose after the visual-inertial alignment.
+    pub vo_alignments: u64,
     /// Filter restarts after a non-finite state.
     pub filter_resets: u64,
 }
