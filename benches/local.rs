@@ -1,12 +1,16 @@
 //! The local model per frame on one core: `taskset -c 0 cargo bench --bench local`.
 //!
 //! Measures tract inference (f32 and int8, embedded models, single-threaded executor) on a
-//! sensor-size GREY8 frame, preprocessing alone (GREY8 sensor frame, YUYV sensor frame, S × S
+//! sensor-size GREY8 frame and on an already preprocessed input, each first with the C heap's
+//! default policy and then with the one the firmware binary sets at start-up (`src/heap.rs`), preprocessing alone (GREY8 sensor frame, YUYV sensor frame, S × S
 //! crop frame) and decoding alone. Like `benches/solve.rs` it also prints the CPU time the thread
 //! actually ran per call (`/proc/thread-self/schedstat`), which on the shared build machine is
 //! the honest one-core cost where wall-clock medians include waiting for a core.
 
 use std::hint::black_box;
+
+#[path = "../src/heap.rs"]
+mod heap;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use egopose::camera::Calibration;
@@ -97,26 +101,51 @@ fn benches(c: &mut Criterion) {
         );
     }
 
+    // tract with the C heap as the process starts, then as the firmware binary sets it
+    // (`src/heap.rs`: freed blocks kept, so tract's per-run tensors reuse warm pages). The
+    // policy cannot be undone in-process, so the default runs first; each row is printed with
+    // its heap policy, and the ratio of the two is the effect of the start-up call.
     let mut out = Box::new(LocalOutput::zeroed());
-    for precision in Precision::ALL {
-        let mut model = TractModel::from_embedded(precision, &calib).unwrap();
-        let name = format!(
-            "infer {} (preprocess + tract, GREY8 1280x1024)",
-            precision.name()
-        );
-        let mut g = c.benchmark_group("tract");
-        g.sample_size(20);
-        g.bench_function(&name, |b| {
-            b.iter(|| model.infer(black_box(&f_grey), &mut out).unwrap())
-        });
-        g.finish();
-        report(
-            &name,
-            20,
-            cpu_us(20, || {
-                model.infer(black_box(&f_grey), &mut out).unwrap();
-            }),
-        );
+    pre.run(&f_grey, &mut input).unwrap();
+    let mut models: Vec<(Precision, TractModel)> = Precision::ALL
+        .iter()
+        .map(|&p| (p, TractModel::from_embedded(p, &calib).unwrap()))
+        .collect();
+    for heap_policy in ["default heap", "retained heap"] {
+        if heap_policy == "retained heap" && !heap::retain_freed_memory() {
+            println!(
+                "heap policy: not available on this target; the retained rows repeat the default"
+            );
+        }
+        for (precision, model) in models.iter_mut() {
+            let mut g = c.benchmark_group("tract");
+            g.sample_size(20);
+            let name = format!(
+                "infer {} (preprocess + tract, GREY8 1280x1024, {heap_policy})",
+                precision.name()
+            );
+            g.bench_function(&name, |b| {
+                b.iter(|| model.infer(black_box(&f_grey), &mut out).unwrap())
+            });
+            report(
+                &name,
+                20,
+                cpu_us(20, || model.infer(black_box(&f_grey), &mut out).unwrap()),
+            );
+            let name = format!(
+                "run {} (tract only, preprocessed input, {heap_policy})",
+                precision.name()
+            );
+            g.bench_function(&name, |b| {
+                b.iter(|| model.run_input(black_box(&input), &mut out).unwrap())
+            });
+            report(
+                &name,
+                20,
+                cpu_us(20, || model.run_input(black_box(&input), &mut out).unwrap()),
+            );
+            g.finish();
+        }
     }
 
     let dec = Decoder::new(&calib);
