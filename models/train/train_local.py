@@ -172,6 +172,31 @@ def targets(uv):
     return np.nan_to_num(t, nan=0.0).astype(np.float32)
 
 
+# Mo2Cap2 order with left and right exchanged (neck stays; shoulder..wrist, hip..toe swap)
+MIRROR = [0, 4, 5, 6, 1, 2, 3, 11, 12, 13, 14, 7, 8, 9, 10]
+
+
+def mirror_half(img_u8, uv, depth, rng):
+    """Mirrors each sample with probability 1/2: the image left-right about the crop centre, u
+    to S - u, left and right joints exchanged. Valid because the crop is centred on the
+    fisheye's distortion centre and the projection is radial (the calibration's affine part is
+    within 0.04 % of identity), so a mirrored view is the view of the mirrored body; depths are
+    distances from the camera centre and do not change."""
+    flip = rng.random(img_u8.shape[0]) < 0.5
+    img, uv, depth = img_u8.copy(), uv.copy(), depth.copy()
+    # the distortion centre is at crop coordinate S/2 and pixel i samples coordinate i
+    # (camera::CropMap), so column i comes from column S - i; column 0 would come from column S,
+    # outside the crop (and the image circle): black
+    m = np.zeros_like(img[flip])
+    m[:, :, 1:] = img[flip][:, :, :0:-1]
+    img[flip] = m
+    m = uv[flip][:, MIRROR]
+    m[..., 0] = S - m[..., 0]
+    uv[flip] = m
+    depth[flip] = depth[flip][:, MIRROR]
+    return img, uv, depth
+
+
 def augment(img_u8, rng):
     """Photometric only (the geometry is the calibration's): gain, gamma, sensor noise."""
     x = img_u8.astype(np.float32) / 255.0
@@ -229,10 +254,16 @@ def train(args):
     opt = optax.adam(sched)
     cfg = dict(data=os.path.abspath(args.data), steps=args.steps, seed=args.seed, batch=args.batch,
                lr=args.lr, n_train=int(n), macs=macs(), depth_weight=args.depth_weight,
-               init=args.init and os.path.abspath(args.init))
+               init=args.init and os.path.abspath(args.init), mirror=args.mirror)
     ckpt = os.path.join(args.run, "ckpt.pkl")
     base, base_command = None, ""
-    if args.init:
+    if args.init and args.init.endswith(".onnx"):
+        # a shipped f32 model: its initializers are the trained parameters, written verbatim by
+        # build_onnx (same names, OIHW), so this starts from exactly the run that exported it
+        base = dict(params=params_from_onnx(args.init), step=f"sha256 {sha256(args.init)}",
+                    command="")
+        base_command = onnx_provenance(args.init) + "; "
+    elif args.init:
         base = pickle.load(open(os.path.join(args.init, "ckpt.pkl"), "rb"))
         base_command = base["command"] + "; "
     if os.path.exists(ckpt):
@@ -294,8 +325,11 @@ def train(args):
     for it in range(step0, args.steps):
         rng = np.random.default_rng([args.seed, it])
         idx = rng.integers(0, n, args.batch)
-        xb = augment(x[idx], rng)
-        params, ostate, l, (lh, ld) = step(params, ostate, xb, targets(uv[idx]), dep[idx])
+        xb, uvb, db = x[idx], uv[idx], dep[idx]
+        if args.mirror:
+            xb, uvb, db = mirror_half(xb, uvb, db, rng)
+        xb = augment(xb, rng)
+        params, ostate, l, (lh, ld) = step(params, ostate, xb, targets(uvb), db)
         acc[0] += float(l); acc[1] += float(lh); acc[2] += float(ld)
         done = it + 1
         if done % args.log_every == 0:
@@ -320,6 +354,37 @@ def train(args):
             os.replace(ckpt + ".tmp", ckpt)
             secs0, t0, step0 = secs0 + time.time() - t0, time.time(), done
     log("done")
+
+
+def onnx_provenance(path, manifest="models/manifest.toml"):
+    """How an f32 ONNX given to --init was made: its manifest entry's `how` (found by sha256,
+    so it is the recipe of exactly these weights), or a note naming the file and hash."""
+    import tomllib
+
+    h = sha256(path)
+    try:
+        arts = tomllib.load(open(manifest, "rb")).get("artifact", [])
+    except OSError:
+        arts = []
+    for a in arts:
+        if a.get("sha256") == h:
+            return f"{a['how']} (-> {a['path']}, sha256 {h})"
+    return f"(weights of {path}, sha256 {h}, not in {manifest})"
+
+
+def params_from_onnx(path):
+    """The parameters of a model written by build_onnx, read back from its initializers."""
+    import onnx
+    from onnx import numpy_helper
+
+    inits = {t.name: numpy_helper.to_array(t) for t in onnx.load(path).graph.initializer}
+    want = init_params(0)
+    p = {}
+    for k, v in want.items():
+        if k not in inits or inits[k].shape != v.shape or inits[k].dtype != np.float32:
+            sys.exit(f"{path}: no float32 initializer {k} of shape {v.shape}: not this network")
+        p[k] = inits[k]
+    return p
 
 
 # ---------------------------------------------------------------- export
@@ -530,6 +595,8 @@ def export(args):
     summary.update(seed=st["cfg"]["seed"], steps=st["step"], batch=st["cfg"]["batch"],
                    train_seconds=round(st["train_seconds"]), history=st["history"],
                    n_train=st["cfg"]["n_train"], train_command=st["command"],
+                   train_data={k: json.load(open(os.path.join(st["cfg"]["data"], "dataset.json")))[k]
+                               for k in ("seed", "frames_per_clip", "variants")},
                    export_command="python " + " ".join([RECIPE] + sys.argv[1:]))
     json.dump(summary, open(os.path.join(args.run, "export.json"), "w"), indent=1)
     log(json.dumps({k: v for k, v in summary.items() if k != "history"}))
@@ -546,7 +613,10 @@ def main():
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--depth-weight", type=float, default=10.0, help="loss per metre of depth error")
-    t.add_argument("--init", help="start from this run's weights (a second, fine-tuning stage)")
+    t.add_argument("--init", help="start from this run's weights, or from an f32 ONNX this script "
+                   "exported (a further, fine-tuning stage)")
+    t.add_argument("--mirror", action="store_true",
+                   help="mirror half of each batch (image, u, left/right joints)")
     t.add_argument("--log-every", type=int, default=50)
     t.add_argument("--ckpt-every", type=int, default=500)
     e = sub.add_parser("export")

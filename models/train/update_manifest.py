@@ -70,7 +70,9 @@ LEND = "# END local pose model"
 
 def local_entries(e):
     t = e["test"]
-    data = (f"egopose render dataset (seed 0, 80 frames per clip, 3 variants): {e['n_train']} training frames; "
+    d = e.get("train_data", dict(seed=0, frames_per_clip=80, variants=3))
+    data = (f"egopose render dataset (seed {d['seed']}, {d['frames_per_clip']} frames per clip, {d['variants']} "
+            f"variants): {e['n_train']} training frames; "
             "test split = the 25 clips of models/train/split.toml (never trained on), validation = the dataset's val "
             "shards; CMU, DeepMimic, ReActIdle; no Bandai Namco")
     how = f"{e['train_command']}; {e['export_command']}"
