@@ -120,29 +120,20 @@ fn benches(c: &mut Criterion) {
         for (precision, model) in models.iter_mut() {
             let mut g = c.benchmark_group("tract");
             g.sample_size(20);
-            let name = format!(
-                "infer {} (preprocess + tract, GREY8 1280x1024, {heap_policy})",
-                precision.name()
+            let p = precision.name();
+            // Both measures of one call: criterion's wall-clock median and the schedstat CPU
+            // time per call.
+            let mut time = |name: String, f: &mut dyn FnMut()| {
+                g.bench_function(&name, |b| b.iter(&mut *f));
+                report(&name, 20, cpu_us(20, &mut *f));
+            };
+            time(
+                format!("infer {p} (preprocess + tract, GREY8 1280x1024, {heap_policy})"),
+                &mut || model.infer(black_box(&f_grey), &mut out).unwrap(),
             );
-            g.bench_function(&name, |b| {
-                b.iter(|| model.infer(black_box(&f_grey), &mut out).unwrap())
-            });
-            report(
-                &name,
-                20,
-                cpu_us(20, || model.infer(black_box(&f_grey), &mut out).unwrap()),
-            );
-            let name = format!(
-                "run {} (tract only, preprocessed input, {heap_policy})",
-                precision.name()
-            );
-            g.bench_function(&name, |b| {
-                b.iter(|| model.run_input(black_box(&input), &mut out).unwrap())
-            });
-            report(
-                &name,
-                20,
-                cpu_us(20, || model.run_input(black_box(&input), &mut out).unwrap()),
+            time(
+                format!("run {p} (tract only, preprocessed input, {heap_policy})"),
+                &mut || model.run_input(black_box(&input), &mut out).unwrap(),
             );
             g.finish();
         }
