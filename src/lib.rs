@@ -65,8 +65,10 @@
 //!   nothing after start-up.
 //! - Time and inputs are passed in; the same inputs give the same outputs, bit for bit.
 //! - Every captured frame yields exactly one output record; degraded is a status, never silence.
+//! - No `unsafe` in the core. The crate denies it; the one exception is in the std edge,
+//!   `local::tract` (a `vzeroupper` after each tract run on x86, module doc there).
 #![cfg_attr(not(feature = "std"), no_std)]
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 #![warn(missing_docs)]
 
 pub use egopose_hal as hal;

@@ -21,7 +21,9 @@
 //! back, so no input is allocated per frame), the plan runs single-threaded (tract's default
 //! executor), and both outputs are copied into the caller's [`LocalOutput`]. tract itself
 //! allocates during a run (its intermediate tensors); the test `tract_allocations_per_run`
-//! counts them.
+//! counts them. After each run the x86 vector state tract leaves behind is cleared
+//! (`clear_avx_upper_state`, the crate's one `unsafe` block): without that the SSE code that
+//! follows (the next preprocessing, the decoder, the solver) ran up to 3x slower.
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -397,13 +399,12 @@ impl TractModel {
     }
 
     fn run(&mut self, out: &mut LocalOutput) -> Result<(), LocalError> {
-        let outputs = self
-            .state
-            .run(tvec![Arc::clone(&self.input).into_tvalue()])
-            .map_err(|e| {
-                log::warn!("{}: tract run failed: {e:#}", self.label);
-                LocalError::Runtime
-            })?;
+        let outputs = self.state.run(tvec![Arc::clone(&self.input).into_tvalue()]);
+        clear_avx_upper_state();
+        let outputs = outputs.map_err(|e| {
+            log::warn!("{}: tract run failed: {e:#}", self.label);
+            LocalError::Runtime
+        })?;
         let get = |ix: usize, len: usize| -> Result<&[f32], LocalError> {
             let s = outputs
                 .get(ix)
@@ -425,6 +426,27 @@ impl TractModel {
         } else {
             Err(LocalError::NonFinite)
         }
+    }
+}
+
+/// Zeroes the upper halves of the x86 vector registers after a tract run (`vzeroupper`).
+///
+/// tract's x86 kernels (AVX2/FMA) return with those halves dirty, and this crate is built for
+/// the x86-64 baseline (SSE2, legacy encoding). A CPU then runs every SSE instruction that
+/// follows with a false dependency on the dirty state: the preprocessing of the next frame
+/// took 2.4 ms after a tract run against 0.83 ms before the first one, and 0.86 ms once the
+/// state was cleared (`examples/tract_profile.rs` times whole runs; the effect shows in
+/// `cargo bench --bench local`, "infer" against "preprocess" + "run"). The solver and
+/// decoder, also SSE, pay it too. On other architectures this does nothing.
+#[allow(unsafe_code)]
+fn clear_avx_upper_state() {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: the instruction exists on this CPU (checked at run time just above). It only
+        // zeroes bits 128-255 of the vector registers, which hold no live value of this crate
+        // here (built without AVX, it never uses them; the intrinsic tells the compiler what it
+        // clobbers), and it reads or writes no memory.
+        unsafe { std::arch::x86_64::_mm256_zeroupper() }
     }
 }
 
