@@ -27,17 +27,18 @@
 //! Coordinates: image pixels ↔ crop (model input) by [`crate::camera::CropMap`] (pixel centres
 //! at integers in both); crop `q` ↔ heatmap `h = (q + ½)/4 − ½`.
 //!
-//! # Measured (UNTRAINED bring-up models; the lead's trained export replaces them)
+//! # Measured (the shipped stage-3 models; README, "Local pose model")
 //!
 //! - Parity (`cargo test --test local -- --nocapture`, 2 golden frames): f32 max |tract −
-//!   onnxruntime| 2.1e-6 (heatmaps), 8.7e-6 m (depth); int8 0 (heatmaps) and 1.3e-5 m (depth)
-//!   against steps of 1.3e-2 / 1.1e-2.
+//!   onnxruntime| 7.5e-7 (heatmaps), 4.5e-5 m (depth). int8: depth within one output step;
+//!   98.6 % of heatmap cells within one step, the rest up to 12 (rounding differences that
+//!   spread through the quantized layers; the test's doc says why it bounds a share).
+//! - Test split (`egopose local eval --data DIR --split test --precision both --stride 2`): f32
+//!   PCK@10px 81.4 %, PA-MPJPE 113.1 mm; int8 81.2 %, 114.5 mm.
 //! - Subpixel error on sampled Gaussians: 4.8e-7 cells worst (206 cases incl. border-adjacent).
 //! - Allocations (`cargo test --test local_alloc -- --nocapture`): preprocess + decode 0; one
 //!   tract run on a sensor frame: f32 141 allocations / 7.6 MB, int8 9,806 / 11.1 MB.
-//! - Speed: not yet measured in release (`taskset -c 0 cargo bench --bench local`); the debug
-//!   CLI (tract at opt-level 2, this crate at 0) on the shared 2-core machine under load ~10
-//!   took 75 ms (f32) and 102 ms (int8) per frame wall clock: not a single-core number.
+//! - Speed: `taskset -c 1 cargo bench --bench local` (README has the table).
 //! - Test split (`egopose local eval --data /work/data/sim --stride 20`, 261 frames): chance level
 //!   for untrained weights (PCK@10px 1.9 % f32, 2.2 % int8).
 
