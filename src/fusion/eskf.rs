@@ -527,7 +527,7 @@ impl Core {
         let r_half = rot(&(st.q * Uq::from_scaled_axis(w * (0.5 * dt))));
         let acc = r_half * a + V3::new(0.0, 0.0, -c.gravity_m_s2);
         // Camera position before the step (the map's yaw pivots about it).
-        let p_cam = st.p + rot(&st.q) * self.p_ic;
+        let p_cam = self.camera_position(st);
         let speed = st.v.norm();
         st.p += st.v * dt + acc * (0.5 * dt * dt);
         st.v += acc * dt;
@@ -614,16 +614,25 @@ impl Core {
         }
     }
 
+    /// The camera's world position in `st` (through `T_imu_cam`).
+    fn camera_position(&self, st: &State) -> V3 {
+        st.p + rot(&st.q) * self.p_ic
+    }
+
+    /// `q_world_map` that makes `vo`'s camera orientation agree with `st`'s: how a map is
+    /// anchored, and the rotation the alignment fits the map's positions with.
+    fn map_rotation(&self, st: &State, vo: &VoPose) -> Uq {
+        st.q * self.q_ic * uq_xyzw(vo.q_map_cam.map(|x| x as f64)).inverse()
+    }
+
     /// Anchors a map at `vo` from the current IMU state (state augmentation). `keep_scale`:
     /// the same map jumped (keep the scale and its covariance); otherwise a new map whose scale
     /// is `scale_mean` with the prior's relative standard deviation.
     fn anchor(&self, st: &mut State, vo: &VoPose, keep_scale: bool, scale_mean: f64) {
         let c = &self.cfg;
         let r_wi = rot(&st.q);
-        let q_wc = st.q * self.q_ic;
-        let p_wc = st.p + r_wi * self.p_ic;
-        let q_mc = uq_xyzw(vo.q_map_cam.map(|x| x as f64));
-        let q_wm = q_wc * q_mc.inverse();
+        let p_wc = self.camera_position(st);
+        let q_wm = self.map_rotation(st, vo);
         let old = st.map.filter(|_| keep_scale);
         let s = old.map_or(scale_mean, |m| m.s);
         let rz = q_wm * v3(vo.p_map_cam);
@@ -810,10 +819,8 @@ impl Core {
         }
         let c = &self.cfg;
         let first = poses.first()?;
-        let q_wm = snap.q * self.q_ic * uq_xyzw(first.q_map_cam.map(|x| x as f64)).inverse();
-        let r_wm = rot(&q_wm);
-        let cam = |st: &State| st.p + rot(&st.q) * self.p_ic;
-        let c0 = cam(&snap);
+        let r_wm = rot(&self.map_rotation(&snap, first));
+        let c0 = self.camera_position(&snap);
         let z0 = v3(first.p_map_cam);
         let mut st = snap;
         let mut m = SMatrix::<f64, 7, 7>::zeros();
@@ -829,7 +836,7 @@ impl Core {
                 .copy_from(&(M3::identity() * -tau));
             a.fixed_view_mut::<3, 3>(0, 4)
                 .copy_from(&(M3::identity() * (-0.5 * tau * tau)));
-            let b = cam(&st) - c0;
+            let b = self.camera_position(&st) - c0;
             m += a.transpose() * a;
             r += a.transpose() * b;
             bb += b.dot(&b);
