@@ -50,11 +50,12 @@ struct GoldenMeta {
 /// the depths within one output quantization step, and at least 97 % of the heatmap cells within
 /// one step, none more than 16. Inputs go through the runner's own frame path (GREY8 crops).
 ///
-/// Why int8 has a share and not a bound: the two runtimes round requantization differently, and
-/// a one-step difference in an early layer spreads through the 13 quantized layers after it.
-/// The stage-2 model stayed inside one step everywhere by luck. On the stage-3 model 0.9-1.9 %
-/// of the cells differ by 2-12 steps, while the decoded accuracy is the same: test-split PCK
-/// 81.2 % in both runtimes, and 29 of 30 golden peaks in the same cell.
+/// Why int8 has a share and not a bound end to end: each layer agrees within one step given the
+/// same input (`each_int8_layer_matches_onnxruntime_within_one_step`), but onnxruntime rounds a
+/// few near-ties the other way in an early layer, and the quantized layers after it amplify a
+/// one-step difference. The stage-2 model stayed inside one step everywhere by luck. On the
+/// stage-3 model 0.9-1.9 % of the cells differ by 2-12 steps, while the decoded accuracy is the
+/// same: test-split PCK 81.2 % in both runtimes, and 29 of 30 golden peaks in the same cell.
 #[test]
 fn tract_matches_onnxruntime_goldens() {
     let meta: GoldenMeta =
@@ -115,6 +116,54 @@ fn tract_matches_onnxruntime_goldens() {
         }
         assert!(worst_d <= tol_d, "{p} depth {worst_d} > {tol_d}");
     }
+}
+
+/// tract int8 against the exact int8 graph (`models/train/int8_parity.py`: int64 accumulators,
+/// f64 requantization rounded half to even, the float ops in f32) on the golden frames, through
+/// the runner's frame path: within one output step on every heatmap cell and every depth. This
+/// is the issue's one-step contract, end to end, against a reference that is right by
+/// construction; onnxruntime itself is 12 steps off it on frame 1 (see the test above).
+#[test]
+fn tract_int8_is_the_exact_int8_graph_within_one_step() {
+    let meta: GoldenMeta =
+        serde_json::from_slice(&std::fs::read(data("golden.json")).unwrap()).unwrap();
+    let input = npy(&data("golden_input.npy"));
+    let n = input.shape[0];
+    let hm = npy(&data("golden_int8_exact_heatmaps.npy"));
+    let dp = npy(&data("golden_int8_exact_depth.npy"));
+    assert_eq!(hm.shape, vec![n, J, W, W]);
+    assert_eq!(dp.shape, vec![n, J]);
+    let (hm, dp) = (hm.f32(), dp.f32());
+    let mut model = TractModel::from_embedded(Precision::Int8, &calib()).unwrap();
+    let mut out = Box::new(LocalOutput::zeroed());
+    let (mut worst_hm, mut worst_d, mut off) = (0.0f32, 0.0f32, 0usize);
+    for k in 0..n {
+        let img = &input.u8()[k * S * S..(k + 1) * S * S];
+        let f = frame(S as u32, S as u32, S as u32, PixelFormat::Grey8, img);
+        model.infer(&f, &mut out).unwrap();
+        let want = &hm[k * J * W * W..(k + 1) * J * W * W];
+        worst_hm = worst_hm.max(max_abs(&out.heatmaps, want));
+        off += out
+            .heatmaps
+            .iter()
+            .zip(want)
+            .filter(|(a, b)| (*a - *b).abs() > 1e-6)
+            .count();
+        worst_d = worst_d.max(max_abs(&out.depth_m, &dp[k * J..(k + 1) * J]));
+    }
+    println!(
+        "int8: max |tract - exact| heatmaps {worst_hm:.3e} (step {:.3e}; {off} of {} cells off), \
+         depth {worst_d:.3e} m (step {:.3e})",
+        meta.int8_heatmaps_step,
+        n * J * W * W,
+        meta.int8_depth_step
+    );
+    // A hair over one step: the goldens went through f32 in numpy.
+    assert!(
+        worst_hm <= meta.int8_heatmaps_step * 1.01,
+        "heatmaps {worst_hm}"
+    );
+    assert!(worst_d <= meta.int8_depth_step, "depth {worst_d}");
 }
 
 /// The crop path is exactly `grey / 255` for the simulator's crops (their zeros outside the
@@ -535,4 +584,101 @@ fn decode_handles_corners_bad_depths_and_nans() {
     dec.decode(&out, &mut pose).unwrap();
     assert_eq!((pose.confidence[2], pose.confidence[5]), (0.0, 0.0));
     assert!(pose.confidence[6] > 0.9);
+}
+
+#[derive(serde::Deserialize)]
+struct LayerGolden {
+    node: String,
+    input: String,
+    output: String,
+    input_shape: Vec<usize>,
+    output_shape: Vec<usize>,
+}
+
+#[derive(serde::Deserialize)]
+struct LayerMeta {
+    int8_layers: Vec<LayerGolden>,
+}
+
+/// Every QLinearConv of the shipped int8 model, cut out of tract's own graph and fed
+/// onnxruntime's uint8 input for it (golden frame 1, `tests/data/local/int8_layers/`), gives
+/// onnxruntime's output within one quantization step, and differs on at most 1 % of the cells.
+///
+/// This is where the one-step contract holds exactly. On the shipped model 4 of 845,824 cells
+/// differ, all in `down32`, all by one step, all the same near-tie: accumulator 1284 times the
+/// multiplier 0.0050623056 is 6.50000036 exactly (so 7), but onnxruntime's f32 multiplier makes
+/// it 6.5 and rounds half to even (6); tract gives 7 (`out/parity/ties.py` of the stage-4 note).
+/// End to end the one-step rule cannot hold: the 11 quantized layers after `down32` amplify
+/// those four steps to up to 12 at the heatmap head (`tract_matches_onnxruntime_goldens`).
+/// A runtime that rounds or accumulates differently in any layer fails here, naming the layer.
+#[test]
+fn each_int8_layer_matches_onnxruntime_within_one_step() {
+    use tract_onnx::prelude::*;
+    let meta: LayerMeta =
+        serde_json::from_slice(&std::fs::read(data("golden.json")).unwrap()).unwrap();
+    assert_eq!(meta.int8_layers.len(), 15, "every QLinearConv has a golden");
+    let model_path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/local/pose_int8.onnx");
+    let full = tract_onnx::onnx().model_for_path(&model_path).unwrap();
+    let layer_file = |t: &str| npy(&data(&format!("int8_layers/{t}.npy")));
+    let (mut cells, mut differ) = (0usize, 0usize);
+    for l in &meta.int8_layers {
+        let x = layer_file(&l.input);
+        let want = layer_file(&l.output);
+        assert_eq!(x.shape, l.input_shape, "{}", l.input);
+        assert_eq!(want.shape, l.output_shape, "{}", l.output);
+        // tract cuts at nodes; the goldens name tensors (ONNX outputs, tract's outlet labels).
+        let node_of = |t: &str| {
+            let o = full
+                .find_outlet_label(t)
+                .unwrap_or_else(|| panic!("no tensor {t}"));
+            full.node(o.node).name.clone()
+        };
+        let model = full
+            .clone()
+            .with_input_names([node_of(&l.input)])
+            .unwrap()
+            .with_outputs_by_name([node_of(&l.output)])
+            .unwrap()
+            .with_input_fact(0, u8::fact(&l.input_shape).into())
+            .unwrap()
+            .into_optimized()
+            .unwrap()
+            .into_runnable()
+            .unwrap();
+        let input = Tensor::from_shape(&l.input_shape, x.u8()).unwrap();
+        let out = model.run(tvec!(input.into())).unwrap();
+        assert_eq!(
+            out[0].datum_type().unquantized(),
+            u8::datum_type(),
+            "{}",
+            l.node
+        );
+        let got = out[0].to_plain_array_view::<u8>().unwrap();
+        let got = got.as_slice().unwrap();
+        assert_eq!(got.len(), want.u8().len(), "{}", l.node);
+        let (mut worst, mut n) = (0u8, 0usize);
+        for (a, b) in got.iter().zip(want.u8()) {
+            let d = a.abs_diff(*b);
+            worst = worst.max(d);
+            n += (d > 0) as usize;
+        }
+        println!(
+            "{}: {n} of {} cells differ, by at most {worst} step(s)",
+            l.node,
+            got.len()
+        );
+        assert!(worst <= 1, "{}: {worst} steps from onnxruntime", l.node);
+        // Ties are rare: a runtime that rounds every requantization its own way differs on
+        // about half the cells.
+        assert!(
+            n * 100 <= got.len(),
+            "{}: {n} of {} cells differ",
+            l.node,
+            got.len()
+        );
+        cells += got.len();
+        differ += n;
+    }
+    println!("all 15 layers: {differ} of {cells} cells differ by one step, none by more");
 }

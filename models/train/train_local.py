@@ -12,6 +12,11 @@
             QLinearConv, standard ops only), parity goldens from onnxruntime, and RUN/export.json
             (hashes, shapes, quantization parameters, validation numbers) for the manifest.
     init    --out DIR   exports an untrained model with the final graph (for bring-up only).
+    int8-goldens [--model models/local/pose_int8.onnx] [--goldens tests/data/local]
+            (re)writes only the int8 reference goldens (`export` writes them too): the per-layer
+            ones (onnxruntime's uint8 input and output of every QLinearConv on golden frame 1,
+            GOLDENS/int8_layers/) and the exact int8 graph's outputs on the golden frames
+            (golden_int8_exact_*.npy; models/train/int8_parity.py), listed in golden.json.
 
 Splits (by clip, never by frame): the clips listed in models/train/split.toml (the motion
 priors' held-out clips) are the TEST split; the dataset's own `val` shards are validation; the
@@ -516,6 +521,60 @@ def sha256(path):
     return h.hexdigest()
 
 
+def layer_goldens(i8_path, image, goldens):
+    """Per-layer int8 goldens: onnxruntime's uint8 input and output of every QLinearConv of
+    `i8_path` on one frame, so a runtime can be checked layer by layer on identical inputs
+    (end to end, a one-step rounding difference in one layer is amplified by the layers after
+    it; tests/local.rs). Writes GOLDENS/int8_layers/<tensor>.npy and int8_layers.json."""
+    import onnx
+    import onnxruntime as ort
+    from onnx import helper
+
+    m = onnx.load(i8_path)
+    convs = [n for n in m.graph.node if n.op_type == "QLinearConv"]
+    want = sorted({t for n in convs for t in (n.input[0], n.output[0])})
+    have = {o.name for o in m.graph.output}
+    for t in want:
+        if t not in have:
+            m.graph.output.append(helper.make_empty_tensor_value_info(t))
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    # as written: no fusions, so every named tensor exists (the outputs are the same at every
+    # optimisation level for this model)
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+    sess = ort.InferenceSession(m.SerializeToString(), so, providers=["CPUExecutionProvider"])
+    x = image[None, None].astype(np.float32) / 255.0
+    vals = dict(zip([o.name for o in sess.get_outputs()], sess.run(None, {"image": x})))
+    d = os.path.join(goldens, "int8_layers")
+    os.makedirs(d, exist_ok=True)
+    for t in want:
+        assert vals[t].dtype == np.uint8, (t, vals[t].dtype)
+        np.save(os.path.join(d, t + ".npy"), vals[t])
+    return [dict(node=n.name, input=n.input[0], output=n.output[0],
+                 input_shape=list(vals[n.input[0]].shape), output_shape=list(vals[n.output[0]].shape))
+            for n in convs]
+
+
+def int8_goldens(i8_path, gin, goldens):
+    """The int8 reference goldens beside onnxruntime's: per layer (frame 1) and the exact int8
+    graph end to end (both frames). Returns the golden.json entries that describe them."""
+    import onnx
+    from onnx import numpy_helper
+    from int8_parity import exact_graph
+
+    m = onnx.load(i8_path)
+    inits = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
+    hms, ds = [], []
+    for img in gin:
+        v = exact_graph(m, inits, img[None, None].astype(np.float32) / 255.0)
+        hms.append(v["heatmaps"][0]); ds.append(v["depth"][0])
+    np.save(os.path.join(goldens, "golden_int8_exact_heatmaps.npy"), np.stack(hms).astype(np.float32))
+    np.save(os.path.join(goldens, "golden_int8_exact_depth.npy"), np.stack(ds).astype(np.float32))
+    return {"int8_exact": "models/train/int8_parity.py exact_graph: int64 accumulators, f64 "
+                          "requantization rounded half to even, float ops in f32",
+            "int8_layers_frame": 1, "int8_layers": layer_goldens(i8_path, gin[1], goldens)}
+
+
 def export_model(p, out, data, goldens, run=None):
     import onnx
     import onnxruntime as ort
@@ -558,7 +617,8 @@ def export_model(p, out, data, goldens, run=None):
             np.save(os.path.join(goldens, f"golden_{name}_depth.npy"), res[name][1])
         json.dump({"int8_heatmaps_step": steps["heatmaps"], "int8_depth_step": steps["depth_map"],
                    "frames": [int(i) for i in pick], "clips": [clips[i] for i in pick],
-                   "made_by": "onnxruntime " + ort.__version__ + ", " + RECIPE + " export"},
+                   "made_by": "onnxruntime " + ort.__version__ + ", " + RECIPE + " export",
+                   **int8_goldens(i8, gin, goldens)},
                   open(os.path.join(goldens, "golden.json"), "w"), indent=1)
     summary = dict(files={os.path.basename(f): dict(sha256=sha256(f), bytes=os.path.getsize(f))
                           for f in (f32, i8)},
@@ -625,6 +685,9 @@ def main():
     e.add_argument("--out", default="models/local")
     e.add_argument("--goldens", default="tests/data/local")
     e.add_argument("--eval-stride", type=int, default=2)
+    lg = sub.add_parser("int8-goldens")
+    lg.add_argument("--model", default="models/local/pose_int8.onnx")
+    lg.add_argument("--goldens", default="tests/data/local")
     i = sub.add_parser("init")
     i.add_argument("--data", required=True)
     i.add_argument("--out", required=True)
@@ -634,6 +697,13 @@ def main():
         train(a)
     elif a.cmd == "export":
         export(a)
+    elif a.cmd == "int8-goldens":
+        meta_path = os.path.join(a.goldens, "golden.json")
+        meta = json.load(open(meta_path))
+        gin = np.load(os.path.join(a.goldens, "golden_input.npy"))
+        meta.update(int8_goldens(a.model, gin, a.goldens))
+        json.dump(meta, open(meta_path, "w"), indent=1)
+        log(f"wrote {len(meta['int8_layers'])} layers and the exact outputs to {a.goldens}")
     else:
         summary, _, _ = export_model(init_params(a.seed), a.out, a.data, os.path.join(a.out, "golden"))
         json.dump(summary, open(os.path.join(a.out, "export.json"), "w"), indent=1)
