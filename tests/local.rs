@@ -46,6 +46,53 @@ struct GoldenMeta {
     int8_depth_step: f32,
 }
 
+/// How the runner's outputs on the golden frames compare with one set of goldens.
+struct GoldenDiff {
+    worst_hm: f32,
+    worst_d: f32,
+    /// Heatmap cells more than `tol` away.
+    beyond: usize,
+    cells: usize,
+}
+
+/// Runs the embedded `precision` model on the golden frames through the runner's frame path
+/// (GREY8 crops) and compares with `golden_{name}_{heatmaps,depth}.npy`.
+fn against_goldens(precision: Precision, name: &str, tol: f32) -> GoldenDiff {
+    let input = npy(&data("golden_input.npy"));
+    assert_eq!(&input.shape[1..], &[S, S]);
+    let n = input.shape[0];
+    let hm = npy(&data(&format!("golden_{name}_heatmaps.npy")));
+    let dp = npy(&data(&format!("golden_{name}_depth.npy")));
+    assert_eq!(hm.shape, vec![n, J, W, W]);
+    assert_eq!(dp.shape, vec![n, J]);
+    let (hm, dp) = (hm.f32(), dp.f32());
+    let mut model = TractModel::from_embedded(precision, &calib()).unwrap();
+    let mut out = Box::new(LocalOutput::zeroed());
+    let mut d = GoldenDiff {
+        worst_hm: 0.0,
+        worst_d: 0.0,
+        beyond: 0,
+        cells: n * J * W * W,
+    };
+    for k in 0..n {
+        let img = &input.u8()[k * S * S..(k + 1) * S * S];
+        let f = frame(S as u32, S as u32, S as u32, PixelFormat::Grey8, img);
+        model.infer(&f, &mut out).unwrap();
+        let want = &hm[k * J * W * W..(k + 1) * J * W * W];
+        d.worst_hm = d.worst_hm.max(max_abs(&out.heatmaps, want));
+        d.beyond += out
+            .heatmaps
+            .iter()
+            .zip(want)
+            .filter(|(a, b)| (*a - *b).abs() > tol)
+            .count();
+        d.worst_d = d
+            .worst_d
+            .max(max_abs(&out.depth_m, &dp[k * J..(k + 1) * J]));
+    }
+    d
+}
+
 /// tract against onnxruntime on the committed golden frames: f32 within 1e-4 everywhere. int8:
 /// the depths within one output quantization step, and at least 97 % of the heatmap cells within
 /// one step, none more than 16. Inputs go through the runner's own frame path (GREY8 crops).
@@ -60,61 +107,34 @@ struct GoldenMeta {
 fn tract_matches_onnxruntime_goldens() {
     let meta: GoldenMeta =
         serde_json::from_slice(&std::fs::read(data("golden.json")).unwrap()).unwrap();
-    let input = npy(&data("golden_input.npy"));
-    assert_eq!(&input.shape[1..], &[S, S]);
-    let n = input.shape[0];
     for precision in Precision::ALL {
         let p = precision.name();
-        let hm = npy(&data(&format!("golden_{p}_heatmaps.npy")));
-        let dp = npy(&data(&format!("golden_{p}_depth.npy")));
-        assert_eq!(hm.shape, vec![n, J, W, W]);
-        assert_eq!(dp.shape, vec![n, J]);
-        let (hm, dp) = (hm.f32(), dp.f32());
         let (tol_hm, tol_d) = match precision {
             Precision::F32 => (1e-4, 1e-4),
             Precision::Int8 => (meta.int8_heatmaps_step, meta.int8_depth_step),
         };
-        let mut model = TractModel::from_embedded(precision, &calib()).unwrap();
-        let mut out = Box::new(LocalOutput::zeroed());
-        let (mut worst_hm, mut worst_d) = (0.0f32, 0.0f32);
-        let (mut cells, mut outside) = (0usize, 0usize);
-        for k in 0..n {
-            let img = &input.u8()[k * S * S..(k + 1) * S * S];
-            let f = frame(S as u32, S as u32, S as u32, PixelFormat::Grey8, img);
-            model.infer(&f, &mut out).unwrap();
-            let want = &hm[k * J * W * W..(k + 1) * J * W * W];
-            worst_hm = worst_hm.max(max_abs(&out.heatmaps, want));
-            cells += want.len();
-            // A hair over one step: the goldens went through f32 in numpy.
-            outside += out
-                .heatmaps
-                .iter()
-                .zip(want)
-                .filter(|(a, b)| (*a - *b).abs() > tol_hm * 1.01)
-                .count();
-            worst_d = worst_d.max(max_abs(&out.depth_m, &dp[k * J..(k + 1) * J]));
-        }
-        let share = outside as f64 / cells as f64;
+        // A hair over one step: the goldens went through f32 in numpy.
+        let d = against_goldens(precision, p, tol_hm * 1.01);
+        let share = d.beyond as f64 / d.cells as f64;
         println!(
-            "{p}: max |tract - onnxruntime| heatmaps {worst_hm:.3e} (step or tol {tol_hm:.3e}; \
-             {:.2} % of cells beyond it), depth {worst_d:.3e} m (tol {tol_d:.3e})",
-            100.0 * share
+            "{p}: max |tract - onnxruntime| heatmaps {:.3e} (step or tol {tol_hm:.3e}; \
+             {:.2} % of cells beyond it), depth {:.3e} m (tol {tol_d:.3e})",
+            d.worst_hm,
+            100.0 * share,
+            d.worst_d
         );
         match precision {
-            Precision::F32 => assert!(worst_hm <= tol_hm, "{p} heatmaps {worst_hm} > {tol_hm}"),
+            Precision::F32 => assert!(d.worst_hm <= tol_hm, "{p} heatmaps {}", d.worst_hm),
             Precision::Int8 => {
+                assert!(share <= 0.03, "{p}: {:.2} % beyond one step", 100.0 * share);
                 assert!(
-                    share <= 0.03,
-                    "{p}: {:.2} % of cells beyond one step",
-                    100.0 * share
-                );
-                assert!(
-                    worst_hm <= 16.0 * tol_hm,
-                    "{p} heatmaps {worst_hm} > 16 steps of {tol_hm}"
+                    d.worst_hm <= 16.0 * tol_hm,
+                    "{p} heatmaps {} > 16 steps of {tol_hm}",
+                    d.worst_hm
                 );
             }
         }
-        assert!(worst_d <= tol_d, "{p} depth {worst_d} > {tol_d}");
+        assert!(d.worst_d <= tol_d, "{p} depth {} > {tol_d}", d.worst_d);
     }
 }
 
@@ -127,43 +147,19 @@ fn tract_matches_onnxruntime_goldens() {
 fn tract_int8_is_the_exact_int8_graph_within_one_step() {
     let meta: GoldenMeta =
         serde_json::from_slice(&std::fs::read(data("golden.json")).unwrap()).unwrap();
-    let input = npy(&data("golden_input.npy"));
-    let n = input.shape[0];
-    let hm = npy(&data("golden_int8_exact_heatmaps.npy"));
-    let dp = npy(&data("golden_int8_exact_depth.npy"));
-    assert_eq!(hm.shape, vec![n, J, W, W]);
-    assert_eq!(dp.shape, vec![n, J]);
-    let (hm, dp) = (hm.f32(), dp.f32());
-    let mut model = TractModel::from_embedded(Precision::Int8, &calib()).unwrap();
-    let mut out = Box::new(LocalOutput::zeroed());
-    let (mut worst_hm, mut worst_d, mut off) = (0.0f32, 0.0f32, 0usize);
-    for k in 0..n {
-        let img = &input.u8()[k * S * S..(k + 1) * S * S];
-        let f = frame(S as u32, S as u32, S as u32, PixelFormat::Grey8, img);
-        model.infer(&f, &mut out).unwrap();
-        let want = &hm[k * J * W * W..(k + 1) * J * W * W];
-        worst_hm = worst_hm.max(max_abs(&out.heatmaps, want));
-        off += out
-            .heatmaps
-            .iter()
-            .zip(want)
-            .filter(|(a, b)| (*a - *b).abs() > 1e-6)
-            .count();
-        worst_d = worst_d.max(max_abs(&out.depth_m, &dp[k * J..(k + 1) * J]));
-    }
+    let d = against_goldens(Precision::Int8, "int8_exact", 1e-6);
     println!(
-        "int8: max |tract - exact| heatmaps {worst_hm:.3e} (step {:.3e}; {off} of {} cells off), \
-         depth {worst_d:.3e} m (step {:.3e})",
-        meta.int8_heatmaps_step,
-        n * J * W * W,
-        meta.int8_depth_step
+        "int8: max |tract - exact| heatmaps {:.3e} (step {:.3e}; {} of {} cells off), depth \
+         {:.3e} m (step {:.3e})",
+        d.worst_hm, meta.int8_heatmaps_step, d.beyond, d.cells, d.worst_d, meta.int8_depth_step
     );
     // A hair over one step: the goldens went through f32 in numpy.
     assert!(
-        worst_hm <= meta.int8_heatmaps_step * 1.01,
-        "heatmaps {worst_hm}"
+        d.worst_hm <= meta.int8_heatmaps_step * 1.01,
+        "heatmaps {}",
+        d.worst_hm
     );
-    assert!(worst_d <= meta.int8_depth_step, "depth {worst_d}");
+    assert!(d.worst_d <= meta.int8_depth_step, "depth {}", d.worst_d);
 }
 
 /// The crop path is exactly `grey / 255` for the simulator's crops (their zeros outside the
