@@ -93,16 +93,18 @@ fn against_goldens(precision: Precision, name: &str, tol: f32) -> GoldenDiff {
     d
 }
 
-/// tract against onnxruntime on the committed golden frames: f32 within 1e-4 everywhere. int8:
-/// the depths within one output quantization step, and at least 97 % of the heatmap cells within
-/// one step, none more than 16. Inputs go through the runner's own frame path (GREY8 crops).
+/// tract against onnxruntime on the committed golden frames: f32 within 1e-4 everywhere, int8
+/// within one output quantization step on every heatmap cell and every depth (the issue's
+/// contract). Inputs go through the runner's own frame path (GREY8 crops).
 ///
-/// Why int8 has a share and not a bound end to end: each layer agrees within one step given the
-/// same input (`each_int8_layer_matches_onnxruntime_within_one_step`), but onnxruntime rounds a
-/// few near-ties the other way in an early layer, and the quantized layers after it amplify a
-/// one-step difference. The stage-2 model stayed inside one step everywhere by luck. On the
-/// stage-3 model 0.9-1.9 % of the cells differ by 2-12 steps, while the decoded accuracy is the
-/// same: test-split PCK 81.2 % in both runtimes, and 29 of 30 golden peaks in the same cell.
+/// The int8 bound holds end to end only while no near-tie is rounded apart. Each layer agrees
+/// within one step given the same input (`each_int8_layer_matches_onnxruntime_within_one_step`),
+/// but one cell the runtimes round apart is amplified by the quantized layers after it. The
+/// stage-3 model had four such cells in `down32` on golden frame 1 and ended up to 12 steps
+/// apart on 0.9-1.9 % of the cells. The shipped stage-5 model has none: tract and onnxruntime
+/// are bit-identical on the golden frames and on 129 test frames (every 50th of each test
+/// shard). If a retrained model fails here, `python models/train/int8_parity.py` shows the
+/// cells and their values.
 #[test]
 fn tract_matches_onnxruntime_goldens() {
     let meta: GoldenMeta =
@@ -125,41 +127,16 @@ fn tract_matches_onnxruntime_goldens() {
         );
         match precision {
             Precision::F32 => assert!(d.worst_hm <= tol_hm, "{p} heatmaps {}", d.worst_hm),
-            Precision::Int8 => {
-                assert!(share <= 0.03, "{p}: {:.2} % beyond one step", 100.0 * share);
-                assert!(
-                    d.worst_hm <= 16.0 * tol_hm,
-                    "{p} heatmaps {} > 16 steps of {tol_hm}",
-                    d.worst_hm
-                );
-            }
+            Precision::Int8 => assert!(
+                d.beyond == 0,
+                "{p}: {} cells beyond one step ({:.2} %), up to {} (step {tol_hm})",
+                d.beyond,
+                100.0 * share,
+                d.worst_hm
+            ),
         }
         assert!(d.worst_d <= tol_d, "{p} depth {} > {tol_d}", d.worst_d);
     }
-}
-
-/// tract int8 against the exact int8 graph (`models/train/int8_parity.py`: int64 accumulators,
-/// f64 requantization rounded half to even, the float ops in f32) on the golden frames, through
-/// the runner's frame path: within one output step on every heatmap cell and every depth. This
-/// is the issue's one-step contract, end to end, against a reference that is right by
-/// construction; onnxruntime itself is 12 steps off it on frame 1 (see the test above).
-#[test]
-fn tract_int8_is_the_exact_int8_graph_within_one_step() {
-    let meta: GoldenMeta =
-        serde_json::from_slice(&std::fs::read(data("golden.json")).unwrap()).unwrap();
-    let d = against_goldens(Precision::Int8, "int8_exact", 1e-6);
-    println!(
-        "int8: max |tract - exact| heatmaps {:.3e} (step {:.3e}; {} of {} cells off), depth \
-         {:.3e} m (step {:.3e})",
-        d.worst_hm, meta.int8_heatmaps_step, d.beyond, d.cells, d.worst_d, meta.int8_depth_step
-    );
-    // A hair over one step: the goldens went through f32 in numpy.
-    assert!(
-        d.worst_hm <= meta.int8_heatmaps_step * 1.01,
-        "heatmaps {}",
-        d.worst_hm
-    );
-    assert!(d.worst_d <= meta.int8_depth_step, "depth {}", d.worst_d);
 }
 
 /// The crop path is exactly `grey / 255` for the simulator's crops (their zeros outside the
@@ -600,13 +577,12 @@ struct LayerMeta {
 /// onnxruntime's uint8 input for it (golden frame 1, `tests/data/local/int8_layers/`), gives
 /// onnxruntime's output within one quantization step, and differs on at most 1 % of the cells.
 ///
-/// This is where the one-step contract holds exactly. On the shipped model 4 of 845,824 cells
-/// differ, all in `down32`, all by one step, all the same near-tie: accumulator 1284 times the
-/// multiplier 0.0050623056 is 6.50000036 exactly (so 7), but onnxruntime's f32 multiplier makes
-/// it 6.5 and rounds half to even (6); tract gives 7 (`out/parity/ties.py` of the stage-4 note).
-/// End to end the one-step rule cannot hold: the 11 quantized layers after `down32` amplify
-/// those four steps to up to 12 at the heatmap head (`tract_matches_onnxruntime_goldens`).
-/// A runtime that rounds or accumulates differently in any layer fails here, naming the layer.
+/// This is where the one-step contract can hold exactly. Neither runtime requantizes exactly:
+/// onnxruntime multiplies by the real multiplier in f32, tract in fixed point, so a value
+/// within about 1e-6 of a half can round either way (`models/train/int8_parity.py` prints each
+/// such cell with its accumulator and exact value). End to end the quantized layers after such
+/// a cell amplify its one step (`tract_matches_onnxruntime_goldens`). A runtime that rounds or
+/// accumulates differently in general fails here, naming the layer.
 #[test]
 fn each_int8_layer_matches_onnxruntime_within_one_step() {
     use tract_onnx::prelude::*;

@@ -2,7 +2,7 @@
 """Where do two int8 runtimes part? Layer by layer, against the exact answer.
 
     python models/train/int8_parity.py [--model models/local/pose_int8.onnx]
-                                       [--goldens tests/data/local]
+                                       [--goldens tests/data/local] [--data DIR --stride N]
 
 For every QLinearConv of the model, feeds onnxruntime's own uint8 input for that layer (the
 per-layer goldens written by `train_local.py export` or `layer-goldens`) to the layer alone in
@@ -12,9 +12,19 @@ real multiplier x_scale * w_scale / y_scale in f64, rounded half to even, clampe
 Prints, per layer, how many cells each runtime has off the exact answer and by how much, and
 the cells where the two disagree with their accumulator and exact requantized value.
 
-On the shipped model the two runtimes agree on every cell but four (all in `down32`), and there
-tract is the exact one: the value is 6.50000036, onnxruntime's f32 multiplier makes it 6.5 and
-rounds it to even. tests/local.rs asserts the per-layer agreement in Rust.
+Then, end to end on golden frame 1, both runtimes against the exact graph (`exact_graph`: the
+QLinearConvs as above, the float ops as the ONNX spec writes them, in f32).
+
+Neither runtime is exact. Both approximate the real multiplier (onnxruntime in f32, tract in
+fixed point), so a value within about 1e-6 of a half can round either way, and the two then
+differ by one step. Examples:
+- stage 3 `down32`: 1284 x 0.0050623056 = 6.50000036; onnxruntime 6, tract 7 (exact 7);
+- stage 4 `d64` (a test frame, not a golden): 43.4999986; both give 44 (exact 43).
+The quantized layers after such a cell amplify its one step end to end. tests/local.rs asserts
+the per-layer agreement in Rust.
+
+With --data (a dataset of `egopose render dataset`), also runs both runtimes on every N-th frame
+of each test shard and counts the frames and heatmap cells on which they differ.
 """
 import argparse
 import json
@@ -99,6 +109,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", default="models/local/pose_int8.onnx")
     ap.add_argument("--goldens", default="tests/data/local")
+    ap.add_argument("--data", help="also compare the runtimes end to end on this dataset's test split")
+    ap.add_argument("--stride", type=int, default=50)
     a = ap.parse_args()
     import tract
 
@@ -148,6 +160,21 @@ def main():
         d = np.rint(np.abs(h - ex) / step)
         print(f"end to end, heatmaps, {name} vs exact: {100 * (d > 0).mean():.3f} % of cells off, "
               f"max {int(d.max())} steps")
+    if a.data:
+        from train_local import load_split
+
+        xt = load_split(a.data, "test", stride=a.stride)[0]
+        r = tract.onnx().load(a.model).into_model().into_runnable()
+        s8 = ort.InferenceSession(a.model, so, providers=["CPUExecutionProvider"])
+        apart = beyond = worst = 0
+        for img in xt:
+            x = img[None, None].astype(np.float32) / 255.0
+            d = np.rint(np.abs(s8.run(["heatmaps"], {"image": x})[0] - r.run([x])[0].to_numpy()) / step)
+            apart += int(d.max() > 0)
+            beyond += int((d > 1).sum())
+            worst = max(worst, int(d.max()))
+        print(f"{a.data} test split, every {a.stride}th frame: {len(xt)} frames, {apart} with any heatmap "
+              f"cell apart, {beyond} cells beyond one step, at most {worst} steps")
     print(f"all layers: {tot['cells']} cells; onnxruntime off the exact answer on {tot['ort_off']}, "
           f"tract on {tot['tract_off']}; the two disagree on {tot['disagree']}")
 

@@ -13,10 +13,9 @@
             (hashes, shapes, quantization parameters, validation numbers) for the manifest.
     init    --out DIR   exports an untrained model with the final graph (for bring-up only).
     int8-goldens [--model models/local/pose_int8.onnx] [--goldens tests/data/local]
-            (re)writes only the int8 reference goldens (`export` writes them too): the per-layer
-            ones (onnxruntime's uint8 input and output of every QLinearConv on golden frame 1,
-            GOLDENS/int8_layers/) and the exact int8 graph's outputs on the golden frames
-            (golden_int8_exact_*.npy; models/train/int8_parity.py), listed in golden.json.
+            (re)writes only the per-layer int8 goldens (`export` writes them too): onnxruntime's
+            uint8 input and output of every QLinearConv on golden frame 1, GOLDENS/int8_layers/,
+            listed in golden.json (models/train/int8_parity.py reads them).
 
 Splits (by clip, never by frame): the clips listed in models/train/split.toml (the motion
 priors' held-out clips) are the TEST split; the dataset's own `val` shards are validation; the
@@ -202,6 +201,37 @@ def mirror_half(img_u8, uv, depth, rng):
     return img, uv, depth
 
 
+def roll_half(img_u8, uv, rng, max_deg):
+    """Rolls each sample with probability 1/2 by an angle uniform in +-max_deg about the crop
+    centre: the view of a head tilted about the camera's optical axis (the projection is radial
+    about the distortion centre, as for `mirror_half`). Bilinear resampling; the image circle
+    maps onto itself; uv rotates with it, depths do not change."""
+    img, uv = img_u8.copy(), uv.copy()
+    c = S / 2.0
+    g = np.arange(S, dtype=np.float32) - c
+    gx, gy = np.meshgrid(g, g)
+    for b in np.nonzero(rng.random(img.shape[0]) < 0.5)[0]:
+        th = np.deg2rad(rng.uniform(-max_deg, max_deg))
+        co, si = np.cos(th), np.sin(th)
+        # output pixel p samples the source at c + R(-th) (p - c)
+        sx = co * gx + si * gy + c
+        sy = -si * gx + co * gy + c
+        x0, y0 = np.floor(sx).astype(int), np.floor(sy).astype(int)
+        fx, fy = sx - x0, sy - y0
+        src = np.pad(img_u8[b].astype(np.float32), 1)  # zeros outside: black, like the circle's rim
+
+        def at(yy, xx):
+            return src[np.clip(yy, -1, S) + 1, np.clip(xx, -1, S) + 1]
+
+        v = ((1 - fy) * ((1 - fx) * at(y0, x0) + fx * at(y0, x0 + 1))
+             + fy * ((1 - fx) * at(y0 + 1, x0) + fx * at(y0 + 1, x0 + 1)))
+        img[b] = np.clip(np.rint(v), 0, 255).astype(np.uint8)
+        du, dv = uv[b, :, 0] - c, uv[b, :, 1] - c
+        uv[b, :, 0] = co * du - si * dv + c
+        uv[b, :, 1] = si * du + co * dv + c
+    return img, uv
+
+
 def augment(img_u8, rng):
     """Photometric only (the geometry is the calibration's): gain, gamma, sensor noise."""
     x = img_u8.astype(np.float32) / 255.0
@@ -260,6 +290,8 @@ def train(args):
     cfg = dict(data=os.path.abspath(args.data), steps=args.steps, seed=args.seed, batch=args.batch,
                lr=args.lr, n_train=int(n), macs=macs(), depth_weight=args.depth_weight,
                init=args.init and os.path.abspath(args.init), mirror=args.mirror)
+    if args.roll:  # (absent when off, so runs saved before the option still resume)
+        cfg["roll"] = args.roll
     ckpt = os.path.join(args.run, "ckpt.pkl")
     base, base_command = None, ""
     if args.init and args.init.endswith(".onnx"):
@@ -333,6 +365,8 @@ def train(args):
         xb, uvb, db = x[idx], uv[idx], dep[idx]
         if args.mirror:
             xb, uvb, db = mirror_half(xb, uvb, db, rng)
+        if args.roll:
+            xb, uvb = roll_half(xb, uvb, rng, args.roll)
         xb = augment(xb, rng)
         params, ostate, l, (lh, ld) = step(params, ostate, xb, targets(uvb), db)
         acc[0] += float(l); acc[1] += float(lh); acc[2] += float(ld)
@@ -556,23 +590,9 @@ def layer_goldens(i8_path, image, goldens):
 
 
 def int8_goldens(i8_path, gin, goldens):
-    """The int8 reference goldens beside onnxruntime's: per layer (frame 1) and the exact int8
-    graph end to end (both frames). Returns the golden.json entries that describe them."""
-    import onnx
-    from onnx import numpy_helper
-    from int8_parity import exact_graph
-
-    m = onnx.load(i8_path)
-    inits = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
-    hms, ds = [], []
-    for img in gin:
-        v = exact_graph(m, inits, img[None, None].astype(np.float32) / 255.0)
-        hms.append(v["heatmaps"][0]); ds.append(v["depth"][0])
-    np.save(os.path.join(goldens, "golden_int8_exact_heatmaps.npy"), np.stack(hms).astype(np.float32))
-    np.save(os.path.join(goldens, "golden_int8_exact_depth.npy"), np.stack(ds).astype(np.float32))
-    return {"int8_exact": "models/train/int8_parity.py exact_graph: int64 accumulators, f64 "
-                          "requantization rounded half to even, float ops in f32",
-            "int8_layers_frame": 1, "int8_layers": layer_goldens(i8_path, gin[1], goldens)}
+    """The per-layer int8 goldens (frame 1 of the golden frames); returns their golden.json
+    entries."""
+    return {"int8_layers_frame": 1, "int8_layers": layer_goldens(i8_path, gin[1], goldens)}
 
 
 def export_model(p, out, data, goldens, run=None):
@@ -677,6 +697,8 @@ def main():
                    "exported (a further, fine-tuning stage)")
     t.add_argument("--mirror", action="store_true",
                    help="mirror half of each batch (image, u, left/right joints)")
+    t.add_argument("--roll", type=float, default=0.0,
+                   help="roll half of each batch by up to this many degrees about the optical axis")
     t.add_argument("--log-every", type=int, default=50)
     t.add_argument("--ckpt-every", type=int, default=500)
     e = sub.add_parser("export")
@@ -703,7 +725,7 @@ def main():
         gin = np.load(os.path.join(a.goldens, "golden_input.npy"))
         meta.update(int8_goldens(a.model, gin, a.goldens))
         json.dump(meta, open(meta_path, "w"), indent=1)
-        log(f"wrote {len(meta['int8_layers'])} layers and the exact outputs to {a.goldens}")
+        log(f"wrote {len(meta['int8_layers'])} layers to {a.goldens}/int8_layers")
     else:
         summary, _, _ = export_model(init_params(a.seed), a.out, a.data, os.path.join(a.out, "golden"))
         json.dump(summary, open(os.path.join(a.out, "export.json"), "w"), indent=1)

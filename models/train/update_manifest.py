@@ -71,10 +71,10 @@ LEND = "# END local pose model"
 def local_entries(e):
     t = e["test"]
     d = e.get("train_data", dict(seed=0, frames_per_clip=80, variants=3))
-    data = (f"egopose render dataset (seed {d['seed']}, {d['frames_per_clip']} frames per clip, {d['variants']} "
-            f"variants): {e['n_train']} training frames; "
-            "test split = the 25 clips of models/train/split.toml (never trained on), validation = the dataset's val "
-            "shards; CMU, DeepMimic, ReActIdle; no Bandai Namco")
+    data = (f"last stage: egopose render dataset (seed {d['seed']}, {d['frames_per_clip']} frames per clip, "
+            f"{d['variants']} variants): {e['n_train']} training frames (each stage's set: models/train/README.md, "
+            "Regenerate); test split = the 25 clips of models/train/split.toml (never trained on), validation = the "
+            "dataset's val shards; CMU, DeepMimic, ReActIdle; no Bandai Namco")
     how = f"{e['train_command']}; {e['export_command']}"
     steps = e["int8_output_steps"]
     out = []
