@@ -559,7 +559,8 @@ def layer_goldens(i8_path, image, goldens):
     """Per-layer int8 goldens: onnxruntime's uint8 input and output of every QLinearConv of
     `i8_path` on one frame, so a runtime can be checked layer by layer on identical inputs
     (end to end, a one-step rounding difference in one layer is amplified by the layers after
-    it; tests/local.rs). Writes GOLDENS/int8_layers/<tensor>.npy and int8_layers.json."""
+    it; tests/local.rs). Writes GOLDENS/int8_layers/<tensor>.npy and returns the layer list
+    that golden.json carries as `int8_layers`."""
     import onnx
     import onnxruntime as ort
     from onnx import helper
