@@ -145,31 +145,29 @@ def main():
         tot["ort_off"] += int((do > 0).sum())
         tot["tract_off"] += int((dt > 0).sum())
         tot["disagree"] += len(dis)
-    # end to end on the same frame: the exact graph against both runtimes
+    # end to end on the same frame: the exact graph against both runtimes (one session each)
+    s8 = ort.InferenceSession(a.model, so, providers=["CPUExecutionProvider"])
+    r8 = tract.onnx().load(a.model).into_model().into_runnable()
     k = meta["int8_layers_frame"]
     image = np.load(os.path.join(a.goldens, "golden_input.npy"))[k][None, None].astype(np.float32) / 255.0
-    ex = exact_graph(m, inits, image)["heatmaps"]
+    ex = exact_graph(m, inits, image)
     step = meta["int8_heatmaps_step"]
-    ho = ort.InferenceSession(a.model, so, providers=["CPUExecutionProvider"]).run(["heatmaps"], {"image": image})[0]
-    ht = tract.onnx().load(a.model).into_model().into_runnable().run([image])[0].to_numpy()
-    do_ = ort.InferenceSession(a.model, so, providers=["CPUExecutionProvider"]).run(["depth"], {"image": image})[0]
-    dx = exact_graph(m, inits, image)["depth"]
-    print(f"end to end, depth, onnxruntime vs exact max {np.abs(do_ - dx).max():.3g} m "
+    ho, do_ = s8.run(["heatmaps", "depth"], {"image": image})
+    ht = r8.run([image])[0].to_numpy()
+    print(f"end to end, depth, onnxruntime vs exact max {np.abs(do_ - ex['depth']).max():.3g} m "
           f"(step {meta['int8_depth_step']:.3g})")
     for name, h in (("onnxruntime", ho), ("tract", ht)):
-        d = np.rint(np.abs(h - ex) / step)
+        d = np.rint(np.abs(h - ex["heatmaps"]) / step)
         print(f"end to end, heatmaps, {name} vs exact: {100 * (d > 0).mean():.3f} % of cells off, "
               f"max {int(d.max())} steps")
     if a.data:
         from train_local import load_split
 
         xt = load_split(a.data, "test", stride=a.stride)[0]
-        r = tract.onnx().load(a.model).into_model().into_runnable()
-        s8 = ort.InferenceSession(a.model, so, providers=["CPUExecutionProvider"])
         apart = beyond = worst = 0
         for img in xt:
             x = img[None, None].astype(np.float32) / 255.0
-            d = np.rint(np.abs(s8.run(["heatmaps"], {"image": x})[0] - r.run([x])[0].to_numpy()) / step)
+            d = np.rint(np.abs(s8.run(["heatmaps"], {"image": x})[0] - r8.run([x])[0].to_numpy()) / step)
             apart += int(d.max() > 0)
             beyond += int((d > 1).sum())
             worst = max(worst, int(d.max()))

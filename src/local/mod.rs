@@ -27,20 +27,18 @@
 //! Coordinates: image pixels ↔ crop (model input) by [`crate::camera::CropMap`] (pixel centres
 //! at integers in both); crop `q` ↔ heatmap `h = (q + ½)/4 − ½`.
 //!
-//! # Measured (the shipped stage-3 models; README, "Local pose model")
+//! # Measured (the shipped stage-5 models; README, "Local pose model")
 //!
 //! - Parity (`cargo test --test local -- --nocapture`, 2 golden frames): f32 max |tract −
-//!   onnxruntime| 7.5e-7 (heatmaps), 4.5e-5 m (depth). int8: depth within one output step;
-//!   98.6 % of heatmap cells within one step, the rest up to 12 (rounding differences that
-//!   spread through the quantized layers; the test's doc says why it bounds a share).
+//!   onnxruntime| 8.3e-7 (heatmaps), 6.4e-5 m (depth). int8: bit-identical heatmaps, depths
+//!   within one output step; each of the 15 QLinearConvs, fed onnxruntime's own input, within
+//!   one step (`models/train/int8_parity.py` shows where runtimes can round apart).
 //! - Test split (`egopose local eval --data DIR --split test --precision both --stride 2`): f32
-//!   PCK@10px 81.4 %, PA-MPJPE 113.1 mm; int8 81.2 %, 114.5 mm.
+//!   PCK@10px 83.9 %, PA-MPJPE 105.7 mm; int8 83.9 %, 106.5 mm.
 //! - Subpixel error on sampled Gaussians: 4.8e-7 cells worst (206 cases incl. border-adjacent).
 //! - Allocations (`cargo test --test local_alloc -- --nocapture`): preprocess + decode 0; one
-//!   tract run on a sensor frame: f32 141 allocations / 7.6 MB, int8 9,806 / 11.1 MB.
+//!   tract run on a sensor frame: f32 141 allocations / 7.6 MB, int8 9,799 / 11.1 MB.
 //! - Speed: `taskset -c 1 cargo bench --bench local` (README has the table).
-//! - Test split (`egopose local eval --data /work/data/sim --stride 20`, 261 frames): chance level
-//!   for untrained weights (PCK@10px 1.9 % f32, 2.2 % int8).
 
 use crate::hal::Frame;
 
