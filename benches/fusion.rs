@@ -13,8 +13,8 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use egopose::fusion::{Fusion, FusionConfig};
 use egopose::hal::{ImuSample, VoPose};
-use egopose::mocap::{ImportOptions, import_path};
-use egopose::sim::sensors::{SensorConfig, SensorSim};
+use egopose::tools::mocap::{ImportOptions, import_path};
+use egopose::tools::sim::sensors::{SensorConfig, SensorSim};
 
 fn session() -> (Vec<ImuSample>, Vec<(i64, VoPose)>) {
     let opts = ImportOptions {

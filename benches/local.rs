@@ -2,22 +2,19 @@
 //!
 //! Measures tract inference (f32 and int8, embedded models, single-threaded executor) on a
 //! sensor-size GREY8 frame and on an already preprocessed input, each first with the C heap's
-//! default policy and then with the one the firmware binary sets at start-up (`src/heap.rs`), preprocessing alone (GREY8 sensor frame, YUYV sensor frame, S × S
+//! default policy and then with the one the firmware binary sets at start-up (`egopose::device::heap`), preprocessing alone (GREY8 sensor frame, YUYV sensor frame, S × S
 //! crop frame) and decoding alone. Like `benches/solve.rs` it also prints the CPU time the thread
 //! actually ran per call (`/proc/thread-self/schedstat`), which on the shared build machine is
 //! the honest one-core cost where wall-clock medians include waiting for a core.
 
 use std::hint::black_box;
 
-#[path = "../src/heap.rs"]
-mod heap;
-
 use criterion::{Criterion, criterion_group, criterion_main};
 use egopose::camera::Calibration;
 use egopose::hal::{Frame, PixelFormat};
 use egopose::local::decode::{Decoder, LocalPose};
 use egopose::local::preprocess::{INPUT_LEN, Preprocessor};
-use egopose::local::tract::{Precision, TractModel};
+use egopose::device::tract::{Precision, TractModel};
 use egopose::local::{LocalModel, LocalOutput};
 
 /// Nanoseconds this thread has run on a CPU (Linux schedstat), if available.
@@ -102,7 +99,7 @@ fn benches(c: &mut Criterion) {
     }
 
     // tract with the C heap as the process starts, then as the firmware binary sets it
-    // (`src/heap.rs`: freed blocks kept, so tract's per-run tensors reuse warm pages). The
+    // (`egopose::device::heap`: freed blocks kept, so tract's per-run tensors reuse warm pages). The
     // policy cannot be undone in-process, so the default runs first; each row is printed with
     // its heap policy, and the ratio of the two is the effect of the start-up call.
     let mut out = Box::new(LocalOutput::zeroed());
@@ -112,7 +109,7 @@ fn benches(c: &mut Criterion) {
         .map(|&p| (p, TractModel::from_embedded(p, &calib).unwrap()))
         .collect();
     for heap_policy in ["default heap", "retained heap"] {
-        if heap_policy == "retained heap" && !heap::retain_freed_memory() {
+        if heap_policy == "retained heap" && !egopose::device::heap::retain_freed_memory() {
             println!(
                 "heap policy: not available on this target; the retained rows repeat the default"
             );

@@ -5,10 +5,10 @@
 //! 2 * 16 frames / (time per iteration) for two.
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use egopose::camera::Calibration;
-use egopose::mocap::{ImportOptions, import_path};
-use egopose::sim::clip_id;
-use egopose::sim::render::{Renderer, SIDE};
-use egopose::sim::scene::{Scene, trajectory_extent};
+use egopose::tools::mocap::{ImportOptions, import_path};
+use egopose::tools::sim::clip_id;
+use egopose::tools::sim::render::{Renderer, SIDE};
+use egopose::tools::sim::scene::{Scene, trajectory_extent};
 use std::hint::black_box;
 use std::path::Path;
 

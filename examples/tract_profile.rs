@@ -5,7 +5,7 @@
 //! taskset -c 1 cargo run --release --example tract_profile -- models/local/pose_f32.onnx [RUNS]
 //! ```
 //!
-//! Optimises the model as `egopose::local::tract` does (input fixed at `1 x 1 x 256 x 256`),
+//! Optimises the model as `egopose::device::tract` does (input fixed at `1 x 1 x 256 x 256`),
 //! warms it up, then times every node of RUNS runs (default 30) through tract's
 //! `run_plan_with_eval` hook and prints the per-op-kind and per-node medians, the run's total,
 //! and a plain `run` timed without the hook. The input is a fixed texture, so two runs print

@@ -85,16 +85,6 @@ pub mod skeleton;
 pub mod solve;
 
 #[cfg(feature = "std")]
-pub mod csv;
+pub mod device;
 #[cfg(feature = "std")]
-pub mod matv5;
-#[cfg(feature = "std")]
-pub mod mocap;
-#[cfg(feature = "std")]
-pub mod plot;
-#[cfg(feature = "std")]
-pub mod sim;
-#[cfg(feature = "std")]
-pub mod tum;
-#[cfg(feature = "std")]
-pub mod viz;
+pub mod tools;

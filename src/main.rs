@@ -5,7 +5,6 @@ use std::ffi::OsString;
 use std::process::ExitCode;
 
 mod cli;
-mod heap;
 
 const USAGE: &str = "\
 egopose: egocentric full-body pose in a metric world frame
@@ -35,7 +34,7 @@ fn main() -> ExitCode {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info"))
         .format_timestamp(None)
         .init();
-    if !heap::retain_freed_memory() {
+    if !egopose::device::heap::retain_freed_memory() {
         log::debug!(
             "heap: mallopt not available here; tract's per-frame tensors use the default policy"
         );

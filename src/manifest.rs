@@ -29,7 +29,7 @@ mod tests {
     fn the_embedded_default_calibration_is_the_checked_artifact() {
         let a = super::artifact("calib_egowholemocap_01_12").expect("manifest entry");
         assert_eq!(a.kind, "calibration");
-        let embedded = crate::camera::load::EGOWHOLEMOCAP_01_12_JSON;
+        let embedded = crate::device::calib::EGOWHOLEMOCAP_01_12_JSON;
         assert_eq!(embedded.len() as u64, a.bytes);
         assert!(a.path.ends_with("egowholemocap_01_12.json"));
     }

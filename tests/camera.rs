@@ -1,7 +1,7 @@
 //! The fisheye model against its contract: round trips over the whole image circle of every
 //! bundled calibration, the analytic Jacobian against finite differences at the hard cases,
 //! the conventions against OCamCalib's own formulas, and rejection of malformed files.
-use egopose::camera::load::{self, Format};
+use egopose::device::calib::{self, Format};
 use egopose::camera::{
     CalibError, Calibration, CalibrationParams, CropMap, EGOWHOLEMOCAP_01_12, Field, Poly,
 };

@@ -17,7 +17,7 @@ use egopose::camera::Calibration;
 use egopose::fusion::{Fusion, FusionConfig};
 use egopose::hal::recording::Recording;
 use egopose::hal::{Frame, FrameSource, ImuSample, ImuSource, OdometrySource, TrackStatus, VoPose};
-use egopose::local::tract::{Precision, TractModel};
+use egopose::device::tract::{Precision, TractModel};
 use egopose::local::{LocalError, LocalModel, LocalOutput};
 use egopose::pipeline::{Config, Inputs, Pipeline, heatmap_ring};
 

@@ -1,4 +1,4 @@
-//! The paper's table (`egopose::metrics::table`, `egopose eval --dir`): rows made from the
+//! The paper's table (`egopose::tools::eval::table`, `egopose eval --dir`): rows made from the
 //! bundled CMU walk's ground truth with known perturbations give the known answers; the
 //! common-frames policy, pooling and the trajectory block behave as documented; bad input is a
 //! clear error.
@@ -6,13 +6,13 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use egopose::csv::{PoseRow, write_pose_csv};
+use egopose::device::csv::{PoseRow, write_pose_csv};
 use egopose::hal::{InvalidReason, TrackStatus};
-use egopose::metrics::report::{EvalOptions, evaluate};
-use egopose::metrics::table::{self, RunData, RunFiles, TableOptions};
+use egopose::tools::eval::report::{EvalOptions, evaluate};
+use egopose::tools::eval::table::{self, RunData, RunFiles, TableOptions};
 use egopose::metrics::trajectory::StampedPose;
-use egopose::mocap::{Clip, ImportOptions, import_path};
-use egopose::tum::write_tum;
+use egopose::tools::mocap::{Clip, ImportOptions, import_path};
+use egopose::device::tum::write_tum;
 use glam::{DQuat, DVec3};
 use serde_json::Value;
 
@@ -354,8 +354,8 @@ fn cli_table_with_trajectories_json_and_png() {
     assert_eq!(
         (info.info().width, info.info().height),
         (
-            egopose::metrics::figure::WIDTH,
-            egopose::metrics::figure::HEIGHT
+            egopose::tools::eval::figure::WIDTH,
+            egopose::tools::eval::figure::HEIGHT
         )
     );
     // Text mode shows the trajectory block; the trajectory alone works too.

@@ -1,11 +1,11 @@
 //! The visual-inertial filter on simulated sessions: scale, trajectory, gravity, resets,
 //! faults, gating, determinism. `cargo test -p egopose --test fusion -- --nocapture` prints the
 //! measured numbers.
-use egopose::fusion::eval::{replay, scale_error, trajectory_error};
+use egopose::tools::eval::fusion::{replay, scale_error, trajectory_error};
 use egopose::fusion::{CameraEstimate, FusionConfig, FusionCounters};
 use egopose::hal::{ImuSample, VoPose};
-use egopose::mocap::{Clip, ImportOptions, import_path};
-use egopose::sim::sensors::{SensorConfig, SensorSim};
+use egopose::tools::mocap::{Clip, ImportOptions, import_path};
+use egopose::tools::sim::sensors::{SensorConfig, SensorSim};
 use glam::DVec3;
 use std::path::Path;
 
@@ -366,7 +366,7 @@ fn latency_is_handled_at_the_image_time() {
 
 #[test]
 fn defaults_are_the_simulators_sensors() {
-    use egopose::sim::imu::{ImuConfig, default_t_cam_imu};
+    use egopose::tools::sim::imu::{ImuConfig, default_t_cam_imu};
     let f = FusionConfig::default();
     let i = ImuConfig::default();
     let t = default_t_cam_imu();

@@ -5,8 +5,8 @@ mod alloc_support;
 
 use alloc_support::count;
 use egopose::fusion::{Fusion, FusionConfig};
-use egopose::mocap::{ImportOptions, import_path};
-use egopose::sim::sensors::{SensorConfig, SensorSim};
+use egopose::tools::mocap::{ImportOptions, import_path};
+use egopose::tools::sim::sensors::{SensorConfig, SensorSim};
 
 #[global_allocator]
 static GLOBAL: alloc_support::Counting = alloc_support::Counting;

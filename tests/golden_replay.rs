@@ -13,13 +13,17 @@
 //! match and the joints agree within 1 mm.
 
 use egopose::camera::Calibration;
+use egopose::device::clock::MonotonicClock;
+use egopose::device::run::{Device, run};
+use egopose::device::sink::{Collect, SinkSet};
+use egopose::device::tract::{Precision, TractModel};
 use egopose::fusion::{Fusion, FusionConfig};
 use egopose::hal::recording::Recording;
-use egopose::hal::{Frame, TrackStatus};
-use egopose::local::tract::{Precision, TractModel};
-use egopose::pipeline::replay::{self, TruthIndex, camera_frame_truth};
-use egopose::pipeline::{Config, Output, Pipeline, Variant, heatmap_ring};
-use egopose::sim::detector::{NoisyConfig, NoisyDetector};
+use egopose::hal::{PoseRecord, TrackStatus};
+use egopose::local::LocalModel;
+use egopose::pipeline::{Config, Pipeline, Variant, heatmap_ring};
+use egopose::tools::sim::detector::{NoisyConfig, NoisyDetector};
+use egopose::tools::truth::JointTruth;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -73,10 +77,9 @@ fn status_text(s: TrackStatus) -> String {
 
 /// One line per record: `seq t_ns status | 15 confidences | 45 joint coordinates | camera`
 /// (`-` or `px py pz qx qy qz qw`), each f32 in its shortest round-trip decimal.
-fn render(records: &[Output]) -> String {
+fn render(records: &[PoseRecord]) -> String {
     let mut s = String::new();
-    for o in records {
-        let r = &o.record;
+    for r in records {
         write!(s, "{} {} {} |", r.seq, r.t_ns, status_text(r.status)).unwrap();
         for c in r.confidence {
             write!(s, " {c}").unwrap();
@@ -86,7 +89,7 @@ fn render(records: &[Output]) -> String {
             write!(s, " {v}").unwrap();
         }
         s.push_str(" |");
-        match o.camera {
+        match r.camera {
             None => s.push_str(" -"),
             Some(c) => {
                 for v in c.p_world_cam.iter().chain(&c.q_world_cam) {
@@ -176,40 +179,43 @@ fn check(name: &str, got: &str, exact_on_any_cpu: bool) {
     }
 }
 
-fn run_noisy(rec: &Recording, variant: Variant) -> Vec<Output> {
+/// The bundled session through the device's loop, every record collected.
+fn replay<M: LocalModel>(rec: &Recording, cfg: &Config, model: M) -> Vec<PoseRecord> {
     let calib = Calibration::default_egowholemocap();
-    let truth = TruthIndex::new(rec.ground_truth());
-    let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 1);
+    let mut ring = heatmap_ring();
+    let tracker = Fusion::new(&FusionConfig::default());
+    let mut pipe = Box::new(Pipeline::new(cfg, &calib, model, tracker, &mut ring));
+    let mut all = Collect::default();
+    let mut sinks = SinkSet::new();
+    sinks.add("records", &mut all);
+    let out = run(
+        &mut Device::from(rec.replay()),
+        &mut pipe,
+        &mut sinks,
+        &MonotonicClock,
+        &mut (),
+    );
+    assert_eq!(out.frame_fault, None);
+    assert_eq!(out.records, pipe.counters().records);
+    drop(sinks);
+    all.0
+}
+
+fn run_noisy(rec: &Recording, variant: Variant) -> Vec<PoseRecord> {
+    let calib = Calibration::default_egowholemocap();
+    let truth = JointTruth::from_ground_truth(rec.ground_truth());
+    let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 1, truth);
     let cfg = Config {
         variant,
         ..Config::DEFAULT
     };
-    let mut ring = heatmap_ring();
-    let tracker = Fusion::new(&FusionConfig::default());
-    let mut pipe = Box::new(Pipeline::new(&cfg, &calib, det, tracker, &mut ring));
-    let feed = |m: &mut NoisyDetector, frame: &Frame<'_>| {
-        if let Some(g) = truth.get(frame.seq) {
-            m.set_truth(frame.seq, frame.t_ns, &camera_frame_truth(g));
-        }
-    };
-    replay::run(rec, &mut pipe, feed, |_| {}).unwrap().records
+    replay(rec, &cfg, det)
 }
 
-fn run_model(rec: &Recording) -> Vec<Output> {
+fn run_model(rec: &Recording) -> Vec<PoseRecord> {
     let calib = Calibration::default_egowholemocap();
     let model = TractModel::from_embedded(Precision::F32, &calib).unwrap();
-    let mut ring = heatmap_ring();
-    let tracker = Fusion::new(&FusionConfig::default());
-    let mut pipe = Box::new(Pipeline::new(
-        &Config::DEFAULT,
-        &calib,
-        model,
-        tracker,
-        &mut ring,
-    ));
-    replay::run(rec, &mut pipe, |_, _| {}, |_| {})
-        .unwrap()
-        .records
+    replay(rec, &Config::DEFAULT, model)
 }
 
 #[test]

@@ -8,7 +8,7 @@ use egopose::camera::{Calibration, CropMap};
 use egopose::hal::{Frame, PixelFormat};
 use egopose::local::decode::{Decoder, LocalPose, crop_to_heatmap, peak};
 use egopose::local::preprocess::{Geometry, INPUT_LEN, Preprocessor};
-use egopose::local::tract::{ModelError, Precision, TractModel};
+use egopose::device::tract::{ModelError, Precision, TractModel};
 use egopose::local::{HEATMAP_SIDE, INPUT_SIDE, J, LocalError, LocalModel, LocalOutput};
 use glam::{Vec2, Vec3};
 use local_support::{Lcg, data, npy, to_yuyv};
@@ -153,7 +153,7 @@ fn crop_frames_are_grey_over_255_and_the_mask_is_the_renderers() {
     for i in 0..S * S {
         assert_eq!(out[i], img[i] as f32 / 255.0, "pixel {i}");
     }
-    let renderer = egopose::sim::render::Renderer::new(&c, S as u32);
+    let renderer = egopose::tools::sim::render::Renderer::new(&c, S as u32);
     let mut inside = 0;
     for row in 0..S {
         for col in 0..S {

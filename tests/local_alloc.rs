@@ -10,7 +10,7 @@ use egopose::camera::Calibration;
 use egopose::hal::{Frame, PixelFormat};
 use egopose::local::decode::{Decoder, LocalPose};
 use egopose::local::preprocess::{INPUT_LEN, Preprocessor};
-use egopose::local::tract::{Precision, TractModel};
+use egopose::device::tract::{Precision, TractModel};
 use egopose::local::{LocalModel, LocalOutput};
 use local_support::{Lcg, to_yuyv};
 

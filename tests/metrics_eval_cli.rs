@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use egopose::csv::{PoseRow, read_pose_csv, write_pose_csv};
+use egopose::device::csv::{PoseRow, read_pose_csv, write_pose_csv};
 use serde_json::Value;
 
 fn data(name: &str) -> PathBuf {

@@ -3,7 +3,7 @@
 //! writer; `tests/data/metrics/make_mat.py`), plus damaged files: every cut and every bad tag is
 //! an error that says what and where, never a panic.
 
-use egopose::matv5::{NumClass, parse, read_mat_file};
+use egopose::tools::matv5::{NumClass, parse, read_mat_file};
 use std::path::Path;
 
 const MI_INT8: u32 = 1;

@@ -10,8 +10,8 @@
 //! near-zero PA error of the similarity-image frame). Both sides do the same f64 arithmetic on the
 //! same f32 inputs; what differs is the SVD (nalgebra vs LAPACK) and summation order, a few ulp.
 
-use egopose::csv::{PoseRow, read_pose_csv, write_pose_csv};
-use egopose::metrics::report::{EvalOptions, evaluate};
+use egopose::device::csv::{PoseRow, read_pose_csv, write_pose_csv};
+use egopose::tools::eval::report::{EvalOptions, evaluate};
 use egopose::metrics::{
     self, FootContact, Pose, ba_mpjpe, foot_skate, global_mpjpe, jitter, mpjpe, pa_frame, pa_mpjpe,
 };

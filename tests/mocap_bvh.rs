@@ -1,9 +1,9 @@
 //! The BVH reader and forward kinematics on hand-written files with known answers, and its
 //! errors on bad input.
 
-use egopose::mocap::bvh::{Channel, parse_bvh_str, read_bvh, rotation_from_channels};
-use egopose::mocap::motion::WorldPose;
-use egopose::mocap::{ImportOptions, import_path};
+use egopose::tools::mocap::bvh::{Channel, parse_bvh_str, read_bvh, rotation_from_channels};
+use egopose::tools::mocap::motion::WorldPose;
+use egopose::tools::mocap::{ImportOptions, import_path};
 use glam::{DMat3, DVec3};
 use std::path::{Path, PathBuf};
 

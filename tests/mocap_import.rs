@@ -1,10 +1,10 @@
 //! The import pipeline on the bundled clips: world frame, floor, rates, DeepMimic, and the
 //! head-mounted camera.
 
-use egopose::mocap::deepmimic::{self, HUMANOID3D};
-use egopose::mocap::head_camera::{fit_head_camera, mean_pose_in_head};
-use egopose::mocap::rig::{self, Rig};
-use egopose::mocap::{Clip, ImportOptions, import_motion, import_path};
+use egopose::tools::mocap::deepmimic::{self, HUMANOID3D};
+use egopose::tools::mocap::head_camera::{fit_head_camera, mean_pose_in_head};
+use egopose::tools::mocap::rig::{self, Rig};
+use egopose::tools::mocap::{Clip, ImportOptions, import_motion, import_path};
 use egopose::skeleton::{FEET, Joint, MEAN3D_CAM, NUM_JOINTS};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
@@ -155,7 +155,7 @@ fn rates_frame_counts_and_the_source_rate_override() {
 #[test]
 fn units_are_recognised_from_the_leg_length() {
     // bvh11's 131_01 in CMU units; the same clip scaled to metres would read 1 m per unit.
-    let (m, _) = egopose::mocap::bvh::read_bvh(&data("cmu_131_01_bvh11.bvh")).unwrap();
+    let (m, _) = egopose::tools::mocap::bvh::read_bvh(&data("cmu_131_01_bvh11.bvh")).unwrap();
     let spec = rig::spec(Rig::Cgspeed3dsMax);
     assert_eq!(rig::units_for(spec, &m.skeleton), Some(rig::CMU_UNIT_M));
     let mut scaled = m.skeleton.clone();
@@ -195,7 +195,7 @@ fn deepmimic_skeleton_matches_the_character_file_and_joints_bend_the_right_way()
         )
     };
     let m = deepmimic::parse_motion(&json(&[fr.clone(), fr.clone()]), "bend", None).unwrap();
-    let mut w = egopose::mocap::motion::WorldPose::default();
+    let mut w = egopose::tools::mocap::motion::WorldPose::default();
     m.fk(0, &mut w);
     let ix = |n: &str| m.skeleton.index(n).unwrap();
     // Facing +x: the shin swings backwards (-x), the forearm forwards (+x).

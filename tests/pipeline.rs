@@ -155,7 +155,7 @@ fn a_duplicate_frame_is_answered_at_once_as_a_bad_frame() {
     use egopose::local::INPUT_SIDE;
     use egopose::pipeline::replay::camera_frame_truth;
     use egopose::pipeline::{Inputs, Pipeline, heatmap_ring};
-    use egopose::sim::detector::{NoisyConfig, NoisyDetector};
+    use egopose::tools::sim::detector::{NoisyConfig, NoisyDetector};
     let gt = walk_truth();
     let calib = Calibration::default_egowholemocap();
     let mut ring = heatmap_ring();
@@ -254,7 +254,7 @@ fn same_inputs_same_bits_and_another_seed_differs() {
 }
 
 /// PA-MPJPE (mm) of each variant's records against the truth, over the valid frames.
-fn pa_mm(variant: Variant, gt: &[egopose::hal::GroundTruth]) -> (f64, f64) {
+fn pa_mm(variant: Variant, gt: &[egopose::hal::recording::GroundTruth]) -> (f64, f64) {
     let cfg = Config {
         variant,
         ..Config::DEFAULT

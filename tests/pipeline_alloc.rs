@@ -12,7 +12,7 @@ use egopose::hal::{Frame, PixelFormat};
 use egopose::local::INPUT_SIDE;
 use egopose::pipeline::replay::camera_frame_truth;
 use egopose::pipeline::{Config, Inputs, Pipeline, Variant, heatmap_ring};
-use egopose::sim::detector::{NoisyConfig, NoisyDetector};
+use egopose::tools::sim::detector::{NoisyConfig, NoisyDetector};
 use pipeline_support::{ScriptedCamera, long_truth};
 
 #[global_allocator]

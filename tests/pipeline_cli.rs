@@ -3,7 +3,7 @@
 //! per captured frame or missing frame, the ground truth and TUM files, bit-identical output
 //! on a second run, and clear errors for bad arguments.
 
-use egopose::csv::read_pose_csv;
+use egopose::device::csv::read_pose_csv;
 use egopose::hal::recording::{Recording, RecordingWriter, SessionInfo};
 use egopose::hal::{Frame, InvalidReason, PixelFormat, TrackStatus};
 use std::path::{Path, PathBuf};

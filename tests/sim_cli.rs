@@ -54,19 +54,19 @@ fn a_session_holds_consistent_streams_and_is_reproducible() {
     assert_eq!(rec.frame_count(), 31);
     assert_eq!(rec.ground_truth().len(), 31);
     for (k, (f, g)) in rec.frames().zip(rec.ground_truth()).enumerate() {
-        assert_eq!((f.seq, g.seq), (k as u64, k as u64));
-        assert_eq!(f.t_ns, g.t_ns);
+        assert_eq!((f.seq(), g.seq), (k as u64, k as u64));
+        assert_eq!(f.t_ns(), g.t_ns);
         assert_eq!(
-            (f.width, f.height, f.format),
+            (f.width(), f.height(), f.format()),
             (256, 256, PixelFormat::Grey8)
         );
-        assert_eq!(f.t_ns, k as i64 * 40_000_000);
+        assert_eq!(f.t_ns(), k as i64 * 40_000_000);
     }
     // The frames are rendered images, not blanks: the image circle is lit, the corners black.
     let f = rec.frame(15).unwrap();
-    let mean = f.data.iter().map(|&p| p as f64).sum::<f64>() / f.data.len() as f64;
+    let mean = f.data().iter().map(|&p| p as f64).sum::<f64>() / f.data().len() as f64;
     assert!(mean > 10.0, "mean grey {mean}");
-    assert_eq!(f.data[0], 0, "outside the image circle is black");
+    assert_eq!(f.data()[0], 0, "outside the image circle is black");
     // 400 Hz IMU over the span; VO once per frame, each delivered after its image.
     let imu = rec.imu();
     let span_s = (imu.last().unwrap().t_ns - imu[0].t_ns) as f64 * 1e-9;

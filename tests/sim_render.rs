@@ -2,13 +2,13 @@
 //! exact, frames are deterministic, bad input is refused, and the standing view looks like the
 //! real rigs' (body at the lower edge, feet near the centre).
 use egopose::camera::Calibration;
-use egopose::mocap::{Clip, ImportOptions, import_path};
-use egopose::sim::clip_id;
-use egopose::sim::render::{
+use egopose::tools::mocap::{Clip, ImportOptions, import_path};
+use egopose::tools::sim::clip_id;
+use egopose::tools::sim::render::{
     Aux, FrameLabels, ID_OUTSIDE, ID_ROOM, OWN_PARTS, Part, RenderError, Renderer, SIDE,
     Visibility, standing_pose_from_cam,
 };
-use egopose::sim::scene::{Scene, trajectory_extent};
+use egopose::tools::sim::scene::{Scene, trajectory_extent};
 use egopose::skeleton::{Joint, MEAN3D_CAM, NUM_JOINTS};
 use std::path::Path;
 

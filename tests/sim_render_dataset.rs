@@ -2,12 +2,12 @@
 //! renders, do not depend on the thread count, are kept when complete and rewritten when the
 //! request changes, and a bad clip is refused by name.
 use egopose::camera::Calibration;
-use egopose::mocap::{ImportOptions, import_path};
-use egopose::sim::dataset::{
+use egopose::tools::mocap::{ImportOptions, import_path};
+use egopose::tools::sim::dataset::{
     DatasetConfig, frame_indices, shard_name, split_of, variant_clip_id, write_dataset,
 };
-use egopose::sim::render::Renderer;
-use egopose::sim::scene::{Scene, trajectory_extent};
+use egopose::tools::sim::render::Renderer;
+use egopose::tools::sim::scene::{Scene, trajectory_extent};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 

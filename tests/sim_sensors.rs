@@ -2,15 +2,15 @@
 //! determinism. Run with `cargo test -p egopose --test sim_sensors -- --nocapture` to see the
 //! measured numbers.
 use egopose::hal::{ImuSample, VoState};
-use egopose::mocap::rig::RigidPose;
-use egopose::mocap::{Clip, ImportOptions, import_path};
-use egopose::sim::imu::{
+use egopose::tools::mocap::rig::RigidPose;
+use egopose::tools::mocap::{Clip, ImportOptions, import_path};
+use egopose::tools::sim::imu::{
     self, ImuConfig, STANDARD_GRAVITY, TriadNoise, allan_deviation, default_t_cam_imu,
     ideal_reading,
 };
-use egopose::sim::sensors::{SensorConfig, SensorSim, stream_rng};
-use egopose::sim::trajectory::{Trajectory, exp_so3, log_so3};
-use egopose::sim::vo::{self, VoConfig};
+use egopose::tools::sim::sensors::{SensorConfig, SensorSim, stream_rng};
+use egopose::tools::sim::trajectory::{Trajectory, exp_so3, log_so3};
+use egopose::tools::sim::vo::{self, VoConfig};
 use glam::{DQuat, DVec3};
 use std::path::Path;
 

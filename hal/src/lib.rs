@@ -24,6 +24,7 @@
 
 #[cfg(feature = "recording")]
 pub mod recording;
+pub mod wire;
 
 /// Number of joints in the Mo2Cap2 skeleton every record carries.
 pub const NUM_JOINTS: usize = 15;
@@ -130,23 +131,20 @@ impl core::fmt::Display for FrameError {
 
 /// One fisheye frame, lent by its source for the duration of a callback (zero copy: a V4L2
 /// mmap buffer or a slice of a recording).
+///
+/// Made only by [`Frame::new_checked`], so a `Frame` in hand is always consistent: its
+/// geometry is non-empty, YUYV frames have an even width, the stride holds a row and the buffer
+/// holds every row. The pipeline, the detectors and the writers rely on that and do not check
+/// again (smoltcp's `Packet::new_checked`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Frame<'a> {
-    /// The sensor's frame counter. Consecutive frames differ by one; a jump is a dropped frame
-    /// the pipeline must account for.
-    pub seq: u64,
-    /// Capture time (mid-exposure), ns.
-    pub t_ns: i64,
-    /// Width in pixels.
-    pub width: u32,
-    /// Height in pixels.
-    pub height: u32,
-    /// Bytes from the start of one row to the next.
-    pub stride: u32,
-    /// Pixel layout.
-    pub format: PixelFormat,
-    /// The pixels, `stride * height` bytes at least.
-    pub data: &'a [u8],
+    seq: u64,
+    t_ns: i64,
+    width: u32,
+    height: u32,
+    stride: u32,
+    format: PixelFormat,
+    data: &'a [u8],
 }
 
 impl<'a> Frame<'a> {
@@ -186,6 +184,48 @@ impl<'a> Frame<'a> {
             format,
             data,
         })
+    }
+
+    /// The sensor's frame counter. Consecutive frames differ by one; a jump is a dropped frame
+    /// the pipeline must account for.
+    pub const fn seq(&self) -> u64 {
+        self.seq
+    }
+
+    /// Capture time (mid-exposure), ns.
+    pub const fn t_ns(&self) -> i64 {
+        self.t_ns
+    }
+
+    /// Width in pixels.
+    pub const fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Height in pixels.
+    pub const fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// Bytes from the start of one row to the next.
+    pub const fn stride(&self) -> u32 {
+        self.stride
+    }
+
+    /// Pixel layout.
+    pub const fn format(&self) -> PixelFormat {
+        self.format
+    }
+
+    /// The pixels: at least `stride * (height - 1) + width * bytes_per_pixel` bytes.
+    pub const fn data(&self) -> &'a [u8] {
+        self.data
+    }
+
+    /// The same pixels under another sequence number and time (a fault injector's duplicate, a
+    /// renumbered replay).
+    pub const fn with_seq(self, seq: u64, t_ns: i64) -> Self {
+        Frame { seq, t_ns, ..self }
     }
 
     /// The bytes of row `y` (`width * bytes_per_pixel` of them).
@@ -294,6 +334,17 @@ impl InvalidReason {
     }
 }
 
+/// A camera pose in the world frame (z up, metres) at a record's time: the head-mounted
+/// camera's position and orientation, which is the head's.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct CameraPose {
+    /// Camera position in the world, metres.
+    pub p_world_cam: [f32; 3],
+    /// Camera orientation in the world, `[x, y, z, w]`.
+    pub q_world_cam: [f32; 4],
+}
+
 /// The record handed to a [`PoseSink`] once per captured frame (or sequence gap).
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -308,22 +359,9 @@ pub struct PoseRecord {
     pub joints_world: [[f32; 3]; NUM_JOINTS],
     /// Per-joint confidence in [0, 1].
     pub confidence: [f32; NUM_JOINTS],
-}
-
-/// Simulator ground truth for one frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[cfg_attr(feature = "defmt", derive(defmt::Format))]
-pub struct GroundTruth {
-    /// Sequence number of the frame this truth belongs to.
-    pub seq: u64,
-    /// Time, ns.
-    pub t_ns: i64,
-    /// The 15 joints in the world frame (z up, metres).
-    pub joints_world: [[f32; 3]; NUM_JOINTS],
-    /// Camera position in the world, metres.
-    pub p_world_cam: [f32; 3],
-    /// Camera orientation in the world, `[x, y, z, w]`.
-    pub q_world_cam: [f32; 4],
+    /// The camera pose the joints were lifted into the world with (`None` when there was
+    /// none, e.g. before the fusion found gravity, or for a sequence gap).
+    pub camera: Option<CameraPose>,
 }
 
 /// A source of fisheye frames.
@@ -336,14 +374,37 @@ pub trait FrameSource {
     fn next_frame<R>(&mut self, f: impl FnOnce(&Frame<'_>) -> R) -> Result<Option<R>, Self::Error>;
 }
 
+/// What a poll of a sample stream found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Polled<T> {
+    /// The next sample.
+    Ready(T),
+    /// Nothing yet: the stream goes on, ask again later.
+    NotYet,
+    /// The stream has ended (a replay at its end, a source that was never there): no sample
+    /// will come again.
+    Ended,
+}
+
+impl<T> Polled<T> {
+    /// The sample, if one was ready.
+    pub fn ready(self) -> Option<T> {
+        match self {
+            Polled::Ready(t) => Some(t),
+            Polled::NotYet | Polled::Ended => None,
+        }
+    }
+}
+
 /// A source of IMU samples.
 pub trait ImuSource {
     /// The driver's error.
     type Error: Error;
 
-    /// The next sample measured at or before `until_ns`, oldest first; `Ok(None)` when none is
-    /// pending yet (or the stream has ended).
-    fn poll_imu(&mut self, until_ns: i64) -> Result<Option<ImuSample>, Self::Error>;
+    /// The next sample measured at or before `until_ns`, oldest first; [`Polled::NotYet`] when
+    /// none is pending yet, [`Polled::Ended`] once the stream has ended.
+    fn poll_imu(&mut self, until_ns: i64) -> Result<Polled<ImuSample>, Self::Error>;
 }
 
 /// A source of visual-odometry poses.
@@ -352,9 +413,10 @@ pub trait OdometrySource {
     type Error: Error;
 
     /// The next pose that has reached the device by `until_ns` (a VO delivers a pose some
-    /// latency after its image time, `VoPose::t_ns`), in arrival order; `Ok(None)` when none is
-    /// pending yet (or the stream has ended).
-    fn poll_vo(&mut self, until_ns: i64) -> Result<Option<VoPose>, Self::Error>;
+    /// latency after its image time, `VoPose::t_ns`), in arrival order; [`Polled::NotYet`] when
+    /// none is pending yet, [`Polled::Ended`] once the stream has ended (or for a device
+    /// without VO).
+    fn poll_vo(&mut self, until_ns: i64) -> Result<Polled<VoPose>, Self::Error>;
 }
 
 /// Where pose records go (the avatar feed, a file).

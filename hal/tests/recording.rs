@@ -7,11 +7,12 @@ use std::io::{Cursor, Seek, SeekFrom, Write};
 use std::rc::Rc;
 
 use egopose_hal::recording::{
-    Recording, RecordingError, RecordingWriter, SessionInfo, Stream, WriterOptions,
+    GroundTruth, Recording, RecordingError, RecordingWriter, SessionInfo, Stream, WriterOptions,
 };
 use egopose_hal::{
-    ErrorKind, Frame, FrameSource, GroundTruth, ImuSample, ImuSource, InvalidReason, NUM_JOINTS,
-    OdometrySource, PixelFormat, PoseRecord, PoseSink, TrackStatus, VoPose, VoState,
+    CameraPose, Clock, ErrorKind, Frame, FrameSource, ImuSample, ImuSource, InvalidReason,
+    NUM_JOINTS, OdometrySource, PixelFormat, Polled, PoseRecord, PoseSink, TrackStatus, VoPose,
+    VoState,
 };
 
 /// An owned frame, as written.
@@ -165,6 +166,11 @@ fn session(secs: u32) -> Vec<Msg> {
             status: STATUSES[k as usize % STATUSES.len()],
             joints_world: g.joints(),
             confidence: g.arr(),
+            // Every other record carries the camera it was lifted with (layout v2).
+            camera: (k % 2 == 0).then(|| CameraPose {
+                p_world_cam: g.arr(),
+                q_world_cam: [0.0, 0.0, 0.6, 0.8],
+            }),
         }));
         seq += 1;
     }
@@ -210,13 +216,13 @@ fn bits(v: &[f32]) -> Vec<u32> {
 }
 
 fn same_frame(a: &OwnedFrame, b: &Frame<'_>) -> bool {
-    a.seq == b.seq
-        && a.t_ns == b.t_ns
-        && a.width == b.width
-        && a.height == b.height
-        && a.stride == b.stride
-        && a.format == b.format
-        && a.data == b.data
+    a.seq == b.seq()
+        && a.t_ns == b.t_ns()
+        && a.width == b.width()
+        && a.height == b.height()
+        && a.stride == b.stride()
+        && a.format == b.format()
+        && a.data == b.data()
 }
 
 fn same_imu(a: &ImuSample, b: &ImuSample) -> bool {
@@ -247,6 +253,8 @@ fn same_pose(a: &PoseRecord, b: &PoseRecord) -> bool {
         && a.status == b.status
         && bits(a.joints_world.as_flattened()) == bits(b.joints_world.as_flattened())
         && bits(&a.confidence) == bits(&b.confidence)
+        && a.camera.map(|c| (bits(&c.p_world_cam), bits(&c.q_world_cam)))
+            == b.camera.map(|c| (bits(&c.p_world_cam), bits(&c.q_world_cam)))
 }
 
 /// Asserts that what `rec` holds is exactly the first k written messages, for some k; returns k.
@@ -320,9 +328,9 @@ fn round_trip_is_bit_identical_with_summary_and_metadata() {
     for s in STATUSES {
         assert!(rec.poses().iter().any(|p| p.status == s), "{s:?} missing");
     }
-    assert!(rec.frames().any(|f| f.format == PixelFormat::Yuyv));
-    assert!(rec.frames().any(|f| f.stride > f.width));
-    let seqs: Vec<u64> = rec.frames().map(|f| f.seq).collect();
+    assert!(rec.frames().any(|f| f.format() == PixelFormat::Yuyv));
+    assert!(rec.frames().any(|f| f.stride() > f.width()));
+    let seqs: Vec<u64> = rec.frames().map(|f| f.seq()).collect();
     assert!(
         seqs.windows(2).any(|w| w[1] == w[0] + 2),
         "the dropped frame survives"
@@ -339,9 +347,9 @@ fn frame_bytes_beyond_the_geometry_are_not_stored() {
     let rec = Recording::from_bytes(w.finish().unwrap().into_inner()).unwrap();
     rec.check().unwrap();
     let back = rec.frame(0).unwrap();
-    assert_eq!(back.data, &data[..16]);
+    assert_eq!(back.data(), &data[..16]);
     assert_eq!(back.row(2), &data[12..16]);
-    assert_eq!((back.seq, back.t_ns, back.stride), (5, 10, 6));
+    assert_eq!((back.seq(), back.t_ns(), back.stride()), (5, 10, 6));
 }
 
 #[test]
@@ -356,29 +364,39 @@ fn sources_replay_in_time_order_with_inclusive_until() {
     // Boundary: until == t includes the sample, until == t - 1 does not.
     let mut src = rec.imu_source();
     let t1 = imu[1].t_ns;
-    assert!(same_imu(&src.poll_imu(t1 - 1).unwrap().unwrap(), &imu[0]));
-    assert_eq!(src.poll_imu(t1 - 1).unwrap(), None);
-    assert_eq!(src.poll_imu(i64::MIN).unwrap(), None);
-    assert!(same_imu(&src.poll_imu(t1).unwrap().unwrap(), &imu[1]));
-    assert_eq!(src.poll_imu(t1).unwrap(), None);
+    assert!(same_imu(
+        &src.poll_imu(t1 - 1).unwrap().ready().unwrap(),
+        &imu[0]
+    ));
+    assert_eq!(src.poll_imu(t1 - 1).unwrap(), Polled::NotYet);
+    assert_eq!(src.poll_imu(i64::MIN).unwrap(), Polled::NotYet);
+    assert!(same_imu(
+        &src.poll_imu(t1).unwrap().ready().unwrap(),
+        &imu[1]
+    ));
+    assert_eq!(src.poll_imu(t1).unwrap(), Polled::NotYet);
 
     // A pipeline-style loop over one Replay: each frame, then the IMU and VO up to its time.
     let mut replay = rec.replay();
     let mut got_imu = Vec::new();
     let mut got_vo = Vec::new();
     let mut frames = 0;
-    while let Some(t) = replay.next_frame(|f| f.t_ns).unwrap() {
+    while let Some(t) = replay.next_frame(|f| f.t_ns()).unwrap() {
         let mut last_imu = i64::MIN;
-        while let Some(s) = replay.poll_imu(t).unwrap() {
+        while let Polled::Ready(s) = replay.poll_imu(t).unwrap() {
             assert!(s.t_ns <= t && s.t_ns >= last_imu);
             last_imu = s.t_ns;
             got_imu.push(s);
         }
         // The IMU sample at exactly the frame time is delivered with that frame.
         assert_eq!(last_imu, t);
-        let vo = replay.poll_vo(t).unwrap().expect("one VO pose per frame");
+        let vo = replay
+            .poll_vo(t)
+            .unwrap()
+            .ready()
+            .expect("one VO pose per frame");
         assert_eq!(vo.t_ns, t);
-        assert_eq!(replay.poll_vo(t).unwrap(), None);
+        assert!(replay.poll_vo(t).unwrap().ready().is_none());
         got_vo.push(vo);
         frames += 1;
     }
@@ -386,12 +404,16 @@ fn sources_replay_in_time_order_with_inclusive_until() {
     assert_eq!(got_imu.len(), imu.len());
     assert!(got_imu.iter().zip(&imu).all(|(a, b)| same_imu(a, b)));
     assert!(got_vo.iter().zip(rec.vo()).all(|(a, b)| same_vo(a, b)));
-    // End of a clean file: Ok(None), and it stays so.
+    // End of a clean file: no frame, the sample streams `Ended`, and it stays so.
     assert_eq!(replay.next_frame(|_| ()).unwrap(), None);
-    assert_eq!(replay.poll_imu(i64::MAX).unwrap(), None);
-    assert_eq!(replay.poll_vo(i64::MAX).unwrap(), None);
+    for _ in 0..2 {
+        assert_eq!(replay.poll_imu(i64::MAX).unwrap(), Polled::Ended);
+        assert_eq!(replay.poll_vo(i64::MAX).unwrap(), Polled::Ended);
+    }
+    // The replay's clock stood at each frame's time; it stays at the last one.
+    assert_eq!(replay.clock.now_ns(), rec.frame(24).unwrap().t_ns());
     // Cursors are independent: a fresh frame source starts over.
-    assert_eq!(rec.frame_source().next_frame(|f| f.seq).unwrap(), Some(100));
+    assert_eq!(rec.frame_source().next_frame(|f| f.seq()).unwrap(), Some(100));
 }
 
 #[test]
@@ -527,11 +549,7 @@ fn truncation_anywhere_gives_a_prefix_then_a_disconnect() {
             assert_eq!(got, rec.frame_count());
             assert_eq!(err.kind(), ErrorKind::Disconnected);
             let mut imu = rec.imu_source();
-            while imu
-                .poll_imu(i64::MAX)
-                .transpose()
-                .is_some_and(|r| r.is_ok())
-            {}
+            while matches!(imu.poll_imu(i64::MAX), Ok(Polled::Ready(_))) {}
             assert!(imu.poll_imu(i64::MAX).is_err());
         }
     }
@@ -726,17 +744,24 @@ fn the_writer_refuses_bad_samples_and_stays_usable() {
     refused(w.write_ground_truth(&gt), "joints_world[14]");
     gt.joints_world[4][2] = 1.0;
     w.write_ground_truth(&gt).unwrap();
+    // An inconsistent frame cannot reach the writer: `Frame` is made only by `new_checked`.
     let pixels = [0u8; 8];
-    let bad = Frame {
-        seq: 1,
-        t_ns: 20,
-        width: 4,
-        height: 4,
-        stride: 4,
-        format: PixelFormat::Grey8,
-        data: &pixels,
+    let bad = Frame::new_checked(1, 20, 4, 4, 4, PixelFormat::Grey8, &pixels).unwrap_err();
+    assert_eq!(bad.to_string(), "frame buffer holds 8 bytes, geometry needs 16");
+    let mut pose = PoseRecord {
+        seq: 0,
+        t_ns: 30,
+        status: TrackStatus::Tracked,
+        joints_world: [[0.0; 3]; NUM_JOINTS],
+        confidence: [1.0; NUM_JOINTS],
+        camera: Some(CameraPose {
+            p_world_cam: [0.0, f32::NAN, 0.0],
+            q_world_cam: [0.0, 0.0, 0.0, 1.0],
+        }),
     };
-    refused(w.write_frame(&bad), "frame buffer holds 8 bytes");
+    refused(w.write_pose(&pose), "p_world_cam[1] is NaN");
+    pose.camera = None;
+    w.write_pose(&pose).unwrap();
     let mut extra = BTreeMap::new();
     extra.insert("writer".to_string(), "me".to_string());
     let e = RecordingWriter::new(
@@ -819,11 +844,14 @@ fn vo_latency_is_kept_and_replayed_at_arrival() {
     }
     // The source hands a pose over at its arrival, not at its image time.
     let mut src = rec.vo_source();
-    assert_eq!(src.poll_vo(sent[0].0.t_ns).unwrap(), None);
-    assert_eq!(src.poll_vo(received[0] - 1).unwrap(), None);
-    assert_eq!(src.poll_vo(received[0]).unwrap().map(|p| p.t_ns), Some(0));
-    assert_eq!(src.poll_vo(received[0]).unwrap(), None);
-    let rest: Vec<i64> = std::iter::from_fn(|| src.poll_vo(i64::MAX).unwrap())
+    assert_eq!(src.poll_vo(sent[0].0.t_ns).unwrap(), Polled::NotYet);
+    assert_eq!(src.poll_vo(received[0] - 1).unwrap(), Polled::NotYet);
+    assert_eq!(
+        src.poll_vo(received[0]).unwrap().ready().map(|p| p.t_ns),
+        Some(0)
+    );
+    assert_eq!(src.poll_vo(received[0]).unwrap(), Polled::NotYet);
+    let rest: Vec<i64> = std::iter::from_fn(|| src.poll_vo(i64::MAX).unwrap().ready())
         .map(|p| p.t_ns)
         .collect();
     assert_eq!(rest.len(), sent.len() - 1);

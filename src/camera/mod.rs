@@ -75,8 +75,6 @@
 //! f32 (1e-4 px) but has the 0/0 at the axis. In f64 the axis basis costs < 1e-9 px, so f64
 //! inside is the simple, exact choice (the board's application core has a double-precision FPU).
 //! The `_f64` variants serve the validation, tools and tests.
-#[cfg(feature = "std")]
-pub mod load;
 
 use core::fmt;
 use glam::{DVec2, DVec3, Vec2, Vec3};
@@ -483,6 +481,24 @@ impl Calibration {
             roundtrip_radius_px: worst.1,
             axis_residual_px,
         })
+    }
+
+    /// This calibration for an image of `width` x `height`: itself when the sizes match, or
+    /// the centre crop of a wider sensor image of the same height (the SceneEgo 1024 x 1024
+    /// frames of a 1280 x 1024 rig: the principal point moves left by half the cut). `None`
+    /// when the image is neither.
+    pub fn fit_to_image(&self, width: u32, height: u32) -> Option<Calibration> {
+        let p = self.params;
+        if (p.width, p.height) == (width, height) {
+            return Some(*self);
+        }
+        if p.height == height && width < p.width && (p.width - width).is_multiple_of(2) {
+            let mut q = p;
+            q.width = width;
+            q.centre[0] -= ((p.width - width) / 2) as f64;
+            return Calibration::new(&q).ok();
+        }
+        None
     }
 
     /// The shipped default: EgoWholeMocap's `fisheye.calibration_01_12.json` (Apache-2.0), from

@@ -3,7 +3,7 @@
 //! the size of the affine correction; rejected files print the reason and their raw radial
 //! round-trip error. Exits with an error when any file is rejected.
 use anyhow::{Context, bail};
-use egopose::camera::load::{self, Format};
+use egopose::device::calib::{self, Format};
 use egopose::camera::{Calibration, CalibrationParams};
 use glam::DVec2;
 use std::ffi::OsString;
@@ -44,12 +44,12 @@ pub fn run(args: Vec<OsString>) -> anyhow::Result<()> {
     let mut rejected = 0;
     for path in &paths {
         println!("{}", path.display());
-        match load::load(path) {
+        match calib::load(path) {
             Ok(f) => report(&f.name, f.format, &f.calibration),
             Err(e) => {
                 rejected += 1;
                 println!("  REJECTED: {}", e.message);
-                if let Ok((_, _, p)) = load::load_params(path) {
+                if let Ok((_, _, p)) = calib::load_params(path) {
                     let (err, at) = raw_radial_roundtrip(&p);
                     println!(
                         "  raw radial round trip (no validation): max {err:.4} px at radius {at:.1} px"
@@ -144,7 +144,7 @@ fn raw_radial_roundtrip(p: &CalibrationParams) -> (f64, f64) {
 
 /// Loads a calibration for the other subcommands, with file context.
 pub fn load_calibration(path: &std::path::Path) -> anyhow::Result<Calibration> {
-    Ok(load::load(path)
+    Ok(calib::load(path)
         .with_context(|| "loading calibration".to_string())?
         .calibration)
 }

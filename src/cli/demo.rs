@@ -28,16 +28,16 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail, ensure};
 use egopose::camera::Calibration;
-use egopose::csv::PoseRow;
+use egopose::device::csv::PoseRow;
 use egopose::geometry::{Align, umeyama};
-use egopose::hal::GroundTruth;
+use egopose::hal::recording::GroundTruth;
 use egopose::hal::recording::{Recording, RecordingWriter, SessionInfo};
-use egopose::metrics::figure::write_run_png;
-use egopose::metrics::report::{EvalOptions, evaluate};
-use egopose::metrics::table::{self, RunData, RunFiles, TableOptions};
-use egopose::mocap::{Clip, ImportOptions, import_path};
+use egopose::tools::eval::figure::write_run_png;
+use egopose::tools::eval::report::{EvalOptions, evaluate};
+use egopose::tools::eval::table::{self, RunData, RunFiles, TableOptions};
+use egopose::tools::mocap::{Clip, ImportOptions, import_path};
 use egopose::skeleton::{BONES, FEET, Joint};
-use egopose::viz::{Canvas, Rgb};
+use egopose::tools::viz::{Canvas, Rgb};
 use glam::{DVec3, Vec3};
 
 const USAGE: &str = "usage: egopose demo [--out DIR]   (default out/demo)";
@@ -151,7 +151,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         let path = out.join(name);
         let f =
             std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
-        egopose::csv::write_pose_csv(std::io::BufWriter::new(f), rows)?;
+        egopose::device::csv::write_pose_csv(std::io::BufWriter::new(f), rows)?;
         Ok(path)
     };
     let gt_csv = write("cgspeed_01_01.csv", gt_rows)?;
@@ -179,10 +179,10 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
 
     // 6. A simulated session, twice from one seed.
     let walk = bundled("cmu_131_01_bvh11.bvh");
-    let first = super::sim::SimOptions::new(walk.clone(), out.join("session.mcap"));
-    let again = super::sim::SimOptions::new(walk, out.join("session_again.mcap"));
-    let summary = super::sim::write_session(&first)?;
-    super::sim::write_session(&again)?;
+    let first = egopose::tools::session::SimOptions::new(walk.clone(), out.join("session.mcap"));
+    let again = egopose::tools::session::SimOptions::new(walk, out.join("session_again.mcap"));
+    let summary = egopose::tools::session::write_session(&first)?;
+    egopose::tools::session::write_session(&again)?;
     let same = std::fs::read(&first.out)? == std::fs::read(&again.out)?;
     ensure!(same, "two simulations from seed {} differ", first.seed);
     std::fs::remove_file(&again.out).ok();
@@ -262,14 +262,14 @@ fn session_sheet(rec: &Recording, path: &Path) -> Result<()> {
     let n = rec.frame_count();
     ensure!(n > 0, "the session has no frames");
     let first = rec.frame(0).expect("frame 0");
-    let (w, h) = (first.width, first.height);
+    let (w, h) = (first.width(), first.height());
     let (cols, rows) = (4u32, 2u32);
     let mut c = Canvas::new(w * cols, h * rows, [0, 0, 0]);
     for k in 0..(cols * rows) {
         let f = rec
             .frame((k as usize * (n - 1)) / (cols * rows - 1) as usize)
             .expect("index below the count");
-        for y in 0..f.height.min(h) {
+        for y in 0..f.height().min(h) {
             for (x, &g) in f.row(y).iter().enumerate().take(w as usize) {
                 c.put(
                     i64::from(k % cols * w) + x as i64,

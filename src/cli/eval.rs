@@ -1,21 +1,21 @@
 //! `egopose eval PRED.csv GT.csv [--json] [--window N] [--fps F] [--include-invalid]`: the
 //! paper's metrics of a recorded prediction against ground truth (pose CSVs). The policy (which
-//! frames count, windows, frame period) is documented in `egopose::metrics::report`.
+//! frames count, windows, frame period) is documented in `egopose::tools::eval::report`.
 //!
 //! `egopose eval --dir RUN [--dir RUN2 ...]` (or one run named file by file with `--gt`,
 //! `--row NAME=FILE`, `--traj`, `--gt-traj`, `--vo-traj`): the paper's table over the variants
 //! of each run, pooled over runs, with the camera trajectory's error and `--png` figures
-//! (`egopose::metrics::table`, `egopose::metrics::figure`, `docs/eval.md`).
+//! (`egopose::tools::eval::table`, `egopose::tools::eval::figure`, `docs/eval.md`).
 
 use std::ffi::OsString;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use egopose::csv::read_pose_csv;
-use egopose::metrics::figure::write_run_png;
-use egopose::metrics::report::{EvalReport, evaluate};
-use egopose::metrics::table::{self, RunData, RunFiles, TableOptions};
-use egopose::tum::read_tum;
+use egopose::device::csv::read_pose_csv;
+use egopose::tools::eval::figure::write_run_png;
+use egopose::tools::eval::report::{EvalReport, evaluate};
+use egopose::tools::eval::table::{self, RunData, RunFiles, TableOptions};
+use egopose::device::tum::read_tum;
 
 const HELP: &str = "\
 usage: egopose eval PRED.csv GT.csv [--json] [--window N] [--fps F] [--include-invalid]

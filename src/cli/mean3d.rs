@@ -8,7 +8,7 @@ use std::ffi::OsString;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use egopose::matv5::read_mat_file;
+use egopose::tools::matv5::read_mat_file;
 use egopose::skeleton::{BONES, MEAN3D_BONE_LENGTHS, MEAN3D_CAM, NAMES, NUM_JOINTS};
 
 const HELP: &str = "\

@@ -2,8 +2,8 @@
 //! trajectory, and fit the head-to-camera offset.
 
 use anyhow::{Context, Result, bail};
-use egopose::mocap::head_camera::{fit_head_camera, mean_pose_in_head};
-use egopose::mocap::{Clip, ImportOptions, import_path, rig};
+use egopose::tools::mocap::head_camera::{fit_head_camera, mean_pose_in_head};
+use egopose::tools::mocap::{Clip, ImportOptions, import_path, rig};
 use egopose::skeleton::{Joint, MEAN3D_CAM, NUM_JOINTS};
 use glam::DVec3;
 use std::ffi::OsString;
@@ -196,10 +196,10 @@ fn write_outputs(clip: &Clip, out: &Path) -> Result<()> {
             std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
         Ok(std::io::BufWriter::new(f))
     };
-    egopose::csv::write_pose_csv(create(out)?, &clip.world_rows())
+    egopose::device::csv::write_pose_csv(create(out)?, &clip.world_rows())
         .with_context(|| format!("writing {}", out.display()))?;
     let cam_path = with_suffix(out, ".cam.csv");
-    egopose::csv::write_pose_csv(create(&cam_path)?, &clip.camera_rows())
+    egopose::device::csv::write_pose_csv(create(&cam_path)?, &clip.camera_rows())
         .with_context(|| format!("writing {}", cam_path.display()))?;
     let tum_path = with_suffix(out, ".tum");
     clip.write_tum(create(&tum_path)?)

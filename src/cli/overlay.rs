@@ -11,7 +11,7 @@
 use anyhow::{Context, bail};
 use egopose::camera::Calibration;
 use egopose::skeleton::{BONES, Joint, MEAN3D_CAM, NUM_JOINTS};
-use egopose::viz::{Canvas, Rgb, colour};
+use egopose::tools::viz::{Canvas, Rgb, colour, side_colour};
 use glam::Vec3;
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -145,33 +145,22 @@ pub(crate) fn decode(path: &Path) -> anyhow::Result<Canvas> {
 
 /// The calibration as it applies to a `w x h` image: itself, or shifted for a symmetric
 /// horizontal centre crop.
+/// `calib` for an image of `w` x `h`: itself, or the centre crop of a wider sensor image
+/// (the SceneEgo 1024 x 1024 frames of a 1280 x 1024 calibration).
 pub(crate) fn fit_to_image(calib: &Calibration, w: u32, h: u32) -> anyhow::Result<Calibration> {
-    let p = *calib.params();
-    if (p.width, p.height) == (w, h) {
-        return Ok(*calib);
-    }
-    if p.height == h && w < p.width && (p.width - w).is_multiple_of(2) {
-        let cut = (p.width - w) / 2;
-        let mut q = p;
-        q.width = w;
-        q.centre[0] -= cut as f64;
+    let p = calib.params();
+    let fitted = calib
+        .fit_to_image(w, h)
+        .with_context(|| format!("image is {w}x{h}, calibration {}x{}", p.width, p.height))?;
+    if (p.width, p.height) != (w, h) {
         log::info!(
-            "{w}x{h} image: centre crop of the {}x{} calibration, cx -= {cut}",
+            "{w}x{h} image: centre crop of the {}x{} calibration, cx -= {}",
             p.width,
-            p.height
+            p.height,
+            (p.width - w) / 2
         );
-        return Calibration::new(&q).map_err(|e| anyhow::anyhow!("{e}"));
     }
-    bail!("image is {w}x{h}, calibration {}x{}", p.width, p.height)
-}
-
-fn side_colour(j: usize) -> Rgb {
-    let name = Joint::from_index(j).map(|j| j.name()).unwrap_or("");
-    match name.as_bytes().first() {
-        Some(b'R') | Some(b'r') => colour::RED,
-        Some(b'L') | Some(b'l') => colour::BLUE,
-        _ => colour::GREEN,
-    }
+    Ok(fitted)
 }
 
 /// Draws circle, centre and skeleton; returns a one-line summary of where key joints landed.

@@ -180,7 +180,7 @@ fn dump(mut p: lexopt::Parser) -> anyhow::Result<()> {
     order.extend(
         rec.frames()
             .enumerate()
-            .map(|(i, f)| (f.t_ns, Stream::Frame, i)),
+            .map(|(i, f)| (f.t_ns(), Stream::Frame, i)),
     );
     order.extend(
         rec.imu()
@@ -215,15 +215,15 @@ fn dump(mut p: lexopt::Parser) -> anyhow::Result<()> {
         let body = match s {
             Stream::Frame => {
                 let f = rec.frame(i).expect("indexed frame");
-                let sum: u64 = f.data.iter().map(|&b| b as u64).sum();
+                let sum: u64 = f.data().iter().map(|&b| b as u64).sum();
                 format!(
                     "seq={} {}x{} stride={} {:?} bytes={} byte_sum={sum}",
-                    f.seq,
-                    f.width,
-                    f.height,
-                    f.stride,
-                    f.format,
-                    f.data.len()
+                    f.seq(),
+                    f.width(),
+                    f.height(),
+                    f.stride(),
+                    f.format(),
+                    f.data().len()
                 )
             }
             Stream::Imu => {
@@ -347,7 +347,7 @@ fn bench(mut p: lexopt::Parser) -> anyhow::Result<()> {
     // Touch every pixel through the FrameSource, as a replay would.
     let mut src = rec.frame_source();
     let mut sum = 0u64;
-    while let Some(s) = src.next_frame(|f| f.data.iter().map(|&b| b as u64).sum::<u64>())? {
+    while let Some(s) = src.next_frame(|f| f.data().iter().map(|&b| b as u64).sum::<u64>())? {
         sum = sum.wrapping_add(s);
     }
     let read_s = t_read.elapsed().as_secs_f64();

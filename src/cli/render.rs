@@ -10,18 +10,18 @@
 //!   the render's part ids in false colour (room grey).
 //! - `render bench CLIP`: renderer throughput in frames per second of wall time and per CPU
 //!   second (a shared machine's other jobs slow the wall clock, not the CPU time).
-//! - `render dataset CLIP... --out DIR`: the training set of [`egopose::sim::dataset`]
+//! - `render dataset CLIP... --out DIR`: the training set of [`egopose::tools::sim::dataset`]
 //!   (documented in `docs/dataset.md`), with a progress bar; resumable.
 use anyhow::{Context, bail};
 use egopose::camera::{Calibration, CropMap};
-use egopose::mocap::{ImportOptions, import_path};
-use egopose::sim::dataset::{self, DatasetConfig};
-use egopose::sim::render::{
+use egopose::tools::mocap::{ImportOptions, import_path};
+use egopose::tools::sim::dataset::{self, DatasetConfig};
+use egopose::tools::sim::render::{
     Aux, FrameLabels, ID_OUTSIDE, ID_ROOM, Renderer, SIDE, Visibility, standing_pose_from_cam,
 };
-use egopose::sim::scene::Scene;
+use egopose::tools::sim::scene::Scene;
 use egopose::skeleton::{BONES, MEAN3D_CAM};
-use egopose::viz::{Canvas, Rgb, colour};
+use egopose::tools::viz::{Canvas, Rgb, colour};
 use glam::Vec2;
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -287,20 +287,6 @@ fn decode_grey(path: &Path) -> anyhow::Result<(u32, u32, Vec<u8>)> {
 
 /// The calibration as it applies to a `w x h` image: itself, or shifted for a symmetric
 /// horizontal centre crop (SceneEgo's 1024 x 1024 frames of the 1280 x 1024 sensor).
-fn fit_to_image(calib: &Calibration, w: u32, h: u32) -> anyhow::Result<Calibration> {
-    let p = *calib.params();
-    if (p.width, p.height) == (w, h) {
-        return Ok(*calib);
-    }
-    if p.height == h && w < p.width && (p.width - w).is_multiple_of(2) {
-        let mut q = p;
-        q.width = w;
-        q.centre[0] -= ((p.width - w) / 2) as f64;
-        return Calibration::new(&q).map_err(|e| anyhow::anyhow!("{e}"));
-    }
-    bail!("image is {w}x{h}, calibration {}x{}", p.width, p.height)
-}
-
 /// The image-circle crop of a grey image, `side x side`, bilinear through `CropMap`, black
 /// outside the circle.
 fn crop_grey(calib: &Calibration, w: u32, h: u32, grey: &[u8], side: u32) -> Vec<u8> {
@@ -364,7 +350,7 @@ fn compare(args: Vec<OsString>) -> anyhow::Result<()> {
         bail!("render compare needs --real JPG and --out PNG\n\n{HELP}");
     };
     let (w, h, grey) = decode_grey(&real)?;
-    let calib = fit_to_image(&c.calib, w, h)
+    let calib = super::overlay::fit_to_image(&c.calib, w, h)
         .with_context(|| format!("{}: calibration does not fit the image", real.display()))?;
     let (s, k) = (c.side, c.scale);
     let real_crop = crop_grey(&calib, w, h, &grey, s);

@@ -11,19 +11,24 @@
 use std::ffi::OsString;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use egopose::camera::Calibration;
-use egopose::csv::{PoseRow, write_pose_csv};
+use egopose::device::clock::MonotonicClock;
+use egopose::device::csv::{PoseRow, write_pose_csv};
+use egopose::device::run::{Device, Observer, Outcome, run as run_loop};
+use egopose::device::settings::Settings;
+use egopose::device::sink::{CsvSink, SinkSet, TumSink};
+use egopose::device::tract::{Precision, TractModel};
+use egopose::device::tum::write_pose;
 use egopose::fusion::{Fusion, FusionConfig};
-use egopose::hal::Frame;
 use egopose::hal::TrackStatus;
 use egopose::hal::recording::Recording;
 use egopose::local::LocalModel;
-use egopose::local::tract::{Precision, TractModel};
-use egopose::pipeline::replay::{self, ReplayResult, TruthCamera, TruthIndex, camera_frame_truth};
-use egopose::pipeline::{CameraTracker, Config, Pipeline, Variant, heatmap_ring};
-use egopose::sim::detector::{NoisyConfig, NoisyDetector};
+use egopose::pipeline::{CameraTracker, Config, Counters, Pipeline, Variant, heatmap_ring};
+use egopose::tools::sim::detector::{NoisyConfig, NoisyDetector};
+use egopose::tools::truth::{JointTruth, TruthCamera};
 use indicatif::{ProgressBar, ProgressStyle};
 
 const USAGE: &str = "\
@@ -120,8 +125,8 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
             Long("calib") => o.calib = Some(p.value()?.into()),
             Long("no-progress") => o.progress = false,
             Long("anchor") => o.anchor = true,
-            Long("global-w") => set_weight(&mut o.global_w, &p.value()?.string()?)?,
-            Long("local-w") => set_weight(&mut o.local_w, &p.value()?.string()?)?,
+            Long("global-w") => o.global_w.assign(&p.value()?.string()?)?,
+            Long("local-w") => o.local_w.assign(&p.value()?.string()?)?,
             Long("help") | Short('h') => {
                 println!("{USAGE}");
                 return Ok(None);
@@ -159,14 +164,6 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             o.rec.display()
         );
     }
-    let truth = TruthIndex::new(rec.ground_truth());
-    let base = NoisyConfig::MO2CAP2;
-    let noisy = NoisyConfig {
-        sigma_m: base.sigma_m * o.noise_scale,
-        outlier_prob: (base.outlier_prob * o.noise_scale).min(1.0),
-        ..base
-    };
-    let detector = NoisyDetector::new(&calib, noisy, o.seed);
     let cfg = Config {
         variant: o.variant,
         hop: o.hop,
@@ -181,6 +178,121 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         },
         ..Config::DEFAULT
     };
+    let res = match (o.detector.as_str(), o.camera.as_str()) {
+        ("noisy", cam) => {
+            let base = NoisyConfig::MO2CAP2;
+            let noisy = NoisyConfig {
+                sigma_m: base.sigma_m * o.noise_scale,
+                outlier_prob: (base.outlier_prob * o.noise_scale).min(1.0),
+                ..base
+            };
+            let truth = JointTruth::from_ground_truth(rec.ground_truth());
+            let detector = NoisyDetector::new(&calib, noisy, o.seed, truth);
+            if cam == "truth" {
+                let tracker = TruthCamera::new(rec.ground_truth());
+                replay_with(&o, &rec, &calib, &cfg, detector, tracker)?
+            } else {
+                let tracker = Fusion::new(&FusionConfig::default());
+                replay_with(&o, &rec, &calib, &cfg, detector, tracker)?
+            }
+        }
+        (_, cam) => {
+            let model = TractModel::from_embedded(o.precision, &calib)
+                .context("loading the embedded local model")?;
+            if cam == "truth" {
+                let tracker = TruthCamera::new(rec.ground_truth());
+                replay_with(&o, &rec, &calib, &cfg, model, tracker)?
+            } else {
+                let tracker = Fusion::new(&FusionConfig::default());
+                replay_with(&o, &rec, &calib, &cfg, model, tracker)?
+            }
+        }
+    };
+    if let Some(p) = &o.gt {
+        let rows: Vec<PoseRow> = rec
+            .ground_truth()
+            .iter()
+            .map(|g| PoseRow {
+                frame: g.seq,
+                t_ns: g.t_ns,
+                status: TrackStatus::Tracked,
+                joints_world: g.joints_world,
+            })
+            .collect();
+        let mut rows = rows;
+        rows.sort_by_key(|r| r.frame);
+        let f = create(p)?;
+        write_pose_csv(f, &rows).with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let Some(p) = &o.gt_traj {
+        let mut w = create(p)?;
+        let mut gt = rec.ground_truth().to_vec();
+        gt.sort_by_key(|g| g.seq);
+        for g in &gt {
+            write_pose(
+                &mut w,
+                g.t_ns,
+                g.p_world_cam.map(f64::from),
+                g.q_world_cam.map(f64::from),
+            )
+            .with_context(|| format!("writing {}", p.display()))?;
+        }
+        w.flush()
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    println!("{}", summary(&o, &res));
+    if let Some(f) = &res.outcome.frame_fault {
+        bail!(
+            "{}: the recording is damaged after {} frames; their {} records are in {} ({})",
+            o.rec.display(),
+            f.after_frames,
+            res.outcome.records,
+            o.out.display(),
+            f.message
+        );
+    }
+    Ok(())
+}
+
+/// What a replay produced.
+struct Replayed {
+    outcome: Outcome,
+    counters: Counters,
+    /// Compute time of each frame's tick, ns.
+    step_ns: Vec<i64>,
+    wall_s: f64,
+}
+
+/// The replay's observer: the progress bar and each tick's time.
+struct Progress {
+    bar: ProgressBar,
+    step_ns: Vec<i64>,
+}
+
+impl Observer for Progress {
+    fn frame_done(&mut self, frames: u64, step_ns: i64) {
+        self.step_ns.push(step_ns);
+        self.bar.set_position(frames);
+    }
+}
+
+/// The pipeline over `rec` with `model` and `tracker`, through the device's loop, into the pose
+/// CSV and (with `--traj`) the TUM file of the cameras used.
+fn replay_with<M: LocalModel, C: CameraTracker>(
+    o: &Opts,
+    rec: &Recording,
+    calib: &Calibration,
+    cfg: &Config,
+    model: M,
+    tracker: C,
+) -> Result<Replayed> {
+    let mut ring = heatmap_ring();
+    let mut pipe = Box::new(Pipeline::new(cfg, calib, model, tracker, &mut ring));
+    let mut csv = CsvSink::new(create(&o.out)?)?;
+    let mut tum = match &o.traj {
+        Some(p) => Some(TumSink::new(create(p)?)),
+        None => None,
+    };
     let bar = if o.progress {
         ProgressBar::new(rec.frame_count() as u64)
     } else {
@@ -192,116 +304,43 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             .progress_chars("=> "),
     );
     bar.set_prefix("replay");
-    let progress = |n: usize| bar.set_position(n as u64);
-    let feed = |m: &mut NoisyDetector, frame: &Frame<'_>| {
-        if let Some(g) = truth.get(frame.seq) {
-            m.set_truth(frame.seq, frame.t_ns, &camera_frame_truth(g));
-        }
+    let mut progress = Progress {
+        bar,
+        step_ns: Vec::with_capacity(rec.frame_count()),
     };
-    let res = match (o.detector.as_str(), o.camera.as_str()) {
-        ("noisy", "truth") => {
-            let tracker = TruthCamera::new(rec.ground_truth());
-            run_with(&rec, &calib, &cfg, detector, tracker, feed, progress)?
+    let started = Instant::now();
+    let mut dev = Device::from(rec.replay());
+    let outcome = {
+        let mut sinks = SinkSet::new();
+        sinks.add("pose CSV", &mut csv);
+        if let Some(t) = tum.as_mut() {
+            sinks.add("camera TUM", t);
         }
-        ("noisy", _) => {
-            let tracker = Fusion::new(&FusionConfig::default());
-            run_with(&rec, &calib, &cfg, detector, tracker, feed, progress)?
+        let outcome = run_loop(&mut dev, &mut pipe, &mut sinks, &MonotonicClock, &mut progress);
+        if let Some(e) = sinks.first_failure() {
+            bail!("writing the replay's output: {e}");
         }
-        (_, cam) => {
-            let model = TractModel::from_embedded(o.precision, &calib)
-                .context("loading the embedded local model")?;
-            let none = |_: &mut TractModel, _: &Frame<'_>| {};
-            if cam == "truth" {
-                let tracker = TruthCamera::new(rec.ground_truth());
-                run_with(&rec, &calib, &cfg, model, tracker, none, progress)?
-            } else {
-                let tracker = Fusion::new(&FusionConfig::default());
-                run_with(&rec, &calib, &cfg, model, tracker, none, progress)?
-            }
-        }
+        outcome
     };
-    bar.finish_and_clear();
-
-    write_csv(
-        &o.out,
-        &res.records
-            .iter()
-            .map(|r| PoseRow::from(&r.record))
-            .collect::<Vec<_>>(),
-    )?;
-    if let Some(p) = &o.gt {
-        let rows: Vec<PoseRow> = truth
-            .all()
-            .iter()
-            .map(|g| PoseRow {
-                frame: g.seq,
-                t_ns: g.t_ns,
-                status: TrackStatus::Tracked,
-                joints_world: g.joints_world,
-            })
-            .collect();
-        write_csv(p, &rows)?;
+    let wall_s = started.elapsed().as_secs_f64();
+    progress.bar.finish_and_clear();
+    csv.finish()
+        .with_context(|| format!("writing {}", o.out.display()))?;
+    if let (Some(t), Some(p)) = (tum, &o.traj) {
+        t.finish()
+            .with_context(|| format!("writing {}", p.display()))?;
     }
-    if let Some(p) = &o.traj {
-        write_tum(
-            p,
-            res.records
-                .iter()
-                .filter_map(|r| r.camera.map(|c| (c.t_ns, c.p_world_cam, c.q_world_cam))),
-        )?;
-    }
-    if let Some(p) = &o.gt_traj {
-        write_tum(
-            p,
-            truth
-                .all()
-                .iter()
-                .map(|g| (g.t_ns, g.p_world_cam, g.q_world_cam)),
-        )?;
-    }
-    println!("{}", summary(&o, &res));
-    Ok(())
-}
-
-/// The pipeline over `rec` with `model`; `before` sees each frame before its tick (the noisy
-/// detector takes its truth there).
-pub fn run_with<M: LocalModel, C: CameraTracker>(
-    rec: &Recording,
-    calib: &Calibration,
-    cfg: &Config,
-    model: M,
-    tracker: C,
-    before: impl FnMut(&mut M, &Frame<'_>),
-    progress: impl FnMut(usize),
-) -> Result<ReplayResult> {
-    let mut ring = heatmap_ring();
-    let mut pipe = Box::new(Pipeline::new(cfg, calib, model, tracker, &mut ring));
-    Ok(replay::run(rec, &mut pipe, before, progress)?)
-}
-
-/// `NAME=X` into one field of `w`.
-fn set_weight(w: &mut egopose::solve::Weights, arg: &str) -> Result<()> {
-    let (name, v) = arg
-        .split_once('=')
-        .with_context(|| format!("{arg:?}: expected NAME=X, e.g. pose=4"))?;
-    let v: f32 = v
-        .parse()
-        .ok()
-        .filter(|v: &f32| v.is_finite() && *v >= 0.0)
-        .with_context(|| format!("{arg:?}: the weight must be a number >= 0"))?;
-    let field = w.field_mut(name).with_context(|| {
-        format!(
-            "{arg:?}: unknown weight {name:?} ({})",
-            egopose::solve::Weights::NAMES.join(", ")
-        )
-    })?;
-    *field = v;
-    Ok(())
+    Ok(Replayed {
+        outcome,
+        counters: *pipe.counters(),
+        step_ns: progress.step_ns,
+        wall_s,
+    })
 }
 
 fn calibration(rec: &Recording, path: Option<&Path>, rec_path: &Path) -> Result<Calibration> {
     if let Some(p) = path {
-        return Ok(egopose::camera::load::load(p)?.calibration);
+        return Ok(egopose::device::calib::load(p)?.calibration);
     }
     let name = rec
         .session()
@@ -317,41 +356,16 @@ fn calibration(rec: &Recording, path: Option<&Path>, rec_path: &Path) -> Result<
     }
 }
 
-fn write_csv(path: &Path, rows: &[PoseRow]) -> Result<()> {
-    create_parent(path)?;
-    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    write_pose_csv(BufWriter::new(f), rows).with_context(|| format!("writing {}", path.display()))
-}
-
-fn create_parent(path: &Path) -> Result<()> {
+/// A buffered file at `path`, its folder made first.
+fn create(path: &Path) -> Result<BufWriter<std::fs::File>> {
     if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
     }
-    Ok(())
-}
-
-/// TUM lines `t x y z qx qy qz qw`, t in seconds (9 decimals: exact nanoseconds).
-fn write_tum(path: &Path, poses: impl Iterator<Item = (i64, [f32; 3], [f32; 4])>) -> Result<()> {
-    create_parent(path)?;
     let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut w = BufWriter::new(f);
-    for (t, p, q) in poses {
-        let secs = format!(
-            "{}.{:09}",
-            t.div_euclid(1_000_000_000),
-            t.rem_euclid(1_000_000_000)
-        );
-        writeln!(
-            w,
-            "{secs} {} {} {} {} {} {} {}",
-            p[0], p[1], p[2], q[0], q[1], q[2], q[3]
-        )?;
-    }
-    w.flush()
-        .with_context(|| format!("writing {}", path.display()))
+    Ok(BufWriter::new(f))
 }
 
-fn percentile(sorted: &[u64], q: f64) -> f64 {
+fn percentile(sorted: &[i64], q: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
     }
@@ -359,23 +373,15 @@ fn percentile(sorted: &[u64], q: f64) -> f64 {
     sorted[i] as f64
 }
 
-/// Peak resident set of this process, KiB (`VmHWM` of /proc/self/status; None elsewhere).
-pub fn peak_rss_kib() -> Option<u64> {
-    let s = std::fs::read_to_string("/proc/self/status").ok()?;
-    s.lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-}
-
-fn summary(o: &Opts, res: &ReplayResult) -> String {
+fn summary(o: &Opts, res: &Replayed) -> String {
     let c = &res.counters;
     let mut t = res.step_ns.clone();
     t.sort_unstable();
     let mut s = format!(
         "{}: {} frames -> {} records ({}, variant {}, detector {}, camera {}, hop {})\n",
         o.rec.display(),
-        res.frames,
-        res.records.len(),
+        res.outcome.frames,
+        res.outcome.records,
         o.out.display(),
         o.variant.name(),
         o.detector,
@@ -406,12 +412,12 @@ fn summary(o: &Opts, res: &ReplayResult) -> String {
     );
     s += &format!(
         "  {:.1} frames/s ({:.2} s wall); step per frame: median {:.3} ms, p99 {:.3} ms, max {:.3} ms; peak RSS {}",
-        res.frames as f64 / res.wall_s.max(1e-9),
+        res.outcome.frames as f64 / res.wall_s.max(1e-9),
         res.wall_s,
         percentile(&t, 0.5) * 1e-6,
         percentile(&t, 0.99) * 1e-6,
         t.last().copied().unwrap_or(0) as f64 * 1e-6,
-        peak_rss_kib().map_or("unknown".into(), |k| format!(
+        egopose::device::peak_rss_kib().map_or("unknown".into(), |k| format!(
             "{:.1} MiB",
             k as f64 / 1024.0
         ))

@@ -148,8 +148,6 @@
 //! in `docs/fusion.md` (`egopose fuse`).
 
 mod eskf;
-#[cfg(feature = "std")]
-pub mod eval;
 
 pub use eskf::{ALIGN_MAX, IMU_HISTORY, VO_PENDING};
 

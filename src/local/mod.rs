@@ -44,8 +44,6 @@ use crate::hal::Frame;
 
 pub mod decode;
 pub mod preprocess;
-#[cfg(feature = "std")]
-pub mod tract;
 
 pub use decode::{Decoder, LocalPose};
 pub use preprocess::{Geometry, INPUT_LEN, Preprocessor};

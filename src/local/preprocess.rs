@@ -223,15 +223,15 @@ impl Preprocessor {
         out: &mut [f32; INPUT_LEN],
     ) -> Result<Geometry, LocalError> {
         let bad = LocalError::BadFrame {
-            width: frame.width,
-            height: frame.height,
-            format: frame.format.code(),
+            width: frame.width(),
+            height: frame.height(),
+            format: frame.format().code(),
         };
-        let geometry = self.geometry_of(frame.width, frame.height).ok_or(bad)?;
+        let geometry = self.geometry_of(frame.width(), frame.height()).ok_or(bad)?;
         if !frame_is_consistent(frame) {
             return Err(bad);
         }
-        match (geometry, frame.format) {
+        match (geometry, frame.format()) {
             (Geometry::Crop, PixelFormat::Grey8) => self.copy_crop::<1>(frame, out),
             (Geometry::Crop, PixelFormat::Yuyv) => self.copy_crop::<2>(frame, out),
             (Geometry::Sensor, PixelFormat::Grey8) => self.resample::<1>(frame, out),
@@ -256,7 +256,7 @@ impl Preprocessor {
 
     /// Sensor geometry: separable area average (module doc).
     fn resample<const STEP: usize>(&self, frame: &Frame<'_>, out: &mut [f32; INPUT_LEN]) {
-        let stride = frame.stride as usize;
+        let stride = frame.stride() as usize;
         for (row, line) in out.chunks_exact_mut(INPUT_SIDE).enumerate() {
             let (a, b) = (self.spans[row].0 as usize, self.spans[row].1 as usize);
             line[..a].fill(0.0);
@@ -269,7 +269,7 @@ impl Preprocessor {
                 let mut acc = 0.0f32;
                 for (i, wy) in rt.w[..rt.len as usize].iter().enumerate() {
                     let start = (y0 + i) * stride + x0;
-                    let src = &frame.data[start..start + ct.len as usize * STEP];
+                    let src = &frame.data()[start..start + ct.len as usize * STEP];
                     let mut s = 0.0f32;
                     for (wx, px) in ct.w.iter().zip(src.iter().step_by(STEP)) {
                         s += wx * *px as f32;
@@ -285,12 +285,12 @@ impl Preprocessor {
 /// The checks of [`Frame::new_checked`], for frames built by hand: a frame that fails them would
 /// index past its buffer.
 fn frame_is_consistent(frame: &Frame<'_>) -> bool {
-    let row = frame.width as usize * frame.format.bytes_per_pixel();
-    frame.width > 0
-        && frame.height > 0
-        && (frame.format != PixelFormat::Yuyv || frame.width.is_multiple_of(2))
-        && frame.stride as usize >= row
-        && frame.data.len() >= frame.stride as usize * (frame.height as usize - 1) + row
+    let row = frame.width() as usize * frame.format().bytes_per_pixel();
+    frame.width() > 0
+        && frame.height() > 0
+        && (frame.format() != PixelFormat::Yuyv || frame.width().is_multiple_of(2))
+        && frame.stride() as usize >= row
+        && frame.data().len() >= frame.stride() as usize * (frame.height() as usize - 1) + row
 }
 
 #[cfg(test)]

@@ -38,14 +38,8 @@
 //! undefined). Which frames to evaluate is the caller's policy (the `egopose eval` CLI leaves out
 //! records whose status is invalid; see [`report`], std only).
 
-#[cfg(feature = "std")]
-pub mod figure;
 pub mod motion;
 mod procrustes;
-#[cfg(feature = "std")]
-pub mod report;
-#[cfg(feature = "std")]
-pub mod table;
 pub mod trajectory;
 
 pub use motion::{Accum, FootContact, FootSkate, foot_skate, jitter};

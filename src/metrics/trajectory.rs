@@ -2,7 +2,7 @@
 //! wrong its scale is. Core (no heap, no std), f64.
 //!
 //! A trajectory is a slice of [`StampedPose`]s (`T_world_cam` at time `t_s`, seconds, strictly
-//! increasing), as in the TUM format (`t x y z qx qy qz qw`; reader in `crate::tum`).
+//! increasing), as in the TUM format (`t x y z qx qy qz qw`; reader in `crate::device::tum`).
 //!
 //! ## Association
 //! The estimate and the truth are matched by timestamp ([`associate`]): each estimated pose,

@@ -15,7 +15,8 @@
 //! 3. The **segment ring** holds the last `B` = [`B`] frames (the prior's `T`) and their
 //!    heatmaps. When it is full the segment is solved and the ring slides by `hop` frames
 //!    (overlap `B − hop`, [`Config::hop`]).
-//! 4. **Segment solve**, per [`Variant`]: local solve over the local VAE (heatmap reprojection,
+//! 4. **Segment solve** ([`segment`], one function per stage), per [`Variant`]: local solve over
+//!    the local VAE (heatmap reprojection,
 //!    pose, acceleration, bone terms, [`crate::solve`]); each frame lifted to the world with the
 //!    tracker's camera pose at that frame's time, `P_world = R_world_cam · P_cam + p_world_cam`
 //!    (asked at solve time, when the VO of most of the segment has arrived); global solve over
@@ -63,55 +64,39 @@
 //! assert over whole replays).
 //!
 //! # Memory
-//! Everything is fixed at compile time: the ring of `B` slots, the solvers (local and global,
-//! ~100 KiB each), the model's output buffer (~240 KiB) and the output of a tick
+//! Everything is fixed at compile time: the ring of `B` slots, the solvers (local and global;
+//! `tests/prior_alloc.rs` prints their size), the model's output buffer (~240 KiB) and the
+//! output of a tick
 //! ([`PoseOutput`], at most [`OUT_CAP`] records plus a gap run). The ring's heatmaps
 //! (`B · 15 · 64²` f32 = 2.4 MiB) are borrowed ([`HeatmapRing`]) so the caller places them
 //! (a static on the device, [`heatmap_ring`] on std) instead of moving them through the stack.
 //! No allocation in `step` (tested with a counting allocator over a 1000-frame replay).
 //!
+//! # Where the pipeline sits
+//! The pipeline never reads a source: the one loop of the device edge (`device::run`) polls the
+//! hal sources, calls [`Pipeline::step`] and hands every record to the sinks, on the board and
+//! in a replay alike. Anything simulated (the oracle camera, the noisy detector) plugs in from
+//! the tools through the same traits, [`CameraTracker`] and [`LocalModel`].
+//!
 
-//! # Measured (shared 2-core build machine at load ≈ 10, so upper bounds)
-//! `egopose sim --duration 8 --out walk.mcap` (bundled CMU 131_01 walk, 201 frames), then
-//! `egopose replay walk.mcap --out V.csv --gt gt.csv --variant V [--camera truth]` and
-//! `egopose eval V.csv gt.csv`, noisy detector, release build:
-//!
-//! | camera | variant | Global MPJPE | PA-MPJPE | BA-MPJPE | frames/s |
-//! |---|---|---|---|---|---|
-//! | truth | raw | 106.7 | 99.4 | 96.5 | 417 |
-//! | truth | smooth | 89.1 | 83.0 | 78.0 | 408 |
-//! | truth | no-local | 76.5 | 65.7 | 59.0 | 234 |
-//! | truth | no-global | 70.2 | 62.2 | 53.7 | 170 |
-//! | truth | full | 76.7 | 67.3 | 59.6 | 129 |
-//! | fused | raw | 112.4 | 99.1 | 96.4 | 340 |
-//! | fused | full | 85.7 | 67.4 | 60.0 | 182 |
-//!
-//! (mm; fused: 138 tracked, 60 coasting while the scale converges, 3 `no_camera_pose`.) Those
-//! rows are from the D = 32 priors with the local solve's weights in the global solve, where
-//! the global stage did not help (full 5 mm behind no-global). With the D = 80 priors and
-//! [`Config::GLOBAL_SOLVE`] the fused full row is 69.5 / 52.7 / 43.7 mm against no-global's
-//! 69.7 / 52.8 / 43.7, with less jitter and foot skate (`cargo run --release`, README).
-//! Anchoring (rows above had it on; off is the default): full (truth camera, D = 32)
-//! 75.1 / 65.8 / 57.7 at hop 5 and 82.1 / 70.8 / 62.4 at hop 1 (on, hop 1: 119.7 / 97.7 / 84.1:
-//! the error carries from segment to segment). `step` per frame: median ≈ 0.4 ms (detector only), p99 ≈ 30-40 ms at this
-//! load (the ticks that solve a segment), peak RSS of a replay ≈ 22 MiB.
+//! # Measured
+//! Accuracy, speed and memory of the shipped configuration are in the README ("Pipeline and
+//! replay", the validation table); `cargo bench --bench pipeline` times `step`, and
+//! `tests/pipeline_alloc.rs` / `tests/device_alloc.rs` prove it allocates nothing.
 
 // The segment blocks index parallel arrays by frame and joint; index loops say that plainly.
 #![allow(clippy::needless_range_loop)]
 
-#[cfg(feature = "std")]
-pub mod replay;
+pub mod segment;
+pub mod smooth;
 
 use crate::camera::Calibration;
-use crate::hal::{Frame, ImuSample, InvalidReason, PoseRecord, TrackStatus, VoPose};
-use crate::local::{
-    Decoder, HEATMAP_LEN, HEATMAP_SIDE, J, LocalError, LocalModel, LocalOutput, LocalPose,
-};
+use crate::hal::{CameraPose, Frame, ImuSample, InvalidReason, PoseRecord, TrackStatus, VoPose};
+use crate::local::{Decoder, HEATMAP_LEN, J, LocalError, LocalModel, LocalOutput, LocalPose};
 use crate::prior::net::SeqVae;
-use crate::prior::{self, Segment, T};
-use crate::skeleton::MEAN3D_CAM;
-use crate::solve::{self, Observation, Solver, Status};
-use glam::{DQuat, DVec3, Quat, Vec3};
+use crate::prior::{self, T};
+use crate::solve::{self, Solver};
+
 
 /// Frames per segment (the priors' `T`).
 pub const B: usize = T;
@@ -145,7 +130,8 @@ pub fn heatmap_ring() -> std::boxed::Box<HeatmapRing> {
 pub enum Variant {
     /// Local detections lifted with the fused camera pose ("Mo2Cap2 + SLAM").
     Raw,
-    /// Raw, then Gaussian smoothing over time (σ = 1 frame, ±3 frames) inside the segment.
+    /// Raw, then Gaussian smoothing over time inside the segment ([`smooth`], σ =
+    /// [`Config::smooth_sigma_frames`]).
     Smooth,
     /// Raw, then the global solve (the ablation "w/o local optimization").
     NoLocal,
@@ -181,11 +167,13 @@ impl Variant {
         Self::ALL.into_iter().find(|v| v.name() == s)
     }
 
-    const fn local(self) -> bool {
+    /// Whether this row runs the local solve.
+    pub const fn local(self) -> bool {
         matches!(self, Variant::NoGlobal | Variant::Full)
     }
 
-    const fn global(self) -> bool {
+    /// Whether this row runs the global solve.
+    pub const fn global(self) -> bool {
         matches!(self, Variant::NoLocal | Variant::Full)
     }
 }
@@ -210,6 +198,8 @@ pub struct Config {
     pub global: solve::Config,
     /// Nominal frame period, ns (for padding and gap times before two frames were seen).
     pub frame_period_ns: i64,
+    /// Width of the +Smooth row's Gaussian, frames ([`Variant::Smooth`] only).
+    pub smooth_sigma_frames: f32,
 }
 
 impl Config {
@@ -224,6 +214,7 @@ impl Config {
         local: solve::Config::DEFAULT,
         global: Config::GLOBAL_SOLVE,
         frame_period_ns: 40_000_000,
+        smooth_sigma_frames: 1.0,
     };
 }
 
@@ -263,9 +254,9 @@ pub enum CameraHealth {
     Lost,
 }
 
-/// A camera pose in the world (z up, metres) at one time.
+/// A tracker's camera pose in the world (z up, metres) at one time, with its trust.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct CameraPose {
+pub struct CameraFix {
     /// Time, ns.
     pub t_ns: i64,
     /// Camera position in the world, metres.
@@ -276,6 +267,16 @@ pub struct CameraPose {
     pub health: CameraHealth,
 }
 
+impl CameraFix {
+    /// The pose alone, as a record carries it.
+    pub const fn pose(&self) -> CameraPose {
+        CameraPose {
+            p_world_cam: self.p_world_cam,
+            q_world_cam: self.q_world_cam,
+        }
+    }
+}
+
 /// The source of camera poses: the fusion filter on the device.
 pub trait CameraTracker {
     /// One IMU sample, in arrival order.
@@ -283,7 +284,7 @@ pub trait CameraTracker {
     /// One VO pose, in arrival order (its `t_ns` is its image's time, earlier than arrival).
     fn push_vo(&mut self, vo: &VoPose);
     /// The camera pose at `t_ns`, or `None` when unknown (not initialised, out of history).
-    fn camera_at(&self, t_ns: i64) -> Option<CameraPose>;
+    fn camera_at(&self, t_ns: i64) -> Option<CameraFix>;
 }
 
 /// The device's tracker: the ESKF fusion of IMU and VO. Its health maps to the record status:
@@ -296,9 +297,9 @@ impl CameraTracker for crate::fusion::Fusion {
     fn push_vo(&mut self, vo: &VoPose) {
         crate::fusion::Fusion::push_vo(self, vo);
     }
-    fn camera_at(&self, t_ns: i64) -> Option<CameraPose> {
+    fn camera_at(&self, t_ns: i64) -> Option<CameraFix> {
         use crate::fusion::FusionHealth;
-        crate::fusion::Fusion::camera_at(self, t_ns).map(|e| CameraPose {
+        crate::fusion::Fusion::camera_at(self, t_ns).map(|e| CameraFix {
             t_ns: e.t_ns,
             p_world_cam: e.p_world_cam,
             q_world_cam: e.q_world_cam,
@@ -320,15 +321,6 @@ pub struct Inputs<'a, 'f> {
     pub imu: &'a [ImuSample],
     /// VO poses that arrived since the last tick, in arrival order.
     pub vo: &'a [VoPose],
-}
-
-/// One emitted record and the camera pose it was lifted with (`None` when there was none).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Output {
-    /// The record.
-    pub record: PoseRecord,
-    /// The camera pose used for this frame.
-    pub camera: Option<CameraPose>,
 }
 
 /// A run of `invalid:sequence_gap` records, expanded lazily (any length, fixed memory). Record
@@ -358,21 +350,19 @@ impl GapRun {
 }
 
 impl Iterator for GapRun {
-    type Item = Output;
-    fn next(&mut self) -> Option<Output> {
+    type Item = PoseRecord;
+    fn next(&mut self) -> Option<PoseRecord> {
         if self.next_seq >= self.end_seq {
             return None;
         }
         let seq = self.next_seq;
         self.next_seq += 1;
-        Some(Output {
-            record: PoseRecord {
-                seq,
-                t_ns: self.t_before_ns + self.dt_ns * (seq - self.first_seq + 1) as i64,
-                status: TrackStatus::Invalid(InvalidReason::SequenceGap),
-                joints_world: self.joints,
-                confidence: [0.0; J],
-            },
+        Some(PoseRecord {
+            seq,
+            t_ns: self.t_before_ns + self.dt_ns * (seq - self.first_seq + 1) as i64,
+            status: TrackStatus::Invalid(InvalidReason::SequenceGap),
+            joints_world: self.joints,
+            confidence: [0.0; J],
             camera: None,
         })
     }
@@ -386,7 +376,7 @@ impl Iterator for GapRun {
 #[derive(Clone, Debug, Default)]
 pub struct PoseOutput {
     /// Records of solved segments (and flushed frames), in sequence order.
-    pub records: heapless::Vec<Output, OUT_CAP>,
+    pub records: heapless::Vec<PoseRecord, OUT_CAP>,
     /// A long sequence gap, after [`PoseOutput::records`].
     pub gap: Option<GapRun>,
 }
@@ -403,7 +393,7 @@ impl PoseOutput {
     }
 
     /// All records in sequence order.
-    pub fn iter(&self) -> impl Iterator<Item = Output> + '_ {
+    pub fn iter(&self) -> impl Iterator<Item = PoseRecord> + '_ {
         self.records
             .iter()
             .copied()
@@ -466,6 +456,7 @@ enum SlotKind {
     Pad,
 }
 
+/// One frame (or gap, or pad) of the segment ring.
 #[derive(Clone, Copy, Debug)]
 struct Slot {
     seq: u64,
@@ -564,9 +555,9 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
         &self.cfg
     }
 
-    /// The local model (e.g. to hand the noisy detector its truth).
-    pub fn model_mut(&mut self) -> &mut M {
-        &mut self.model
+    /// The local model.
+    pub fn model(&self) -> &M {
+        &self.model
     }
 
     /// The camera tracker.
@@ -614,18 +605,19 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
 
     fn frame(&mut self, now_ns: i64, frame: &Frame<'_>, out: &mut PoseOutput) {
         if let Some(expected) = self.next_seq {
-            if frame.seq < expected {
+            if frame.seq() < expected {
                 // A duplicate or reordered frame: answered at once, the ring untouched.
                 self.counters.bad_frames += 1;
-                let rec = self.invalid_record(frame.seq, frame.t_ns, InvalidReason::BadFrame);
-                self.push_out(now_ns, frame.t_ns, rec, out);
+                let rec =
+                    self.invalid_record(frame.seq(), frame.t_ns(), InvalidReason::BadFrame, None);
+                self.push_out(now_ns, rec, out);
                 return;
             }
-            let missing = frame.seq - expected;
+            let missing = frame.seq() - expected;
             if missing > 0 {
                 self.counters.gap_frames += missing;
-                let t_before = self.last_t_ns.unwrap_or(frame.t_ns);
-                let dt = ((frame.t_ns - t_before) / (missing as i64 + 1)).max(1);
+                let t_before = self.last_t_ns.unwrap_or(frame.t_ns());
+                let dt = ((frame.t_ns() - t_before) / (missing as i64 + 1)).max(1);
                 if missing as usize <= self.cfg.max_filled_gap {
                     for k in 0..missing {
                         let slot = Slot {
@@ -642,7 +634,7 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
                     let run = GapRun {
                         first_seq: expected,
                         next_seq: expected,
-                        end_seq: frame.seq,
+                        end_seq: frame.seq(),
                         t_before_ns: t_before,
                         dt_ns: dt,
                         joints: self.last_valid.unwrap_or([[0.0; 3]; J]),
@@ -654,40 +646,24 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
             }
         }
         if let Some(t) = self.last_t_ns {
-            let dt = frame.t_ns - t;
-            if dt > 0 && frame.seq == self.next_seq.unwrap_or(frame.seq) {
+            let dt = frame.t_ns() - t;
+            if dt > 0 && frame.seq() == self.next_seq.unwrap_or(frame.seq()) {
                 self.period_ns = dt;
             }
         }
-        self.next_seq = Some(frame.seq + 1);
-        self.last_t_ns = Some(frame.t_ns);
+        self.next_seq = Some(frame.seq() + 1);
+        self.last_t_ns = Some(frame.t_ns());
 
         let mut slot = Slot {
-            seq: frame.seq,
-            t_ns: frame.t_ns,
+            seq: frame.seq(),
+            t_ns: frame.t_ns(),
             kind: SlotKind::Frame,
             emitted: false,
             ..EMPTY_SLOT
         };
-        let geometry_ok = Frame::new_checked(
-            frame.seq,
-            frame.t_ns,
-            frame.width,
-            frame.height,
-            frame.stride,
-            frame.format,
-            frame.data,
-        )
-        .is_ok();
-        let result = if geometry_ok {
-            self.model.infer(frame, &mut self.scratch)
-        } else {
-            Err(LocalError::BadFrame {
-                width: frame.width,
-                height: frame.height,
-                format: frame.format.code(),
-            })
-        };
+        // A `Frame` is consistent by construction (`Frame::new_checked`); whether the model
+        // takes its size and format is the model's to say.
+        let result = self.model.infer(frame, &mut self.scratch);
         let mut heatmaps = false;
         match result {
             Err(LocalError::BadFrame { .. }) => {
@@ -770,255 +746,38 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
         self.fill = 0;
     }
 
-    fn invalid_record(&self, seq: u64, t_ns: i64, reason: InvalidReason) -> PoseRecord {
+    fn invalid_record(
+        &self,
+        seq: u64,
+        t_ns: i64,
+        reason: InvalidReason,
+        camera: Option<CameraPose>,
+    ) -> PoseRecord {
         PoseRecord {
             seq,
             t_ns,
             status: TrackStatus::Invalid(reason),
             joints_world: self.last_valid.unwrap_or([[0.0; 3]; J]),
             confidence: [0.0; J],
+            camera,
         }
     }
 
-    fn push_out(&mut self, now_ns: i64, t_ns: i64, rec: PoseRecord, out: &mut PoseOutput) {
-        self.push_output(
-            now_ns,
-            t_ns,
-            Output {
-                record: rec,
-                camera: None,
-            },
-            out,
-        );
-    }
-
-    fn push_output(&mut self, now_ns: i64, t_ns: i64, o: Output, out: &mut PoseOutput) {
+    /// Counts `rec` (emitted at `now_ns`) and appends it to this tick's output.
+    fn push_out(&mut self, now_ns: i64, rec: PoseRecord, out: &mut PoseOutput) {
         let c = &mut self.counters;
         c.records += 1;
-        match o.record.status {
+        match rec.status {
             TrackStatus::Tracked => c.tracked += 1,
             TrackStatus::Coasting => c.coasting += 1,
             TrackStatus::Invalid(_) => c.invalid += 1,
         }
-        let lat = now_ns - t_ns;
+        let lat = now_ns - rec.t_ns;
         c.max_latency_ns = c.max_latency_ns.max(lat);
         c.latency_sum_ns += lat;
         c.latency_count += 1;
-        if out.records.push(o).is_err() {
+        if out.records.push(rec).is_err() {
             c.overflowed += 1;
         }
     }
-
-    /// Solves the full ring `slots[0..B]` and emits the slots not yet emitted.
-    fn solve_segment(&mut self, now_ns: i64, out: &mut PoseOutput) {
-        self.counters.segments += 1;
-        let slots = self.slots;
-        let has = |t: usize, j: usize| {
-            matches!(slots[t].kind, SlotKind::Frame | SlotKind::Pad)
-                && Vec3::from(slots[t].detected[j]).is_finite()
-        };
-        // 1. Detections, each missing joint carried from the nearest frame that has it (the
-        // standard pose when no frame of the segment has it).
-        let mut any = false;
-        let mut det: Segment = [[[0.0; 3]; J]; B];
-        for j in 0..J {
-            for t in 0..B {
-                det[t][j] = match nearest(B, t, |s| has(s, j)) {
-                    Some(s) => {
-                        any = true;
-                        slots[s].detected[j]
-                    }
-                    None => MEAN3D_CAM[j],
-                };
-            }
-        }
-        // 2. Cameras at every slot's time, missing ones from the nearest that has one.
-        let mut own_cam: [Option<CameraPose>; B] = [None; B];
-        for (c, s) in own_cam.iter_mut().zip(&slots) {
-            *c = self
-                .tracker
-                .camera_at(s.t_ns)
-                .filter(|c| c.health != CameraHealth::Lost && camera_finite(c));
-        }
-        let cam_of = |t: usize| nearest(B, t, |s| own_cam[s].is_some()).and_then(|s| own_cam[s]);
-        let have_camera = own_cam.iter().any(Option::is_some);
-        let mut flagged = false;
-        let mut world: Segment = [[[0.0; 3]; J]; B];
-        if any && have_camera {
-            // 3. Local solve.
-            let mut local = det;
-            if self.cfg.variant.local() {
-                let maps =
-                    solve::HeatmapView::new(&self.ring[..], HEATMAP_SIDE, self.decoder.crop_map())
-                        .expect("the ring holds B frames of HEATMAP_LEN");
-                let obs = Observation::Heatmaps {
-                    calib: &self.calib,
-                    maps,
-                };
-                let rep = self.local.solve(&det, &obs, &self.cfg.local, &mut local);
-                if rep.status != Status::Solved && rep.status != Status::EmptyHeatmaps {
-                    self.counters.local_flagged += 1;
-                    flagged = true;
-                }
-            }
-            // 4. To the world.
-            for t in 0..B {
-                let c = cam_of(t).expect("some slot has a camera");
-                let r = Quat::from_array(c.q_world_cam).normalize();
-                let p = Vec3::from(c.p_world_cam);
-                for j in 0..J {
-                    world[t][j] = (r * Vec3::from(local[t][j]) + p).to_array();
-                }
-            }
-            if self.cfg.variant == Variant::Smooth {
-                world = smooth(&world, |t| slots[t].kind == SlotKind::Frame);
-            }
-            // 5. Global solve, over a camera path a head can make.
-            let dt_s = (self.period_ns.max(1) as f32) * 1e-9;
-            let plausible = (1..B).all(|t| match (cam_of(t - 1), cam_of(t)) {
-                (Some(a), Some(b)) => {
-                    let step = (Vec3::from(b.p_world_cam) - Vec3::from(a.p_world_cam)).length();
-                    let frames =
-                        libm::roundf((slots[t].t_ns - slots[t - 1].t_ns) as f32 * 1e-9 / dt_s)
-                            .max(1.0);
-                    step <= MAX_CAMERA_SPEED * dt_s * frames
-                }
-                _ => true,
-            });
-            if self.cfg.variant.global() && !plausible {
-                self.counters.global_skipped += 1;
-            }
-            if self.cfg.variant.global() && plausible {
-                let mut input = world;
-                if self.cfg.anchor_emitted {
-                    for (i, s) in input.iter_mut().zip(&slots) {
-                        if let (true, Some(w)) = (s.emitted, s.emitted_world) {
-                            *i = w;
-                        }
-                    }
-                }
-                let c0 = cam_of(0).expect("some slot has a camera");
-                let q0 = Quat::from_array(c0.q_world_cam).normalize();
-                let (yaw0, c0w) = prior::window::global_frame(
-                    DQuat::from_xyzw(q0.x as f64, q0.y as f64, q0.z as f64, q0.w as f64),
-                    DVec3::new(
-                        c0.p_world_cam[0] as f64,
-                        c0.p_world_cam[1] as f64,
-                        c0.p_world_cam[2] as f64,
-                    ),
-                );
-                let c0f = [c0w.x as f32, c0w.y as f32, c0w.z as f32];
-                let mut solved = input;
-                let rep = self.global.solve_global(
-                    &input,
-                    yaw0 as f32,
-                    c0f,
-                    &self.cfg.global,
-                    &mut solved,
-                );
-                if rep.status != Status::Solved {
-                    self.counters.global_flagged += 1;
-                    flagged = true;
-                } else {
-                    world = solved;
-                }
-            }
-        }
-        // 6. Emit.
-        for t in 0..B {
-            let s = slots[t];
-            if s.emitted {
-                continue;
-            }
-            let reason = match s.kind {
-                SlotKind::Gap => Some(InvalidReason::SequenceGap),
-                SlotKind::BadFrame => Some(InvalidReason::BadFrame),
-                SlotKind::ModelFailure => Some(InvalidReason::ModelFailure),
-                SlotKind::Pad => continue,
-                SlotKind::Frame if own_cam[t].is_none() => Some(InvalidReason::NoCameraPose),
-                SlotKind::Frame if flagged => Some(InvalidReason::SolverRejected),
-                SlotKind::Frame => None,
-            };
-            let o = match reason {
-                Some(r) => Output {
-                    record: self.invalid_record(s.seq, s.t_ns, r),
-                    camera: own_cam[t],
-                },
-                None => {
-                    let cam = own_cam[t].expect("checked above");
-                    let coasting = cam.health == CameraHealth::Coasting;
-                    let mut conf = s.confidence;
-                    if coasting {
-                        conf.iter_mut().for_each(|c| *c *= 0.5);
-                    }
-                    self.last_valid = Some(world[t]);
-                    self.slots[t].emitted_world = Some(world[t]);
-                    Output {
-                        record: PoseRecord {
-                            seq: s.seq,
-                            t_ns: s.t_ns,
-                            status: if coasting {
-                                TrackStatus::Coasting
-                            } else {
-                                TrackStatus::Tracked
-                            },
-                            joints_world: world[t],
-                            confidence: conf,
-                        },
-                        camera: Some(cam),
-                    }
-                }
-            };
-            self.slots[t].emitted = true;
-            self.push_output(now_ns, s.t_ns, o, out);
-        }
-    }
-}
-
-fn camera_finite(c: &CameraPose) -> bool {
-    c.p_world_cam
-        .iter()
-        .chain(&c.q_world_cam)
-        .all(|v| v.is_finite())
-        && Quat::from_array(c.q_world_cam).length_squared() > 1e-6
-}
-
-/// The index nearest to `t` in `0..n` for which `ok` holds (earlier first on ties).
-fn nearest(n: usize, t: usize, ok: impl Fn(usize) -> bool) -> Option<usize> {
-    (0..n).find_map(|d| {
-        if t >= d && ok(t - d) {
-            Some(t - d)
-        } else if t + d < n && ok(t + d) {
-            Some(t + d)
-        } else {
-            None
-        }
-    })
-}
-
-/// Gaussian smoothing over the segment, σ = 1 frame, ±3 frames, over the frames `use_t` admits
-/// (renormalised; a frame with none in reach keeps its value).
-fn smooth(seg: &Segment, use_t: impl Fn(usize) -> bool) -> Segment {
-    let mut out = *seg;
-    for (t, o) in out.iter_mut().enumerate() {
-        let mut acc = [[0.0f32; 3]; J];
-        let mut wsum = 0.0f32;
-        for d in -3i32..=3 {
-            let s = t as i32 + d;
-            if s < 0 || s >= B as i32 || !use_t(s as usize) {
-                continue;
-            }
-            let w = libm::expf(-(d * d) as f32 / 2.0);
-            wsum += w;
-            for (a, p) in acc.iter_mut().zip(&seg[s as usize]) {
-                for (x, v) in a.iter_mut().zip(p) {
-                    *x += w * v;
-                }
-            }
-        }
-        if wsum > 0.0 {
-            *o = acc.map(|p| p.map(|v| v / wsum));
-        }
-    }
-    out
 }

@@ -467,9 +467,9 @@ mod tests {
             env!("CARGO_MANIFEST_DIR"),
             "/tests/data/mocap/cmu_001_01_cc3_10s.bvh"
         );
-        let clip = crate::mocap::import_path(
+        let clip = crate::tools::mocap::import_path(
             std::path::Path::new(path),
-            &crate::mocap::ImportOptions::default(),
+            &crate::tools::mocap::ImportOptions::default(),
         )
         .unwrap();
         assert_eq!(clip.fps, FPS);

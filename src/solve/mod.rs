@@ -205,22 +205,6 @@ impl Weights {
         latent: 0.0,
     };
 
-    /// The blocks' names, as [`Weights::field_mut`] and the command-line tools spell them.
-    pub const NAMES: [&'static str; 6] = ["heatmap", "keypoint", "pose", "accel", "bone", "latent"];
-
-    /// The weight of the block named `name` (one of [`Weights::NAMES`]).
-    pub fn field_mut(&mut self, name: &str) -> Option<&mut f32> {
-        Some(match name {
-            "heatmap" => &mut self.heatmap,
-            "keypoint" => &mut self.keypoint,
-            "pose" => &mut self.pose,
-            "accel" => &mut self.accel,
-            "bone" => &mut self.bone,
-            "latent" => &mut self.latent,
-            _ => return None,
-        })
-    }
-
     /// The defaults: the paper's with `λJ` = 1 per m² and the latent prior at 0.03 per unit²
     /// (tuned on the validation clips' tune half; see the module doc).
     pub const TUNED: Weights = Weights {

@@ -5,12 +5,12 @@
 use egopose::camera::Calibration;
 use egopose::hal::{Frame, GroundTruth, ImuSample, PixelFormat, VoPose};
 use egopose::local::INPUT_SIDE;
-use egopose::mocap::{ImportOptions, import_path};
+use egopose::tools::mocap::{ImportOptions, import_path};
 use egopose::pipeline::replay::{TruthCamera, camera_frame_truth};
 use egopose::pipeline::{
     CameraHealth, CameraPose, CameraTracker, Config, Inputs, Output, Pipeline, heatmap_ring,
 };
-use egopose::sim::detector::{NoisyConfig, NoisyDetector};
+use egopose::tools::sim::detector::{NoisyConfig, NoisyDetector};
 use std::path::Path;
 
 /// Frame period of the tests, ns (25 fps).

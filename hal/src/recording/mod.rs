@@ -14,9 +14,9 @@
 //! | `/imu` | `egopose.ImuSample.v1` | 32 bytes | per-channel counter |
 //! | `/vo` | `egopose.VoPose.v1` | 44 bytes | per-channel counter |
 //! | `/ground_truth` | `egopose.GroundTruth.v1` | 224 bytes | frame `seq` (low 32 bits) |
-//! | `/pose` | `egopose.PoseRecord.v1` | 260 bytes | frame `seq` (low 32 bits) |
+//! | `/pose` | `egopose.PoseRecord.v2` (v1 read too) | 292 bytes (v1: 260) | frame `seq` (low 32 bits) |
 //!
-//! Payloads are fixed little-endian layouts ([`layout`]); `publish_time` is the sample's `t_ns`
+//! Payloads are the fixed little-endian layouts of [`crate::wire`] (schemas in [`layout`]); `publish_time` is the sample's `t_ns`
 //! and `log_time` the time the device received it: the same, except on `/vo`, where it carries
 //! the VO's latency ([`RecordingWriter::write_vo_received`]; a replay hands a pose over at its
 //! arrival). The writer refuses negative times, since MCAP times are unsigned. The
@@ -58,7 +58,8 @@ mod writer;
 
 pub use error::RecordingError;
 pub use layout::Stream;
-pub use reader::{ChannelStats, FrameCursor, Recording, Replay, SampleCursor, Timed};
+pub use crate::wire::GroundTruth;
+pub use reader::{ChannelStats, FrameCursor, Recording, Replay, ReplayClock, SampleCursor, Timed};
 pub use writer::{RecordingWriter, SessionInfo, WriterOptions};
 
 /// The MCAP header profile of egopose recordings.

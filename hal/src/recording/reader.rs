@@ -8,10 +8,13 @@ use mcap::records::{Record, op};
 
 use super::layout::{self, Stream};
 use super::{METADATA_NAME, RecordingError};
+use crate::wire::{self, GroundTruth};
 use crate::{
-    ErrorKind, Frame, FrameSource, GroundTruth, ImuSample, ImuSource, OdometrySource, PixelFormat,
-    PoseRecord, VoPose,
+    Clock, ErrorKind, Frame, FrameSource, ImuSample, ImuSource, OdometrySource, PixelFormat,
+    Polled, PoseRecord, VoPose,
 };
+use std::cell::Cell;
+use std::rc::Rc;
 
 /// Opcode (1 byte) + record length (u64): the framing in front of every MCAP record.
 const RECORD_PREFIX: usize = 9;
@@ -55,7 +58,7 @@ pub struct ChannelStats {
 /// to open.
 ///
 /// Memory: the file's bytes (frames are lent straight out of them, never copied) plus the decoded
-/// small samples (about 32 B per IMU sample, 44 B per VO pose, 260 B per pose record). A
+/// small samples (about 32 B per IMU sample, 44 B per VO pose, 300 B per pose record). A
 /// 256x256 grey session costs about 1.7 MB per second, so ~100 MB per minute.
 #[derive(Clone, Debug)]
 pub struct Recording {
@@ -80,7 +83,8 @@ pub struct Recording {
 /// What a channel id stands for.
 #[derive(Clone, Copy, Debug)]
 enum ChannelUse {
-    Ours(Stream),
+    /// One of ours, with the layout version of its schema.
+    Ours(Stream, u32),
     /// Another writer's channel: counted, not decoded.
     Foreign,
 }
@@ -453,7 +457,8 @@ impl<'b> Walker<'b> {
                                 format!("channel {} names unknown schema {}", c.topic, c.schema_id),
                             ));
                         };
-                        if name != s.schema_name()
+                        let version = s.read_version(name);
+                        if version.is_none()
                             || enc != layout::SCHEMA_ENCODING
                             || c.message_encoding != layout::MESSAGE_ENCODING
                         {
@@ -476,7 +481,7 @@ impl<'b> Walker<'b> {
                                 ),
                             ));
                         }
-                        ChannelUse::Ours(s)
+                        ChannelUse::Ours(s, version.expect("checked above"))
                     }
                 };
                 let entry = (c.schema_id, c.topic.clone(), c.message_encoding.clone());
@@ -528,14 +533,16 @@ impl<'b> Walker<'b> {
                 self.rec.other_messages += 1;
                 return Ok(());
             }
-            Some(ChannelUse::Ours(s)) => *s,
+            Some(ChannelUse::Ours(s, version)) => (*s, *version),
         };
+        let (s, version) = s;
         let b = &self.bytes[payload.clone()];
         let bad = |e: String| corrupt(pos, format!("{} message: {e}", s.topic()));
+        let wire = |e: wire::WireError| bad(e.to_string());
         let decoded = match s {
             Stream::Frame => {
-                let h = layout::decode_frame_header(b).map_err(bad)?;
-                let start = payload.start + layout::FRAME_HEADER_LEN;
+                let (h, _) = wire::decode_frame(b).map_err(wire)?;
+                let start = payload.start + wire::FRAME_HEADER_LEN;
                 Decoded::Frame(FrameEntry {
                     seq: h.seq,
                     t_ns: h.t_ns,
@@ -546,12 +553,10 @@ impl<'b> Walker<'b> {
                     pixels: start..start + h.pixel_len,
                 })
             }
-            Stream::Imu => Decoded::Imu(layout::decode_imu(b).map_err(bad)?),
-            Stream::Vo => Decoded::Vo(layout::decode_vo(b).map_err(bad)?),
-            Stream::GroundTruth => {
-                Decoded::GroundTruth(layout::decode_ground_truth(b).map_err(bad)?)
-            }
-            Stream::Pose => Decoded::Pose(layout::decode_pose(b).map_err(bad)?),
+            Stream::Imu => Decoded::Imu(wire::decode_imu(b).map_err(wire)?),
+            Stream::Vo => Decoded::Vo(wire::decode_vo(b).map_err(wire)?),
+            Stream::GroundTruth => Decoded::GroundTruth(wire::decode_ground_truth(b).map_err(wire)?),
+            Stream::Pose => Decoded::Pose(wire::decode_pose(b, version).map_err(wire)?),
         };
         // The payload's time is the MCAP publish time; the log time is when the device received
         // it, the same for every channel but /vo (whose latency it records).
@@ -940,7 +945,11 @@ impl Recording {
 
     /// A frame source over this recording (its own cursor).
     pub fn frame_source(&self) -> FrameCursor<'_> {
-        FrameCursor { rec: self, next: 0 }
+        FrameCursor {
+            rec: self,
+            next: 0,
+            clock: None,
+        }
     }
 
     /// An IMU source over this recording (its own cursor).
@@ -953,13 +962,44 @@ impl Recording {
         SampleCursor::new(self, &self.vo).arriving_at(&self.vo_received_ns)
     }
 
-    /// All three sources in one value, for code that wants a single device.
+    /// The recording as the device: its three sources and its clock, which stands at the
+    /// capture time of the frame last lent (see [`ReplayClock`]).
     pub fn replay(&self) -> Replay<'_> {
+        let clock = ReplayClock::default();
         Replay {
-            frames: self.frame_source(),
+            frames: FrameCursor {
+                rec: self,
+                next: 0,
+                clock: Some(clock.clone()),
+            },
             imu: self.imu_source(),
             vo: self.vo_source(),
+            clock,
         }
+    }
+}
+
+/// The clock of a replay: the recording's own time. It stands at the capture time of the last
+/// frame the replay's [`FrameCursor`] lent (before the first one: `i64::MIN`), as if each frame
+/// were handed over the instant it was captured; the samples are then polled up to that time.
+/// Shared between the cursor that advances it and the loop that reads it: clones share one
+/// time, so a clone of a [`Replay`] moves the original's clock too.
+#[derive(Clone, Debug)]
+pub struct ReplayClock {
+    t_ns: Rc<Cell<i64>>,
+}
+
+impl Default for ReplayClock {
+    fn default() -> Self {
+        ReplayClock {
+            t_ns: Rc::new(Cell::new(i64::MIN)),
+        }
+    }
+}
+
+impl Clock for ReplayClock {
+    fn now_ns(&self) -> i64 {
+        self.t_ns.get()
     }
 }
 
@@ -969,6 +1009,8 @@ impl Recording {
 pub struct FrameCursor<'r> {
     rec: &'r Recording,
     next: usize,
+    /// The replay's clock, set to each frame's time as it is lent.
+    clock: Option<ReplayClock>,
 }
 
 impl FrameCursor<'_> {
@@ -985,13 +1027,15 @@ impl FrameSource for FrameCursor<'_> {
         match self.rec.frame(self.next) {
             Some(frame) => {
                 self.next += 1;
+                if let Some(c) = &self.clock {
+                    c.t_ns.set(c.t_ns.get().max(frame.t_ns()));
+                }
                 Ok(Some(f(&frame)))
             }
             None => self.rec.check().map(|()| None),
         }
     }
 }
-
 /// Something with a time stamp, for [`SampleCursor`].
 pub trait Timed: Copy {
     /// The sample's time, ns.
@@ -1012,9 +1056,9 @@ impl Timed for VoPose {
 
 /// Replays one sample channel by `until_ns` polls: the next sample that had reached the device
 /// by `until_ns` (IMU: `t_ns <= until_ns`; VO: its arrival time, image time plus latency), in
-/// arrival order; `Ok(None)` while the next one is later. Once the channel is exhausted: `Ok(None)`
-/// for a clean file, the damage error (every call) for a damaged one, since samples may have
-/// been lost with the damage.
+/// arrival order; [`Polled::NotYet`] while the next one is later. Once the channel is exhausted:
+/// [`Polled::Ended`] for a clean file, the damage error (every call) for a damaged one, since
+/// samples may have been lost with the damage.
 #[derive(Clone, Debug)]
 pub struct SampleCursor<'r, T> {
     rec: &'r Recording,
@@ -1045,15 +1089,15 @@ impl<'r, T: Timed> SampleCursor<'r, T> {
         self.samples.len() - self.next
     }
 
-    fn poll(&mut self, until_ns: i64) -> Result<Option<T>, RecordingError> {
+    fn poll(&mut self, until_ns: i64) -> Result<Polled<T>, RecordingError> {
         let available = |i: usize, s: &T| self.arrival_ns.map_or(s.t_ns(), |a| a[i]);
         match self.samples.get(self.next) {
             Some(s) if available(self.next, s) <= until_ns => {
                 self.next += 1;
-                Ok(Some(*s))
+                Ok(Polled::Ready(*s))
             }
-            Some(_) => Ok(None),
-            None => self.rec.check().map(|()| None),
+            Some(_) => Ok(Polled::NotYet),
+            None => self.rec.check().map(|()| Polled::Ended),
         }
     }
 }
@@ -1061,7 +1105,7 @@ impl<'r, T: Timed> SampleCursor<'r, T> {
 impl ImuSource for SampleCursor<'_, ImuSample> {
     type Error = RecordingError;
 
-    fn poll_imu(&mut self, until_ns: i64) -> Result<Option<ImuSample>, Self::Error> {
+    fn poll_imu(&mut self, until_ns: i64) -> Result<Polled<ImuSample>, Self::Error> {
         self.poll(until_ns)
     }
 }
@@ -1069,12 +1113,12 @@ impl ImuSource for SampleCursor<'_, ImuSample> {
 impl OdometrySource for SampleCursor<'_, VoPose> {
     type Error = RecordingError;
 
-    fn poll_vo(&mut self, until_ns: i64) -> Result<Option<VoPose>, Self::Error> {
+    fn poll_vo(&mut self, until_ns: i64) -> Result<Polled<VoPose>, Self::Error> {
         self.poll(until_ns)
     }
 }
 
-/// The three sources of a recording in one value (independent cursors).
+/// A recording as the device: its three sources (independent cursors) and its clock.
 #[derive(Clone, Debug)]
 pub struct Replay<'r> {
     /// Frames.
@@ -1083,6 +1127,8 @@ pub struct Replay<'r> {
     pub imu: SampleCursor<'r, ImuSample>,
     /// VO poses.
     pub vo: SampleCursor<'r, VoPose>,
+    /// The recording's time, advanced by [`Replay::frames`].
+    pub clock: ReplayClock,
 }
 
 impl FrameSource for Replay<'_> {
@@ -1096,7 +1142,7 @@ impl FrameSource for Replay<'_> {
 impl ImuSource for Replay<'_> {
     type Error = RecordingError;
 
-    fn poll_imu(&mut self, until_ns: i64) -> Result<Option<ImuSample>, Self::Error> {
+    fn poll_imu(&mut self, until_ns: i64) -> Result<Polled<ImuSample>, Self::Error> {
         self.imu.poll_imu(until_ns)
     }
 }
@@ -1104,7 +1150,7 @@ impl ImuSource for Replay<'_> {
 impl OdometrySource for Replay<'_> {
     type Error = RecordingError;
 
-    fn poll_vo(&mut self, until_ns: i64) -> Result<Option<VoPose>, Self::Error> {
+    fn poll_vo(&mut self, until_ns: i64) -> Result<Polled<VoPose>, Self::Error> {
         self.vo.poll_vo(until_ns)
     }
 }

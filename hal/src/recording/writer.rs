@@ -8,7 +8,8 @@ use mcap::records::{MessageHeader, Metadata};
 
 use super::layout::{self, Stream};
 use super::{METADATA_NAME, PROFILE, RecordingError};
-use crate::{ErrorKind, Frame, GroundTruth, ImuSample, PoseRecord, PoseSink, VoPose};
+use crate::wire::{self, GroundTruth, first_non_finite};
+use crate::{ErrorKind, Frame, ImuSample, PoseRecord, PoseSink, VoPose};
 
 /// Session facts stored in the file's `egopose.session` metadata record.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -219,26 +220,29 @@ impl<W: Write + Seek> RecordingWriter<W> {
         RecordingError::new(ErrorKind::Other, msg)
     }
 
+    /// Refuses the first non-finite value among `fields` (module doc), naming `what` and it.
+    fn finite(
+        what: impl FnOnce() -> String,
+        fields: &[(&'static str, &[f32])],
+    ) -> Result<(), RecordingError> {
+        match first_non_finite(fields) {
+            Some(bad) => Err(Self::refuse(format!("{}: {bad}", what()))),
+            None => Ok(()),
+        }
+    }
+
     /// Writes one frame (`/camera/image`). Stores the bytes the geometry needs
     /// (`stride * (height - 1) + width * bytes_per_pixel`), stride padding included; bytes of
     /// `frame.data` beyond that are not stored.
     pub fn write_frame(&mut self, frame: &Frame<'_>) -> Result<(), RecordingError> {
         let s = Stream::Frame;
         self.check_time(s, frame.t_ns)?;
-        Frame::new_checked(
-            frame.seq,
-            frame.t_ns,
-            frame.width,
-            frame.height,
-            frame.stride,
-            frame.format,
-            frame.data,
-        )
-        .map_err(|e| Self::refuse(format!("{}: frame seq {}: {e}", s.topic(), frame.seq)))?;
-        let n = layout::frame_pixel_len(frame.width, frame.height, frame.stride, frame.format);
+        // A `Frame` is consistent by construction (`Frame::new_checked`).
+        let n = wire::frame_pixel_len(frame.width, frame.height, frame.stride, frame.format);
         self.scratch.clear();
-        self.scratch.reserve(layout::FRAME_HEADER_LEN + n);
-        layout::encode_frame_header(frame, &mut self.scratch);
+        self.scratch.reserve(wire::FRAME_HEADER_LEN + n);
+        self.scratch
+            .extend_from_slice(&wire::encode_frame_header(frame));
         self.scratch.extend_from_slice(&frame.data[..n]);
         self.emit(s, frame.t_ns, Some(frame.seq))
     }
@@ -247,16 +251,15 @@ impl<W: Write + Seek> RecordingWriter<W> {
     pub fn write_imu(&mut self, imu: &ImuSample) -> Result<(), RecordingError> {
         let s = Stream::Imu;
         self.check_time(s, imu.t_ns)?;
-        layout::check_finite(
-            &format!("{} t_ns {}", s.topic(), imu.t_ns),
+        Self::finite(
+            || format!("{} t_ns {}", s.topic(), imu.t_ns),
             &[
                 ("gyro_rad_s", &imu.gyro_rad_s),
                 ("accel_m_s2", &imu.accel_m_s2),
             ],
-        )
-        .map_err(Self::refuse)?;
+        )?;
         self.scratch.clear();
-        layout::encode_imu(imu, &mut self.scratch);
+        self.scratch.extend_from_slice(&wire::encode_imu(imu));
         self.emit(s, imu.t_ns, None)
     }
 
@@ -292,13 +295,12 @@ impl<W: Write + Seek> RecordingWriter<W> {
             )));
         }
         self.check_time(s, received_ns)?;
-        layout::check_finite(
-            &format!("{} t_ns {}", s.topic(), vo.t_ns),
+        Self::finite(
+            || format!("{} t_ns {}", s.topic(), vo.t_ns),
             &[("p_map_cam", &vo.p_map_cam), ("q_map_cam", &vo.q_map_cam)],
-        )
-        .map_err(Self::refuse)?;
+        )?;
         self.scratch.clear();
-        layout::encode_vo(vo, &mut self.scratch);
+        self.scratch.extend_from_slice(&wire::encode_vo(vo));
         self.emit_at(s, received_ns, vo.t_ns, None)
     }
 
@@ -306,17 +308,17 @@ impl<W: Write + Seek> RecordingWriter<W> {
     pub fn write_ground_truth(&mut self, gt: &GroundTruth) -> Result<(), RecordingError> {
         let s = Stream::GroundTruth;
         self.check_time(s, gt.t_ns)?;
-        layout::check_finite(
-            &format!("{} seq {}", s.topic(), gt.seq),
+        Self::finite(
+            || format!("{} seq {}", s.topic(), gt.seq),
             &[
                 ("joints_world", gt.joints_world.as_flattened()),
                 ("p_world_cam", &gt.p_world_cam),
                 ("q_world_cam", &gt.q_world_cam),
             ],
-        )
-        .map_err(Self::refuse)?;
+        )?;
         self.scratch.clear();
-        layout::encode_ground_truth(gt, &mut self.scratch);
+        self.scratch
+            .extend_from_slice(&wire::encode_ground_truth(gt));
         self.emit(s, gt.t_ns, Some(gt.seq))
     }
 
@@ -324,16 +326,21 @@ impl<W: Write + Seek> RecordingWriter<W> {
     pub fn write_pose(&mut self, pose: &PoseRecord) -> Result<(), RecordingError> {
         let s = Stream::Pose;
         self.check_time(s, pose.t_ns)?;
-        layout::check_finite(
-            &format!("{} seq {}", s.topic(), pose.seq),
+        let cam = pose.camera.unwrap_or(crate::CameraPose {
+            p_world_cam: [0.0; 3],
+            q_world_cam: [0.0, 0.0, 0.0, 1.0],
+        });
+        Self::finite(
+            || format!("{} seq {}", s.topic(), pose.seq),
             &[
                 ("joints_world", pose.joints_world.as_flattened()),
                 ("confidence", &pose.confidence),
+                ("p_world_cam", &cam.p_world_cam),
+                ("q_world_cam", &cam.q_world_cam),
             ],
-        )
-        .map_err(Self::refuse)?;
+        )?;
         self.scratch.clear();
-        layout::encode_pose(pose, &mut self.scratch);
+        self.scratch.extend_from_slice(&wire::encode_pose(pose));
         self.emit(s, pose.t_ns, Some(pose.seq))
     }
 

@@ -66,7 +66,7 @@
 use super::scene::{FloorKind, MAX_BOXES, Material, Pattern, Scene, Subject};
 use super::{Stream, rng};
 use crate::camera::{Calibration, CropMap};
-use crate::mocap::rig::RigidPose;
+use crate::tools::mocap::rig::RigidPose;
 use crate::skeleton::{Joint, NUM_JOINTS};
 use core::fmt;
 use glam::{Mat3, Quat, Vec2, Vec3};

@@ -5,7 +5,7 @@
 //! The font holds digits, upper-case letters (lower case is drawn as upper case) and
 //! `. , - + % / ( ) : = _ ^ < > ' #`; anything else draws as `?`.
 
-use crate::viz::{Canvas, Rgb};
+use crate::tools::viz::{Canvas, Rgb};
 
 /// Glyph width and height, pixels (at scale 1), and the advance between characters.
 pub const GLYPH_W: u32 = 5;
@@ -310,7 +310,7 @@ pub fn legend(canvas: &mut Canvas, x: i64, y: i64, entries: &[(&str, Rgb)]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::viz::colour;
+    use crate::tools::viz::colour;
 
     #[test]
     fn text_sets_the_glyph_pixels_and_nothing_else() {

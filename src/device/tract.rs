@@ -30,8 +30,8 @@ use std::sync::Arc;
 use tract_onnx::prelude::*;
 use tract_onnx::tract_hir::infer::Factoid as _;
 
-use super::preprocess::{INPUT_LEN, PreprocessError, Preprocessor};
-use super::{HEATMAP_LEN, HEATMAP_SIDE, INPUT_SIDE, J, LocalError, LocalModel, LocalOutput};
+use crate::local::preprocess::{INPUT_LEN, PreprocessError, Preprocessor};
+use crate::local::{HEATMAP_LEN, HEATMAP_SIDE, INPUT_SIDE, J, LocalError, LocalModel, LocalOutput};
 use crate::camera::Calibration;
 use crate::hal::Frame;
 

@@ -36,7 +36,7 @@
 //! saturation (+-16 g, +-2000 dps are far above head motion) and clock jitter.
 use super::trajectory::{Kinematics, Trajectory};
 use crate::hal::ImuSample;
-use crate::mocap::rig::RigidPose;
+use crate::tools::mocap::rig::RigidPose;
 use glam::{DMat3, DQuat, DVec3};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};

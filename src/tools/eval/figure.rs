@@ -17,10 +17,10 @@ use std::path::Path;
 use anyhow::{Context, Result};
 
 use super::table::{RunData, RunResult, TableOptions, label, per_frame_rows};
-use super::trajectory::{self, Alignment, StampedPose, TrajOptions};
+use crate::metrics::trajectory::{self, Alignment, StampedPose, TrajOptions};
 use crate::geometry::Similarity;
-use crate::plot::{Axes, legend, text};
-use crate::viz::{Canvas, Rgb};
+use crate::tools::plot::{Axes, legend, text};
+use crate::tools::viz::{Canvas, Rgb};
 
 const BLACK: Rgb = [20, 20, 20];
 const BLUE: Rgb = [40, 90, 230];
@@ -129,7 +129,7 @@ pub fn write_run_png(
             }
         }
         (None, _) => {
-            let neck = |rows: &[crate::csv::PoseRow]| -> Vec<[f64; 2]> {
+            let neck = |rows: &[crate::device::csv::PoseRow]| -> Vec<[f64; 2]> {
                 rows.iter()
                     .map(|r| [r.joints_world[0][0] as f64, r.joints_world[0][1] as f64])
                     .collect()

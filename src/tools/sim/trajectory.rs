@@ -60,8 +60,8 @@
 //! One extra control point is extrapolated at each end (linearly in position, geodesically in
 //! rotation), so the spline is defined from the first to the last knot and equals the first and
 //! last control points there. Evaluation clamps `t` to that span. Everything is f64.
-use crate::mocap::Clip;
-use crate::mocap::rig::RigidPose;
+use crate::tools::mocap::Clip;
+use crate::tools::mocap::rig::RigidPose;
 use glam::{DQuat, DVec3};
 
 /// Default knot rate, Hz (see the module doc).

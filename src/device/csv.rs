@@ -253,20 +253,37 @@ pub fn parse_pose_csv(text: &str, file: &str) -> Result<Vec<PoseRow>, CsvError> 
 
 /// Formats one row (without a line end).
 pub fn format_row(row: &PoseRow) -> String {
-    let mut s = format!("{},{},{}", row.frame, row.t_ns, status_str(row.status));
+    let mut s = Vec::new();
+    write_fields(&mut s, row).expect("writing to a Vec");
+    String::from_utf8(s).expect("the fields are ASCII")
+}
+
+fn write_fields<W: Write>(w: &mut W, row: &PoseRow) -> io::Result<()> {
+    write!(w, "{},{},", row.frame, row.t_ns)?;
+    match row.status {
+        TrackStatus::Tracked => w.write_all(b"tracked")?,
+        TrackStatus::Coasting => w.write_all(b"coasting")?,
+        TrackStatus::Invalid(r) => write!(w, "invalid:{}", r.as_str())?,
+    }
     for p in &row.joints_world {
         for c in p {
-            write!(s, ",{c}").expect("writing to a String");
+            write!(w, ",{c}")?;
         }
     }
-    s
+    Ok(())
+}
+
+/// Writes one row and its `\n`, formatting straight into `w` (no allocation).
+pub fn write_row<W: Write>(w: &mut W, row: &PoseRow) -> io::Result<()> {
+    write_fields(w, row)?;
+    w.write_all(b"\n")
 }
 
 /// Writes the header and the rows, `\n` line ends.
 pub fn write_pose_csv<W: Write>(mut w: W, rows: &[PoseRow]) -> io::Result<()> {
     writeln!(w, "{}", header())?;
     for r in rows {
-        writeln!(w, "{}", format_row(r))?;
+        write_row(&mut w, r)?;
     }
     w.flush()
 }

@@ -479,7 +479,7 @@ impl Scene {
     /// The scene of variant `variant` of an imported clip: [`Scene::sample`] with the clip id of
     /// [`super::dataset::variant_clip_id`] (the clip's own id for variant 0) and the extent of
     /// the clip's camera trajectory. What `egopose render sheet` and the dataset writer use.
-    pub fn for_clip(seed: u64, clip: &crate::mocap::Clip, variant: u32) -> Scene {
+    pub fn for_clip(seed: u64, clip: &crate::tools::mocap::Clip, variant: u32) -> Scene {
         let (lo, hi) = trajectory_extent(clip.frames.iter().map(|f| {
             let t = f.t_world_cam.translation;
             [t.x as f32, t.y as f32, t.z as f32]

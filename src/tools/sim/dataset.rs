@@ -29,9 +29,9 @@ use super::clip_id;
 use super::render::{FrameLabels, Renderer};
 use super::scene::Scene;
 use crate::camera::Calibration;
-use crate::mocap::{Clip, ImportOptions, import_path};
+use crate::tools::mocap::{Clip, ImportOptions, import_path};
 use crate::skeleton::{NAMES, NUM_JOINTS};
-use std::io::Write;
+use crate::tools::npy::{self, Dtype};
 use std::path::{Path, PathBuf};
 
 /// Version of the on-disk format (bump on any change of layout or meaning).
@@ -122,34 +122,6 @@ pub fn frame_indices(n: usize, k: usize) -> Vec<usize> {
     (0..k).map(|i| ((2 * i + 1) * n) / (2 * k)).collect()
 }
 
-/// Writes a `.npy` file (format 1.0): `descr` is the numpy type string (`|u1`, `<f4`, `<i4`),
-/// `data` the little-endian bytes in C order.
-pub fn write_npy(path: &Path, descr: &str, shape: &[usize], data: &[u8]) -> std::io::Result<()> {
-    let shape_str = match shape {
-        [n] => format!("({n},)"),
-        _ => format!(
-            "({})",
-            shape
-                .iter()
-                .map(|d| d.to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        ),
-    };
-    let mut header =
-        format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape_str}, }}");
-    // Magic (6) + version (2) + length (2) + header + '\n' is a multiple of 64.
-    while (10 + header.len() + 1) % 64 != 0 {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
-    f.write_all(b"\x93NUMPY\x01\x00")?;
-    f.write_all(&(header.len() as u16).to_le_bytes())?;
-    f.write_all(header.as_bytes())?;
-    f.write_all(data)?;
-    f.into_inner().map_err(|e| e.into_error())?.sync_all()
-}
 
 fn f32_bytes(v: impl Iterator<Item = f32>) -> Vec<u8> {
     v.flat_map(f32::to_le_bytes).collect()
@@ -303,15 +275,12 @@ pub fn write_shard(
         Ok(())
     })?;
     let labels: Vec<FrameLabels> = labels.into_iter().map(|l| l.expect("rendered")).collect();
-    let w = |name: &str, descr: &str, shape: &[usize], data: &[u8]| {
-        let p = dir.join(name);
-        write_npy(&p, descr, shape, data).with_context(|| format!("writing {}", p.display()))
+    let w = |name: &str, dtype: Dtype, shape: &[usize], data: &[u8]| {
+        npy::write(&dir.join(name), dtype, shape, data)
     };
     let (s, j) = (cfg.side as usize, NUM_JOINTS);
-    w("images.npy", "|u1", &[k, s, s], &images)?;
-    w(
-        "joints_px.npy",
-        "<f4",
+    w("images.npy", Dtype::U8, &[k, s, s], &images)?;
+    w("joints_px.npy", Dtype::F32,
         &[k, j, 2],
         &f32_bytes(
             labels
@@ -323,16 +292,12 @@ pub fn write_shard(
         .iter()
         .flat_map(|l| l.visibility.map(|v| v.code()))
         .collect();
-    w("visibility.npy", "|u1", &[k, j], &vis)?;
-    w(
-        "depth_m.npy",
-        "<f4",
+    w("visibility.npy", Dtype::U8, &[k, j], &vis)?;
+    w("depth_m.npy", Dtype::F32,
         &[k, j],
         &f32_bytes(labels.iter().flat_map(|l| l.depth_m)),
     )?;
-    w(
-        "joints_cam.npy",
-        "<f4",
+    w("joints_cam.npy", Dtype::F32,
         &[k, j, 3],
         &f32_bytes(
             labels
@@ -341,7 +306,7 @@ pub fn write_shard(
         ),
     )?;
     let fi: Vec<u8> = idx.iter().flat_map(|&f| (f as i32).to_le_bytes()).collect();
-    w("frame_index.npy", "<i4", &[k], &fi)?;
+    w("frame_index.npy", Dtype::I32, &[k], &fi)?;
     let tmp = dir.join("meta.json.tmp");
     std::fs::write(&tmp, serde_json::to_string_pretty(&meta)? + "\n")
         .with_context(|| format!("writing {}", tmp.display()))?;
@@ -422,30 +387,6 @@ mod tests {
         assert_eq!(frame_indices(3, 5), vec![0, 1, 2]);
         assert_eq!(frame_indices(0, 5), Vec::<usize>::new());
         assert_eq!(frame_indices(100, 1), vec![50]);
-    }
-
-    #[test]
-    fn npy_header_is_aligned_and_parsable() {
-        let dir = std::env::temp_dir().join(format!("egopose_npy_{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let p = dir.join("a.npy");
-        write_npy(&p, "<f4", &[2, 3], &f32_bytes((0..6).map(|x| x as f32))).unwrap();
-        let b = std::fs::read(&p).unwrap();
-        assert_eq!(&b[..8], b"\x93NUMPY\x01\x00");
-        let hl = u16::from_le_bytes([b[8], b[9]]) as usize;
-        assert_eq!((10 + hl) % 64, 0);
-        let h = std::str::from_utf8(&b[10..10 + hl]).unwrap();
-        assert!(h.contains("'shape': (2, 3)") && h.ends_with('\n'), "{h}");
-        assert_eq!(b.len(), 10 + hl + 24);
-        assert_eq!(&b[10 + hl + 4..10 + hl + 8], &1f32.to_le_bytes());
-        write_npy(&p, "<i4", &[7], &[0; 28]).unwrap();
-        let b = std::fs::read(&p).unwrap();
-        assert!(
-            std::str::from_utf8(&b[10..])
-                .unwrap()
-                .contains("'shape': (7,)")
-        );
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

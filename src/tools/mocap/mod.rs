@@ -407,23 +407,23 @@ pub fn import_motion_as(
 
 impl Clip {
     /// The clip's world joints as pose-CSV rows (status `tracked`, frame = output index).
-    pub fn world_rows(&self) -> Vec<crate::csv::PoseRow> {
+    pub fn world_rows(&self) -> Vec<crate::device::csv::PoseRow> {
         self.rows(|f| f.joints_world)
     }
 
     /// The clip's camera-frame joints as pose-CSV rows (same columns; camera frame, metres).
-    pub fn camera_rows(&self) -> Vec<crate::csv::PoseRow> {
+    pub fn camera_rows(&self) -> Vec<crate::device::csv::PoseRow> {
         self.rows(|f| f.joints_cam)
     }
 
     fn rows(
         &self,
         joints: impl Fn(&ClipFrame) -> [[f32; 3]; NUM_JOINTS],
-    ) -> Vec<crate::csv::PoseRow> {
+    ) -> Vec<crate::device::csv::PoseRow> {
         self.frames
             .iter()
             .enumerate()
-            .map(|(k, f)| crate::csv::PoseRow {
+            .map(|(k, f)| crate::device::csv::PoseRow {
                 frame: k as u64,
                 t_ns: (f.t_s * 1e9).round() as i64,
                 status: crate::hal::TrackStatus::Tracked,

@@ -15,9 +15,9 @@
 use super::imu::{self, ImuConfig, ImuStream};
 use super::trajectory::{Trajectory, TrajectoryError};
 use super::vo::{self, VoConfig, VoMeasurement};
-use crate::hal::GroundTruth;
-use crate::mocap::Clip;
-use crate::mocap::rig::RigidPose;
+use crate::hal::recording::GroundTruth;
+use crate::tools::mocap::Clip;
+use crate::tools::mocap::rig::RigidPose;
 use crate::skeleton::NUM_JOINTS;
 use glam::DVec3;
 use rand::SeedableRng;
@@ -83,7 +83,7 @@ impl Default for SensorConfig {
         SensorConfig {
             imu: ImuConfig::default(),
             vo: VoConfig::default(),
-            frame_fps: crate::mocap::DEFAULT_FPS,
+            frame_fps: crate::tools::mocap::DEFAULT_FPS,
             t0_ns: 0,
             knot_hz: super::trajectory::DEFAULT_KNOT_HZ,
             smoothing_s: None,

@@ -1,4 +1,5 @@
-//! Start-up tuning of the C heap for the firmware binary (and the benches that time it).
+//! Start-up tuning of the C heap for the firmware binary (and the benches that time it). Called
+//! by the binary at start-up; the library never calls it on its own.
 //!
 //! tract allocates its intermediate tensors on every run (141 allocations, 7.6 MB per frame for
 //! the f32 CNN; `tests/local_alloc.rs` counts them). With glibc's default heap policy the largest
@@ -25,6 +26,7 @@ const TRIM_THRESHOLD: libc::c_int = 256 << 20;
 
 /// Keeps freed heap memory in the process (glibc: `mallopt` of the mmap and trim thresholds).
 /// Returns whether the policy was applied; call once, before the first model run.
+#[allow(unsafe_code)] // the device edge's second `unsafe` (crate doc): one libc call
 pub fn retain_freed_memory() -> bool {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {

@@ -2,9 +2,10 @@
 //!
 //! The paper's baseline is Mo2Cap2's detector on real footage (PA-MPJPE about 100 mm on its
 //! dataset). To evaluate the rest of the method without that network, [`NoisyDetector`]
-//! implements [`LocalModel`] from the frame's ground-truth camera-frame joints (handed over with
-//! [`NoisyDetector::set_truth`] before each [`LocalModel::infer`]) and writes what a detector
-//! would: 15 heatmaps and 15 joint depths ([`LocalOutput`], the ONNX contract). Its error model:
+//! implements [`LocalModel`] from the frame's ground-truth camera-frame joints (a
+//! [`JointTruth`] table given at construction and looked up by the frame's sequence number) and
+//! writes what a detector would: 15 heatmaps and 15 joint depths ([`LocalOutput`], the ONNX
+//! contract). Its error model:
 //!
 //! - **2D and depth separately.** Each heatmap is a unit-peak Gaussian around the projection of
 //!   `p + e₂` (a lateral 3D error), and the depth is `|p| + e_d`. 2D detection is the better
@@ -43,6 +44,7 @@ use crate::camera::{Calibration, CropMap};
 use crate::hal::{Frame, PixelFormat};
 use crate::local::{HEATMAP_SIDE, INPUT_SIDE, J, LocalError, LocalModel, LocalOutput};
 use crate::skeleton::Joint;
+use crate::tools::truth::JointTruth;
 use glam::{Vec2, Vec3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -98,10 +100,9 @@ impl Default for NoisyConfig {
     }
 }
 
-/// The ground truth of the frame about to be inferred.
+/// The ground truth of the frame being inferred.
 #[derive(Clone, Copy, Debug)]
 struct Truth {
-    seq: u64,
     t_ns: i64,
     joints_cam: [[f32; 3]; J],
 }
@@ -113,7 +114,7 @@ pub struct NoisyDetector {
     calib: Calibration,
     crop: CropMap,
     rng: ChaCha8Rng,
-    truth: Option<Truth>,
+    truth: JointTruth,
     /// Correlated parts: lateral 3D error (unit variance per axis) and depth error, per joint.
     state_lat: [Vec3; J],
     state_depth: [f32; J],
@@ -124,14 +125,20 @@ pub struct NoisyDetector {
 
 impl NoisyDetector {
     /// A detector for frames of `calib`'s camera at the model's input side
-    /// ([`INPUT_SIDE`]), seeded with `seed`.
-    pub fn new(calib: &Calibration, cfg: NoisyConfig, seed: u64) -> NoisyDetector {
+    /// ([`INPUT_SIDE`]), seeded with `seed`, that knows the camera-frame joints of the frames in
+    /// `truth` (a frame it has no truth for is a runtime failure, `invalid:model_failure`).
+    pub fn new(
+        calib: &Calibration,
+        cfg: NoisyConfig,
+        seed: u64,
+        truth: JointTruth,
+    ) -> NoisyDetector {
         NoisyDetector {
             cfg,
             calib: *calib,
             crop: CropMap::new(calib, INPUT_SIDE as u32),
             rng: ChaCha8Rng::seed_from_u64(seed),
-            truth: None,
+            truth,
             state_lat: [Vec3::ZERO; J],
             state_depth: [0.0; J],
             last_t_ns: None,
@@ -152,16 +159,6 @@ impl NoisyDetector {
     /// Frames inferred so far.
     pub fn frames(&self) -> u64 {
         self.frames
-    }
-
-    /// The ground truth of frame `seq` (time `t_ns`): the joints in the camera frame, metres.
-    /// The next [`LocalModel::infer`] must be for that frame.
-    pub fn set_truth(&mut self, seq: u64, t_ns: i64, joints_cam: &[[f32; 3]; J]) {
-        self.truth = Some(Truth {
-            seq,
-            t_ns,
-            joints_cam: *joints_cam,
-        });
     }
 
     fn gauss(&mut self) -> f32 {
@@ -260,32 +257,25 @@ fn splat_gaussian(map: &mut [f32], c: Vec2, sigma: f32, peak: f32) {
 
 impl LocalModel for NoisyDetector {
     fn infer(&mut self, frame: &Frame<'_>, out: &mut LocalOutput) -> Result<(), LocalError> {
-        let bad = LocalError::BadFrame {
-            width: frame.width,
-            height: frame.height,
-            format: frame.format.code(),
-        };
-        // The same frames the real model accepts: the crop, GREY8, with its bytes.
-        if frame.width != INPUT_SIDE as u32
-            || frame.height != INPUT_SIDE as u32
-            || frame.format != PixelFormat::Grey8
-            || Frame::new_checked(
-                frame.seq,
-                frame.t_ns,
-                frame.width,
-                frame.height,
-                frame.stride,
-                frame.format,
-                frame.data,
-            )
-            .is_err()
+        // The same frames the real model accepts: the crop, GREY8 (a `Frame`'s bytes always
+        // fit its geometry).
+        if frame.width() != INPUT_SIDE as u32
+            || frame.height() != INPUT_SIDE as u32
+            || frame.format() != PixelFormat::Grey8
         {
-            return Err(bad);
+            return Err(LocalError::BadFrame {
+                width: frame.width(),
+                height: frame.height(),
+                format: frame.format().code(),
+            });
         }
         // Without this frame's truth there is nothing to synthesise from: a runtime failure.
-        let truth = match self.truth.take() {
-            Some(t) if t.seq == frame.seq => t,
-            _ => return Err(LocalError::Runtime),
+        let Some(joints_cam) = self.truth.get(frame.seq()).copied() else {
+            return Err(LocalError::Runtime);
+        };
+        let truth = Truth {
+            t_ns: frame.t_ns(),
+            joints_cam,
         };
         if !truth.joints_cam.iter().flatten().all(|v| v.is_finite()) {
             return Err(LocalError::NonFinite);

@@ -204,3 +204,12 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
+
+/// The colour of joint `j` in skeleton drawings: right side red, left blue, the neck green.
+pub fn side_colour(j: usize) -> Rgb {
+    match crate::skeleton::NAMES.get(j).and_then(|n| n.as_bytes().first()) {
+        Some(b'r') => colour::RED,
+        Some(b'l') => colour::BLUE,
+        _ => colour::GREEN,
+    }
+}

@@ -3,9 +3,12 @@
 //! order (the TUM RGB-D benchmark's format, read by evo, the TUM scripts and numpy alike).
 //!
 //! Lines starting with `#` and blank lines are skipped. Times must strictly increase (the error
-//! names the line). The quaternion is normalised on reading; a zero quaternion is an error. The
-//! writer prints `f64`s with `Display` (the shortest text that parses back to the same value), so
-//! a write / read round trip is exact.
+//! names the line). The quaternion is normalised on reading; a zero quaternion is an error.
+//!
+//! One writer, [`write_pose`], for every TUM file egopose writes (replay, fusion, mocap
+//! import): the time as exact nanoseconds (`s.nnnnnnnnn`), the position and quaternion as `f64`
+//! with `Display` (the shortest text that parses back to the same value), so a write / read
+//! round trip is exact.
 
 use std::fmt;
 use std::io::{self, Write};
@@ -116,15 +119,24 @@ pub fn parse_tum(text: &str, file: &str) -> Result<Vec<StampedPose>, TumError> {
     Ok(out)
 }
 
-/// Writes poses as TUM lines (`\n` line ends), no header.
+/// Writes one TUM line: time `t_ns` as seconds with all nine decimals, position (metres) and
+/// quaternion `[x, y, z, w]`, `\n` line end. Formats straight into `w` (no allocation).
+pub fn write_pose<W: Write>(w: &mut W, t_ns: i64, p: [f64; 3], q: [f64; 4]) -> io::Result<()> {
+    let (s, ns) = (t_ns.div_euclid(1_000_000_000), t_ns.rem_euclid(1_000_000_000));
+    writeln!(
+        w,
+        "{s}.{ns:09} {} {} {} {} {} {} {}",
+        p[0], p[1], p[2], q[0], q[1], q[2], q[3]
+    )
+}
+
+/// Writes poses as TUM lines (`\n` line ends), no header; times are rounded to the
+/// nanosecond.
 pub fn write_tum<W: Write>(mut w: W, poses: &[StampedPose]) -> io::Result<()> {
     for p in poses {
         let (t, q) = (p.p_world_cam, p.q_world_cam);
-        writeln!(
-            w,
-            "{} {} {} {} {} {} {} {}",
-            p.t_s, t.x, t.y, t.z, q.x, q.y, q.z, q.w
-        )?;
+        let t_ns = (p.t_s * 1e9).round() as i64;
+        write_pose(&mut w, t_ns, t.to_array(), [q.x, q.y, q.z, q.w])?;
     }
     w.flush()
 }
@@ -142,7 +154,7 @@ mod tests {
                 q_world_cam: DQuat::from_rotation_x(1.9),
             },
             StampedPose {
-                t_s: 1.0 / 3.0,
+                t_s: 0.333333333,
                 p_world_cam: DVec3::new(1e-17, 123456.789, -0.0),
                 q_world_cam: DQuat::from_rotation_z(-0.3),
             },

@@ -14,7 +14,7 @@
 //! coefficients), `invpol` (length then coefficients), centre **row then column**, affine
 //! `c d e`, size **height then width**. It has no image circle; the domain is taken as the disc
 //! reaching the farthest image corner (the calibration covers the whole image).
-use super::{CalibError, Calibration, CalibrationParams, Field, MAX_COEFFS, Poly};
+use crate::camera::{CalibError, Calibration, CalibrationParams, Field, MAX_COEFFS, Poly};
 use serde_json::Value;
 use std::fmt;
 use std::path::{Path, PathBuf};

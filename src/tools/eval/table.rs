@@ -5,11 +5,11 @@
 //!
 //! ## A run
 //! A run is one replayed clip: a directory (or the same files named one by one) holding
-//! - `gt.csv`: the ground truth (pose CSV, [`crate::csv`]);
+//! - `gt.csv`: the ground truth (pose CSV, [`crate::device::csv`]);
 //! - one pose CSV per variant, named after it: `raw.csv`, `smooth.csv`, `no-local.csv`,
 //!   `no-global.csv`, `full.csv` ([`ROWS`]; any subset, at least one);
 //! - optionally `cam.txt` and `gt_cam.txt`: the fused and the true camera trajectories (TUM,
-//!   [`crate::tum`]), and `vo.txt`: the raw VO trajectory in its own map.
+//!   [`crate::device::tum`]), and `vo.txt`: the raw VO trajectory in its own map.
 //!
 //! ## Policy
 //! - **Common frames.** A frame is scored only if the ground truth and *every* row hold it with
@@ -28,7 +28,7 @@
 //!   targets are per clip).
 //! - **Camera trajectory**: `cam.txt` against `gt_cam.txt`, matched by time within
 //!   `traj_tol_s`, after a yaw + translation alignment only (no scale; see
-//!   [`super::trajectory`]): RMS, and RMS as a percentage of the distance travelled. Scale: the
+//!   [`crate::metrics::trajectory`]): RMS, and RMS as a percentage of the distance travelled. Scale: the
 //!   yaw + translation + scale fit over the whole run and over `t >= t0 + scale_after_s`.
 //!   RPE over `rpe_delta_s`. `vo.txt`, when given, is aligned by a full similarity (its map is
 //!   neither metric nor gravity-aligned) and its best scale reported; a VO reset (new map)
@@ -40,10 +40,10 @@ use anyhow::{Context, Result, bail};
 use serde::Serialize;
 
 use super::report::{EvalOptions, EvalReport, FrameErrors, evaluate, per_frame};
-use super::trajectory::{self, Alignment, StampedPose, TrajOptions};
-use crate::csv::{PoseRow, read_pose_csv};
+use crate::metrics::trajectory::{self, Alignment, StampedPose, TrajOptions};
+use crate::device::csv::{PoseRow, read_pose_csv};
 use crate::hal::TrackStatus;
-use crate::tum::read_tum;
+use crate::device::tum::read_tum;
 
 /// The table's rows: file stem and label, in the paper's order.
 pub const ROWS: [(&str, &str); 5] = [
@@ -590,7 +590,7 @@ pub fn evaluate_run(run: &RunData, opt: &TableOptions) -> Result<RunResult> {
             .with_context(|| format!("run {}: row {name} ({})", run.files.name, path.display()))?;
         let mut counts = std::collections::BTreeMap::new();
         for r in full {
-            *counts.entry(crate::csv::status_str(r.status)).or_insert(0) += 1;
+            *counts.entry(crate::device::csv::status_str(r.status)).or_insert(0) += 1;
         }
         out.push(RowResult {
             name: name.clone(),

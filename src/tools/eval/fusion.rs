@@ -1,7 +1,7 @@
 //! Evaluation of the filter over recorded or simulated streams (std): the causal replay, the
 //! yaw-and-translation alignment (never scale: the metric scale is what the filter must find)
 //! and the scale error against the VO's best-fit scale.
-use super::{CameraEstimate, Fusion, FusionConfig, FusionCounters};
+use crate::fusion::{CameraEstimate, Fusion, FusionConfig, FusionCounters};
 use crate::geometry::{Align, umeyama};
 use crate::hal::{ImuSample, VoPose, VoState};
 use glam::{DQuat, DVec3};

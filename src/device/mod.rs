@@ -1,0 +1,33 @@
+//! The device edge (std, on the board): what runs the core on a headset.
+//!
+//! - [`run`]: the one loop over the hal traits. `egopose replay` is this loop with a recording's
+//!   sources and clock; the live loop (`egopose run`) uses the same function with device sources.
+//! - [`sink`]: the [`crate::hal::PoseSink`]s the loop feeds: the pose CSV and TUM files (the
+//!   MCAP recording writer of the hal is one too).
+//! - [`clock`]: the device's monotonic clock.
+//! - [`tract`]: the local pose CNN run by tract (load, check, run per frame).
+//! - [`calib`]: calibration file loaders (the JSON of the MPI rigs, OCamCalib's text file).
+//! - [`csv`], [`tum`]: the pose CSV of the evaluation contract and TUM trajectory files.
+//! - [`settings`]: settings by name (`NAME=VALUE`) for the solver and the fusion.
+//! - [`heap`]: the C heap policy the binary sets at start-up.
+//!
+//! A device build (`--no-default-features --features device`) links this module and the core,
+//! and none of [`crate::tools`].
+pub mod calib;
+pub mod clock;
+pub mod csv;
+pub mod heap;
+pub mod run;
+pub mod settings;
+pub mod sink;
+pub mod tract;
+pub mod tum;
+
+/// Peak resident set of this process, KiB (`VmHWM` of `/proc/self/status`; `None` where there
+/// is no such file).
+pub fn peak_rss_kib() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    s.lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+}

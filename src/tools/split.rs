@@ -1,0 +1,150 @@
+//! The clip split of `models/train/split.toml`: which mocap clips no model trains on.
+//!
+//! A TOML file of `[[val]]` tables, each `clip = "source/file"` (relative to the shared data
+//! folder) and `reason = "..."` (why it was held out; the local model's evaluation groups clips
+//! into motion types by it). Every reader of the split (the priors' window export, the local
+//! model's and the solver's evaluations) goes through [`Split::read`]: an unknown key, a missing
+//! `clip`, a clip listed twice or an empty split is an error naming the file and the clip.
+
+use std::fmt;
+use std::path::Path;
+
+/// One held-out clip.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SplitClip {
+    /// Path relative to the shared data folder, e.g. `cmu_jump/09_06.txt`.
+    pub clip: String,
+    /// Why it was held out.
+    #[serde(default)]
+    pub reason: String,
+}
+
+impl SplitClip {
+    /// The clip's file name (`09_06.txt`).
+    pub fn file_name(&self) -> &str {
+        self.clip.rsplit('/').next().unwrap_or(&self.clip)
+    }
+
+    /// The motion type, from the reason by the first keyword found in this order: idle;
+    /// dance/salsa; kick/karate/martial/cartwheel/handstand; fall/getting up;
+    /// playground/swing/climb; jump/leap/hop; walk/run/jog; wash; else other.
+    pub fn motion_type(&self) -> &'static str {
+        let r = self.reason.to_lowercase();
+        let groups: [(&[&str], &str); 8] = [
+            (&["idle"], "idle standing"),
+            (&["dance", "salsa"], "dance"),
+            (
+                &["kick", "karate", "martial", "cartwheel", "handstand"],
+                "kicks, martial arts, acrobatics",
+            ),
+            (&["fall", "getting up"], "falls, getting up"),
+            (&["playground", "swing", "climb"], "playground"),
+            (&["jump", "leap", "hop"], "jumps"),
+            (&["walk", "run", "jog"], "locomotion"),
+            (&["wash"], "everyday arm motion"),
+        ];
+        groups
+            .iter()
+            .find(|(keys, _)| keys.iter().any(|k| r.contains(k)))
+            .map_or("other", |(_, name)| name)
+    }
+}
+
+/// The split file.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Split {
+    /// The held-out clips, in file order.
+    pub val: Vec<SplitClip>,
+}
+
+/// A split file that could not be used.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SplitError {
+    /// The file.
+    pub file: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl fmt::Display for SplitError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.file, self.message)
+    }
+}
+
+impl std::error::Error for SplitError {}
+
+impl Split {
+    /// Reads and checks a split file.
+    pub fn read(path: &Path) -> Result<Split, SplitError> {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| SplitError {
+            file: name.clone(),
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::parse(&text, &name)
+    }
+
+    /// Parses the text of a split file; `file` names it in errors.
+    pub fn parse(text: &str, file: &str) -> Result<Split, SplitError> {
+        let err = |message: String| SplitError {
+            file: file.to_string(),
+            message,
+        };
+        let split: Split = toml::from_str(text).map_err(|e| err(e.to_string()))?;
+        if split.val.is_empty() {
+            return Err(err("no [[val]] clip".into()));
+        }
+        for (i, c) in split.val.iter().enumerate() {
+            if let Some(j) = split.val[..i].iter().position(|d| d.clip == c.clip) {
+                return Err(err(format!(
+                    "clip {:?} listed twice (entries {} and {})",
+                    c.clip,
+                    j + 1,
+                    i + 1
+                )));
+            }
+        }
+        Ok(split)
+    }
+
+    /// The clip paths, in file order.
+    pub fn clips(&self) -> impl Iterator<Item = &str> {
+        self.val.iter().map(|c| c.clip.as_str())
+    }
+
+    /// Whether a clip of this file name is held out.
+    pub fn holds_file(&self, file_name: &str) -> bool {
+        self.val.iter().any(|c| c.file_name() == file_name)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_split_parses() {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/train/split.toml");
+        let s = Split::read(&p).unwrap();
+        assert_eq!(s.val.len(), 25);
+        assert!(s.holds_file("003_02.bvh"));
+        let walk = s.val.iter().find(|c| c.clip == "cmu_cc3/003_02.bvh").unwrap();
+        assert_eq!(walk.motion_type(), "locomotion");
+    }
+
+    #[test]
+    fn bad_splits_say_what_is_wrong() {
+        let e = |t: &str| Split::parse(t, "s.toml").unwrap_err().to_string();
+        assert_eq!(e(""), "s.toml: missing field `val`");
+        assert_eq!(e("val = []"), "s.toml: no [[val]] clip");
+        assert!(e("[[val]]\nclip = \"a\"\nwhy = \"x\"").contains("unknown field `why`"));
+        assert!(e("[[val]]\nreason = \"x\"").contains("missing field `clip`"));
+        assert_eq!(
+            e("[[val]]\nclip = \"a/b\"\n[[val]]\nclip = \"a/b\""),
+            "s.toml: clip \"a/b\" listed twice (entries 1 and 2)"
+        );
+    }
+}
