@@ -11,10 +11,10 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use egopose::camera::Calibration;
+use egopose::device::tract::{Precision, TractModel};
 use egopose::hal::{Frame, PixelFormat};
 use egopose::local::decode::{Decoder, LocalPose};
 use egopose::local::preprocess::{INPUT_LEN, Preprocessor};
-use egopose::device::tract::{Precision, TractModel};
 use egopose::local::{LocalModel, LocalOutput};
 
 /// Nanoseconds this thread has run on a CPU (Linux schedstat), if available.

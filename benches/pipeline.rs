@@ -13,9 +13,9 @@ mod pipeline_support;
 use egopose::camera::Calibration;
 use egopose::hal::{Frame, PixelFormat};
 use egopose::local::INPUT_SIDE;
-use egopose::pipeline::replay::camera_frame_truth;
 use egopose::pipeline::{Config, Inputs, Pipeline, Variant, heatmap_ring};
 use egopose::tools::sim::detector::{NoisyConfig, NoisyDetector};
+use egopose::tools::truth::{JointTruth, camera_frame_truth};
 use pipeline_support::{ScriptedCamera, long_truth};
 use std::time::Instant;
 
@@ -45,7 +45,8 @@ fn main() {
             variant,
             ..Config::DEFAULT
         };
-        let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 1);
+        let truth = JointTruth::from_pairs(gt.iter().map(|g| (g.seq, camera_frame_truth(g))));
+        let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 1, truth.clone());
         let mut ring = heatmap_ring();
         let mut pipe = Box::new(Pipeline::new(
             &cfg,
@@ -59,9 +60,7 @@ fn main() {
         for g in &gt {
             let frame =
                 Frame::new_checked(g.seq, g.t_ns, s, s, s, PixelFormat::Grey8, &px).unwrap();
-            let truth = camera_frame_truth(g);
             let t0 = Instant::now();
-            pipe.model_mut().set_truth(g.seq, g.t_ns, &truth);
             let o = pipe.step(
                 g.t_ns,
                 &Inputs {
@@ -76,7 +75,7 @@ fn main() {
         std::hint::black_box(o);
         let wall = started.elapsed().as_secs_f64();
         // The detector alone, for the share of the tick it takes.
-        let mut det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 1);
+        let mut det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 1, truth);
         let mut out = Box::new(egopose::local::LocalOutput::zeroed());
         let mut dms: Vec<f64> = gt
             .iter()
@@ -84,9 +83,7 @@ fn main() {
             .map(|g| {
                 let frame =
                     Frame::new_checked(g.seq, g.t_ns, s, s, s, PixelFormat::Grey8, &px).unwrap();
-                let truth = camera_frame_truth(g);
                 let t0 = Instant::now();
-                det.set_truth(g.seq, g.t_ns, &truth);
                 egopose::local::LocalModel::infer(&mut det, &frame, &mut out).unwrap();
                 t0.elapsed().as_secs_f64() * 1e3
             })

@@ -15,9 +15,6 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 use tract_onnx::prelude::*;
 
-#[path = "../src/heap.rs"]
-mod heap;
-
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -105,7 +102,7 @@ fn main() -> TractResult<()> {
     profile(&path, runs)?;
     println!(
         "== {path}, retained heap (src/heap.rs; applied: {})",
-        heap::retain_freed_memory()
+        egopose::device::heap::retain_freed_memory()
     );
     profile(&path, runs)
 }

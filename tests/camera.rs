@@ -1,10 +1,10 @@
 //! The fisheye model against its contract: round trips over the whole image circle of every
 //! bundled calibration, the analytic Jacobian against finite differences at the hard cases,
 //! the conventions against OCamCalib's own formulas, and rejection of malformed files.
-use egopose::device::calib::{self, Format};
 use egopose::camera::{
     CalibError, Calibration, CalibrationParams, CropMap, EGOWHOLEMOCAP_01_12, Field, Poly,
 };
+use egopose::device::calib::{self, Format};
 use egopose::skeleton::{Joint, MEAN3D_CAM};
 use glam::{DVec2, DVec3, Vec2, Vec3};
 use std::path::{Path, PathBuf};
@@ -28,7 +28,7 @@ fn bundled() -> Vec<(String, Calibration)> {
     BUNDLED
         .iter()
         .map(|n| {
-            let f = load::load(&data(n)).unwrap_or_else(|e| panic!("{e}"));
+            let f = calib::load(&data(n)).unwrap_or_else(|e| panic!("{e}"));
             (n.to_string(), f.calibration)
         })
         .collect()
@@ -293,7 +293,7 @@ fn ocam_world2cam(
 
 #[test]
 fn conventions_match_ocamcalib_world2cam_including_the_affine_order() {
-    let txt = load::load(&data("ocamcalib_calib_results_fisheye.txt")).unwrap();
+    let txt = calib::load(&data("ocamcalib_calib_results_fisheye.txt")).unwrap();
     let egowhole = Calibration::default_egowholemocap();
     // A strongly skewed affine makes a wrong order visible (tens of pixels).
     let mut skewed = EGOWHOLEMOCAP_01_12;
@@ -325,7 +325,7 @@ fn conventions_match_ocamcalib_world2cam_including_the_affine_order() {
 
 #[test]
 fn ocamcalib_text_is_read_row_then_column_and_height_then_width() {
-    let f = load::load(&data("ocamcalib_calib_results_fisheye.txt")).unwrap();
+    let f = calib::load(&data("ocamcalib_calib_results_fisheye.txt")).unwrap();
     assert_eq!(f.format, Format::OcamTxt);
     let p = f.calibration.params();
     assert_eq!((p.width, p.height), (1024, 768));
@@ -347,7 +347,7 @@ fn ocamcalib_text_is_read_row_then_column_and_height_then_width() {
 
 #[test]
 fn json_variants_read_the_centre_from_intrinsic_or_image_center() {
-    let w = load::load(&data("egowholemocap_01_12.json")).unwrap();
+    let w = calib::load(&data("egowholemocap_01_12.json")).unwrap();
     assert_eq!(w.format, Format::JsonIntrinsic);
     assert_eq!(w.name, "new_calibration");
     assert_eq!(w.calibration.params().centre, [614.668874, 527.479001]);
@@ -364,7 +364,7 @@ fn json_variants_read_the_centre_from_intrinsic_or_image_center() {
             -2.833547330408846e-04
         ]
     );
-    let r = load::load(&data("egorear_camera_front_left.json")).unwrap();
+    let r = calib::load(&data("egorear_camera_front_left.json")).unwrap();
     assert_eq!(r.format, Format::JsonImageCenter);
     assert_eq!(r.calibration.params().centre, [426.391953, 442.934625]);
     assert_eq!(
@@ -380,7 +380,7 @@ fn shipped_default_is_the_apache_file_and_equals_the_const_data() {
     let shipped = std::fs::read(root.join("models/calib/egowholemocap_01_12.json")).unwrap();
     let copy = std::fs::read(data("egowholemocap_01_12.json")).unwrap();
     assert_eq!(shipped, copy);
-    assert_eq!(shipped, load::EGOWHOLEMOCAP_01_12_JSON.as_bytes());
+    assert_eq!(shipped, calib::EGOWHOLEMOCAP_01_12_JSON.as_bytes());
     let parsed = Calibration::default_egowholemocap_from_json();
     assert_eq!(*parsed.params(), EGOWHOLEMOCAP_01_12);
     assert_eq!(parsed, Calibration::default_egowholemocap());
@@ -437,11 +437,11 @@ fn crop_map_takes_the_circle_to_the_inscribed_circle_of_the_crop() {
 // ---- rejection of malformed calibrations ----
 
 fn egowhole_json() -> serde_json::Value {
-    serde_json::from_str(load::EGOWHOLEMOCAP_01_12_JSON).unwrap()
+    serde_json::from_str(calib::EGOWHOLEMOCAP_01_12_JSON).unwrap()
 }
 
-fn parse(v: &serde_json::Value) -> Result<load::CalibFile, load::LoadError> {
-    load::parse_json(&v.to_string(), Path::new("bad.json"))
+fn parse(v: &serde_json::Value) -> Result<calib::CalibFile, calib::LoadError> {
+    calib::parse_json(&v.to_string(), Path::new("bad.json"))
 }
 
 fn rejected(v: &serde_json::Value) -> String {
@@ -485,8 +485,8 @@ fn non_finite_numbers_are_rejected_naming_the_field_and_index() {
     let mut v = egowhole_json();
     v["polynomialC2W"][2] = serde_json::json!("x");
     assert!(rejected(&v).contains("`polynomialC2W[2]`: expected a number"));
-    let text = load::EGOWHOLEMOCAP_01_12_JSON.replace("432.369530", "1e400");
-    assert!(load::parse_json(&text, Path::new("bad.json")).is_err());
+    let text = calib::EGOWHOLEMOCAP_01_12_JSON.replace("432.369530", "1e400");
+    assert!(calib::parse_json(&text, Path::new("bad.json")).is_err());
 }
 
 #[test]
@@ -535,7 +535,7 @@ fn missing_keys_and_bad_lengths_are_rejected_naming_the_field() {
     v["image_center"] = serde_json::json!([600.0, 500.0]);
     assert!(rejected(&v).contains("disagree"));
     assert!(
-        load::parse_json("[1, 2]", Path::new("bad.json"))
+        calib::parse_json("[1, 2]", Path::new("bad.json"))
             .unwrap_err()
             .to_string()
             .contains("expected a JSON object")
@@ -569,7 +569,7 @@ fn polynomials_that_do_not_invert_each_other_are_rejected() {
     // A perturbed W2C (scaled by 1.001: the axis still maps to the centre) misses its C2W by
     // half a pixel at the edge.
     let mut v = egowhole_json();
-    let w2c: Vec<f64> = load::load(&data("egowholemocap_01_12.json"))
+    let w2c: Vec<f64> = calib::load(&data("egowholemocap_01_12.json"))
         .unwrap()
         .calibration
         .params()
@@ -620,7 +620,7 @@ fn malformed_ocamcalib_text_is_rejected_naming_the_line() {
     let good = std::fs::read_to_string(data("ocamcalib_calib_results_fisheye.txt")).unwrap();
     let path = Path::new("bad.txt");
     let bad_len = good.replace("5 -5.517655e+002", "6 -5.517655e+002");
-    let msg = load::parse_ocam_txt(&bad_len, path)
+    let msg = calib::parse_ocam_txt(&bad_len, path)
         .unwrap_err()
         .to_string();
     assert!(msg.contains("bad.txt: line 3 (pol"), "{msg}");
@@ -629,7 +629,7 @@ fn malformed_ocamcalib_text_is_rejected_naming_the_line() {
         "{msg}"
     );
     let bad_num = good.replace("381.777786", "381.7x");
-    let msg = load::parse_ocam_txt(&bad_num, path)
+    let msg = calib::parse_ocam_txt(&bad_num, path)
         .unwrap_err()
         .to_string();
     assert!(
@@ -637,19 +637,19 @@ fn malformed_ocamcalib_text_is_rejected_naming_the_line() {
         "{msg}"
     );
     let truncated: String = good.lines().take(15).map(|l| format!("{l}\n")).collect();
-    let msg = load::parse_ocam_txt(&truncated, path)
+    let msg = calib::parse_ocam_txt(&truncated, path)
         .unwrap_err()
         .to_string();
     assert!(msg.contains("missing line: image size"), "{msg}");
     let extra = format!("{good}\n1 2 3\n");
     assert!(
-        load::parse_ocam_txt(&extra, path)
+        calib::parse_ocam_txt(&extra, path)
             .unwrap_err()
             .to_string()
             .contains("unexpected data")
     );
     let centre_outside = good.replace("381.777786 505.480427", "505.480427 1100.0");
-    let msg = load::parse_ocam_txt(&centre_outside, path)
+    let msg = calib::parse_ocam_txt(&centre_outside, path)
         .unwrap_err()
         .to_string();
     assert!(

@@ -1,81 +1,83 @@
-//! The device's own composition allocates nothing per frame outside tract: `Pipeline::step`
-//! over the shipped CNN (f32, in tract), the ESKF fusion fed the recording's IMU and VO, and
-//! both segment solves, for 1000 frames of a simulated walk after start-up.
+//! The device's loop allocates nothing per frame outside tract: the one loop of
+//! `egopose::device::run` over a recording's sources and clock, `Pipeline::step` over the
+//! shipped CNN (f32, in tract), the ESKF fusion fed the recording's IMU and VO, both segment
+//! solves, and the sinks (pose CSV, TUM, a tally), for 1000 frames of a simulated walk after
+//! start-up.
 //!
 //! The local model is wrapped in [`Measured`], which counts the allocations made inside each
 //! `infer` (tract's intermediate tensors) on its own; the test asserts that every allocation
-//! `step` made was one of those, and prints tract's count (a measurement: the README reports
-//! it). The recording is made by `egopose sim` and read into memory, its IMU and VO sorted into
-//! ticks, before the count starts; each frame is borrowed from the file buffer outside the
-//! counted call, so the file reader is not in the counted window. The bundled walk (CMU 131_01) is
+//! the loop made after start-up was one of those, and prints tract's count (a measurement: the
+//! README reports it). The recording is made by `egopose sim` and read into memory before the
+//! loop starts (the reader lends frames from the file buffer). The bundled walk (CMU 131_01) is
 //! 8.3 s; the test walks it forth, back and forth again (a BVH of the clip's frames in
 //! palindrome order, so the motion stays continuous for the IMU) to get 41 s, 1000+ frames.
 mod alloc_support;
 
-use alloc_support::count_bytes;
+use alloc_support::{allocated, count_bytes};
 use egopose::camera::Calibration;
+use egopose::device::clock::MonotonicClock;
+use egopose::device::run::{Device, Observer, run};
+use egopose::device::sink::{CsvSink, SinkSet, TumSink};
+use egopose::device::tract::{Precision, TractModel};
 use egopose::fusion::{Fusion, FusionConfig};
 use egopose::hal::recording::Recording;
-use egopose::hal::{Frame, FrameSource, ImuSample, ImuSource, OdometrySource, TrackStatus, VoPose};
-use egopose::device::tract::{Precision, TractModel};
+use egopose::hal::{Frame, PoseRecord, PoseSink, TrackStatus};
 use egopose::local::{LocalError, LocalModel, LocalOutput};
-use egopose::pipeline::{Config, Inputs, Pipeline, heatmap_ring};
+use egopose::pipeline::{Config, Pipeline, heatmap_ring};
+use std::cell::Cell;
 
 #[global_allocator]
 static GLOBAL: alloc_support::Counting = alloc_support::Counting;
 
+/// tract's own tally, shared with the observer: (runs, allocations, bytes).
+type Tally = Cell<(usize, usize, usize)>;
+/// The thread's (allocations, bytes) and tract's tally at one moment.
+type Snapshot = ((usize, usize), (usize, usize, usize));
+
 /// A local model whose own allocations are tallied apart from the caller's.
-struct Measured<M> {
+struct Measured<'t, M> {
     inner: M,
-    runs: usize,
-    allocs: usize,
-    bytes: usize,
+    tally: &'t Tally,
 }
 
-impl<M: LocalModel> LocalModel for Measured<M> {
+impl<M: LocalModel> LocalModel for Measured<'_, M> {
     fn infer(&mut self, frame: &Frame<'_>, out: &mut LocalOutput) -> Result<(), LocalError> {
         let (r, (n, b)) = count_bytes(|| self.inner.infer(frame, out));
-        self.runs += 1;
-        self.allocs += n;
-        self.bytes += b;
+        let (runs, allocs, bytes) = self.tally.get();
+        self.tally.set((runs + 1, allocs + n, bytes + b));
         r
     }
 }
 
-/// One tick's IMU and VO (what had arrived by its frame's time); the frame is the recording's.
-struct Tick {
-    t_ns: i64,
-    imu: Vec<ImuSample>,
-    vo: Vec<VoPose>,
+/// Opens the counted window after the start-up frames: the thread's and tract's tallies then.
+struct Window<'t> {
+    warm: u64,
+    tract: &'t Tally,
+    at_warm: Option<Snapshot>,
 }
 
-fn load(rec: &Recording) -> Vec<Tick> {
-    let mut src = rec.replay();
-    let mut ticks = Vec::new();
-    loop {
-        let got = src
-            .frames
-            .next_frame(|f| {
-                let mut imu = Vec::new();
-                while let Some(s) = src.imu.poll_imu(f.t_ns).unwrap() {
-                    imu.push(s);
-                }
-                let mut vo = Vec::new();
-                while let Some(v) = src.vo.poll_vo(f.t_ns).unwrap() {
-                    vo.push(v);
-                }
-                ticks.push(Tick {
-                    t_ns: f.t_ns,
-                    imu,
-                    vo,
-                });
-            })
-            .unwrap();
-        if got.is_none() {
-            break;
+impl Observer for Window<'_> {
+    fn frame_done(&mut self, frames: u64, _step_ns: i64) {
+        if frames == self.warm {
+            self.at_warm = Some((allocated(), self.tract.get()));
         }
     }
-    ticks
+}
+
+/// Counts records and tracked ones (a sink like any other).
+#[derive(Default)]
+struct Count {
+    records: usize,
+    tracked: usize,
+}
+
+impl PoseSink for Count {
+    type Error = core::convert::Infallible;
+    fn send(&mut self, r: &PoseRecord) -> Result<(), Self::Error> {
+        self.records += 1;
+        self.tracked += usize::from(r.status == TrackStatus::Tracked);
+        Ok(())
+    }
 }
 
 /// The BVH at `path` with its motion played `laps` times, every other lap backwards.
@@ -115,7 +117,7 @@ fn palindrome(path: &str, laps: usize) -> String {
 /// the test harness's 2 MiB threads do not hold in an unoptimised build. The counter is per
 /// thread, and everything counted happens on that thread.
 #[test]
-fn step_allocates_only_inside_tract_over_a_1000_frame_replay_with_fusion() {
+fn the_device_loop_allocates_only_inside_tract_over_a_1000_frame_replay_with_fusion() {
     std::thread::Builder::new()
         .stack_size(64 << 20)
         .spawn(body)
@@ -147,15 +149,14 @@ fn body() {
     );
     let rec = Recording::open(&rec).unwrap();
     let _ = std::fs::remove_dir_all(&dir);
-    let ticks = load(&rec);
-    assert!(ticks.len() >= 1000, "{} frames", ticks.len());
+    let frames = rec.frame_count();
+    assert!(frames >= 1000, "{frames} frames");
 
     let calib = Calibration::default_egowholemocap();
+    let tract = Tally::default();
     let model = Measured {
         inner: TractModel::from_embedded(Precision::F32, &calib).unwrap(),
-        runs: 0,
-        allocs: 0,
-        bytes: 0,
+        tally: &tract,
     };
     let mut ring = heatmap_ring();
     let mut pipe = Box::new(Pipeline::new(
@@ -165,69 +166,52 @@ fn body() {
         Fusion::new(&FusionConfig::default()),
         &mut ring,
     ));
+    let mut csv = CsvSink::new(std::io::sink()).unwrap();
+    let mut tum = TumSink::new(std::io::sink());
+    let mut count = Count::default();
+    let mut sinks = SinkSet::new();
+    sinks
+        .add("pose CSV", &mut csv)
+        .add("TUM", &mut tum)
+        .add("count", &mut count);
+    let mut dev = Device::from(rec.replay());
     // Start-up: the first second (fusion anchoring, the first segments, tract's first runs,
     // which size its buffers) is outside the counted window.
-    let warm = 25;
-    let (mut records, mut tracked) = (0usize, 0usize);
-    let (mut allocs, mut bytes) = (0usize, 0usize);
-    let mut tract_before = (0, 0, 0);
-    for (i, t) in ticks.iter().enumerate() {
-        if i == warm {
-            let m = pipe.model_mut();
-            tract_before = (m.runs, m.allocs, m.bytes);
-        }
-        let frame = rec.frame(i).unwrap();
-        assert_eq!(frame.t_ns, t.t_ns, "frame {i} is the tick's frame");
-        let ((n, k), (a, b)) = count_bytes(|| {
-            let o = pipe.step(
-                t.t_ns,
-                &Inputs {
-                    frame: Some(&frame),
-                    imu: &t.imu,
-                    vo: &t.vo,
-                },
-            );
-            let k = o
-                .iter()
-                .filter(|r| r.record.status == TrackStatus::Tracked)
-                .count();
-            (o.iter().count(), k)
-        });
-        records += n;
-        tracked += k;
-        if i >= warm {
-            allocs += a;
-            bytes += b;
-        }
-    }
-    let ((n, _), (a, b)) = count_bytes(|| {
-        let o = pipe.finish(ticks.last().unwrap().t_ns);
-        (o.iter().count(), ())
-    });
-    records += n;
-    allocs += a;
-    bytes += b;
-    let m = pipe.model_mut();
-    let (runs, t_allocs, t_bytes) = (
-        m.runs - tract_before.0,
-        m.allocs - tract_before.1,
-        m.bytes - tract_before.2,
+    let mut window = Window {
+        warm: 25,
+        tract: &tract,
+        at_warm: None,
+    };
+    let out = run(
+        &mut dev,
+        &mut pipe,
+        &mut sinks,
+        &MonotonicClock,
+        &mut window,
     );
-    assert_eq!(records, ticks.len(), "one record per frame");
+    let end = (allocated(), tract.get());
+    let ((a0, b0), (r0, ta0, tb0)) = window.at_warm.expect("past start-up");
+    let ((a1, b1), (r1, ta1, tb1)) = end;
+    let (runs, t_allocs, t_bytes) = (r1 - r0, ta1 - ta0, tb1 - tb0);
+    let (allocs, bytes) = (a1 - a0, b1 - b0);
+    assert!(sinks.first_failure().is_none());
+    drop(sinks);
+    assert_eq!(out.frames as usize, frames);
+    assert_eq!(count.records, frames, "one record per frame");
+    let tracked = count.tracked;
     assert!(
-        tracked * 10 >= ticks.len() * 9,
-        "the fusion tracks the walk: {tracked} of {} frames tracked",
-        ticks.len()
+        tracked * 10 >= frames * 9,
+        "the fusion tracks the walk: {tracked} of {frames} frames tracked"
     );
     assert!(runs >= 1000, "{runs} counted tract runs");
     assert_eq!(
         (allocs - t_allocs, bytes - t_bytes),
         (0, 0),
-        "Pipeline::step allocated outside tract over {runs} frames"
+        "the device loop allocated outside tract over {runs} frames"
     );
     println!(
-        "{runs} frames after start-up: 0 allocations outside tract; tract (f32) {} allocations \
-         ({:.0} per run), {:.1} MB requested ({:.2} MB per run)",
+        "{runs} frames after start-up: 0 allocations outside tract (loop, pipeline, fusion, \
+         sinks); tract (f32) {} allocations ({:.0} per run), {:.1} MB requested ({:.2} MB per run)",
         t_allocs,
         t_allocs as f64 / runs as f64,
         t_bytes as f64 / 1e6,

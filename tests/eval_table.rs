@@ -7,12 +7,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use egopose::device::csv::{PoseRow, write_pose_csv};
+use egopose::device::tum::write_tum;
 use egopose::hal::{InvalidReason, TrackStatus};
+use egopose::metrics::trajectory::StampedPose;
 use egopose::tools::eval::report::{EvalOptions, evaluate};
 use egopose::tools::eval::table::{self, RunData, RunFiles, TableOptions};
-use egopose::metrics::trajectory::StampedPose;
 use egopose::tools::mocap::{Clip, ImportOptions, import_path};
-use egopose::device::tum::write_tum;
 use glam::{DQuat, DVec3};
 use serde_json::Value;
 

@@ -1,9 +1,9 @@
 //! The visual-inertial filter on simulated sessions: scale, trajectory, gravity, resets,
 //! faults, gating, determinism. `cargo test -p egopose --test fusion -- --nocapture` prints the
 //! measured numbers.
-use egopose::tools::eval::fusion::{replay, scale_error, trajectory_error};
 use egopose::fusion::{CameraEstimate, FusionConfig, FusionCounters};
 use egopose::hal::{ImuSample, VoPose};
+use egopose::tools::eval::fusion::{replay, scale_error, trajectory_error};
 use egopose::tools::mocap::{Clip, ImportOptions, import_path};
 use egopose::tools::sim::sensors::{SensorConfig, SensorSim};
 use glam::DVec3;

@@ -5,10 +5,10 @@
 mod local_support;
 
 use egopose::camera::{Calibration, CropMap};
+use egopose::device::tract::{ModelError, Precision, TractModel};
 use egopose::hal::{Frame, PixelFormat};
 use egopose::local::decode::{Decoder, LocalPose, crop_to_heatmap, peak};
 use egopose::local::preprocess::{Geometry, INPUT_LEN, Preprocessor};
-use egopose::device::tract::{ModelError, Precision, TractModel};
 use egopose::local::{HEATMAP_SIDE, INPUT_SIDE, J, LocalError, LocalModel, LocalOutput};
 use glam::{Vec2, Vec3};
 use local_support::{Lcg, data, npy, to_yuyv};
@@ -20,17 +20,7 @@ fn calib() -> Calibration {
     Calibration::default_egowholemocap()
 }
 
-fn frame(w: u32, h: u32, stride: u32, format: PixelFormat, data: &[u8]) -> Frame<'_> {
-    Frame {
-        seq: 0,
-        t_ns: 0,
-        width: w,
-        height: h,
-        stride,
-        format,
-        data,
-    }
-}
+use local_support::frame;
 
 fn max_abs(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
@@ -242,15 +232,17 @@ fn sensor_rows_past_the_edge_repeat_the_last_row() {
     assert!((out[(S / 2) * S + col] * 255.0 - 10.0).abs() < 1e-3);
 }
 
-/// Wrong size or format, short buffers and bad strides are `BadFrame` naming the frame, from
+/// A frame of a size or format the model does not take is `BadFrame` naming the frame, from
 /// the preprocessor and from the runner; nothing panics and the next good frame still runs.
+/// Short buffers, bad strides and empty frames never reach the model: `Frame::new_checked`
+/// refuses them.
 #[test]
 fn bad_frames_are_flagged() {
     let c = calib();
     let mut model = TractModel::from_embedded(Precision::F32, &c).unwrap();
     let mut out = Box::new(LocalOutput::zeroed());
     let big = vec![0u8; 1280 * 1024 * 2];
-    let cases: Vec<(Frame<'_>, &str)> = vec![
+    let unsupported: Vec<(Frame<'_>, &str)> = vec![
         (frame(640, 480, 640, PixelFormat::Grey8, &big), "other size"),
         (
             frame(1280, 1023, 1280, PixelFormat::Grey8, &big),
@@ -264,35 +256,59 @@ fn bad_frames_are_flagged() {
             frame(512, 512, 512, PixelFormat::Grey8, &big),
             "another crop size",
         ),
-        (
-            frame(1280, 1024, 1280, PixelFormat::Grey8, &big[..1280 * 1023]),
-            "short buffer",
-        ),
-        (
-            frame(1280, 1024, 1000, PixelFormat::Grey8, &big),
-            "stride below a row",
-        ),
-        (
-            frame(1280, 1024, 1280, PixelFormat::Yuyv, &big),
-            "YUYV stride of GREY8",
-        ),
-        (
-            frame(256, 256, 512, PixelFormat::Yuyv, &big[..512 * 255]),
-            "YUYV short buffer",
-        ),
-        (frame(0, 0, 0, PixelFormat::Grey8, &big), "empty"),
     ];
-    for (f, why) in &cases {
+    for (f, why) in &unsupported {
         let want = LocalError::BadFrame {
-            width: f.width,
-            height: f.height,
-            format: f.format.code(),
+            width: f.width(),
+            height: f.height(),
+            format: f.format().code(),
         };
         assert_eq!(model.infer(f, &mut out), Err(want), "{why}");
         let msg = want.to_string();
         assert!(
-            msg.contains(&format!("{} x {}", f.width, f.height)),
+            msg.contains(&format!("{} x {}", f.width(), f.height())),
             "{msg}"
+        );
+    }
+    let inconsistent = [
+        (
+            1280,
+            1024,
+            1280,
+            PixelFormat::Grey8,
+            1280 * 1023,
+            "short buffer",
+        ),
+        (
+            1280,
+            1024,
+            1000,
+            PixelFormat::Grey8,
+            big.len(),
+            "stride below a row",
+        ),
+        (
+            1280,
+            1024,
+            1280,
+            PixelFormat::Yuyv,
+            big.len(),
+            "YUYV stride of GREY8",
+        ),
+        (
+            256,
+            256,
+            512,
+            PixelFormat::Yuyv,
+            512 * 255,
+            "YUYV short buffer",
+        ),
+        (0, 0, 0, PixelFormat::Grey8, big.len(), "empty"),
+    ];
+    for (w, h, stride, format, len, why) in inconsistent {
+        assert!(
+            Frame::new_checked(0, 0, w, h, stride, format, &big[..len]).is_err(),
+            "{why}"
         );
     }
     let ok = vec![0u8; 256 * 256];

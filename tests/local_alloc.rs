@@ -7,27 +7,17 @@ mod local_support;
 
 use alloc_support::count_bytes as count;
 use egopose::camera::Calibration;
-use egopose::hal::{Frame, PixelFormat};
+use egopose::device::tract::{Precision, TractModel};
+use egopose::hal::PixelFormat;
 use egopose::local::decode::{Decoder, LocalPose};
 use egopose::local::preprocess::{INPUT_LEN, Preprocessor};
-use egopose::device::tract::{Precision, TractModel};
 use egopose::local::{LocalModel, LocalOutput};
 use local_support::{Lcg, to_yuyv};
 
 #[global_allocator]
 static GLOBAL: alloc_support::Counting = alloc_support::Counting;
 
-fn frame(w: u32, h: u32, stride: u32, format: PixelFormat, data: &[u8]) -> Frame<'_> {
-    Frame {
-        seq: 0,
-        t_ns: 0,
-        width: w,
-        height: h,
-        stride,
-        format,
-        data,
-    }
-}
+use local_support::frame;
 
 /// One test function: another test's set-up would allocate inside this one's windows.
 #[test]

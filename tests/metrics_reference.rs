@@ -11,11 +11,11 @@
 //! same f32 inputs; what differs is the SVD (nalgebra vs LAPACK) and summation order, a few ulp.
 
 use egopose::device::csv::{PoseRow, read_pose_csv, write_pose_csv};
-use egopose::tools::eval::report::{EvalOptions, evaluate};
 use egopose::metrics::{
     self, FootContact, Pose, ba_mpjpe, foot_skate, global_mpjpe, jitter, mpjpe, pa_frame, pa_mpjpe,
 };
 use egopose::skeleton::MEAN3D_BONE_LENGTHS;
+use egopose::tools::eval::report::{EvalOptions, evaluate};
 use serde_json::Value;
 use std::path::PathBuf;
 

@@ -14,10 +14,10 @@
 //! (decimetres: a 0.2 s lag during the jumps alone moves the joints by ~0.15 m).
 
 use egopose::geometry::{Align, umeyama};
+use egopose::skeleton::NUM_JOINTS;
 use egopose::tools::mocap::bvh::read_bvh;
 use egopose::tools::mocap::rig::Rig;
 use egopose::tools::mocap::{Clip, ImportOptions, import_motion};
-use egopose::skeleton::NUM_JOINTS;
 use glam::DVec3;
 use std::path::Path;
 

@@ -1,11 +1,11 @@
 //! The import pipeline on the bundled clips: world frame, floor, rates, DeepMimic, and the
 //! head-mounted camera.
 
+use egopose::skeleton::{FEET, Joint, MEAN3D_CAM, NUM_JOINTS};
 use egopose::tools::mocap::deepmimic::{self, HUMANOID3D};
 use egopose::tools::mocap::head_camera::{fit_head_camera, mean_pose_in_head};
 use egopose::tools::mocap::rig::{self, Rig};
 use egopose::tools::mocap::{Clip, ImportOptions, import_motion, import_path};
-use egopose::skeleton::{FEET, Joint, MEAN3D_CAM, NUM_JOINTS};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 

@@ -4,15 +4,15 @@
 
 mod pipeline_support;
 
-use egopose::hal::{InvalidReason, TrackStatus};
+use egopose::hal::{InvalidReason, PoseRecord, TrackStatus};
 use egopose::metrics;
-use egopose::pipeline::{B, Config, Output, Variant};
+use egopose::pipeline::{B, Config, Variant};
 use pipeline_support::{DT_NS, Fate, ScriptedCamera, drive, long_truth, walk_truth};
 
-fn status_of(out: &[(usize, Output)], seq: u64) -> Vec<TrackStatus> {
+fn status_of(out: &[(usize, PoseRecord)], seq: u64) -> Vec<TrackStatus> {
     out.iter()
-        .filter(|(_, o)| o.record.seq == seq)
-        .map(|(_, o)| o.record.status)
+        .filter(|(_, o)| o.seq == seq)
+        .map(|(_, o)| o.status)
         .collect()
 }
 
@@ -53,12 +53,12 @@ fn every_frame_and_every_gap_gets_exactly_one_record_with_its_reason() {
     // are invisible to a stream, as on the device).
     let captured = (2..396).filter(|s| !dropped(*s)).count();
     let gaps = 3 + 5 + 6 + 40;
-    let got: std::collections::BTreeSet<u64> = out.iter().map(|(_, o)| o.record.seq).collect();
+    let got: std::collections::BTreeSet<u64> = out.iter().map(|(_, o)| o.seq).collect();
     let missing: Vec<u64> = (2..396).filter(|s| !got.contains(s)).collect();
     assert!(missing.is_empty(), "no record for {missing:?}");
     assert_eq!(out.len(), captured + gaps);
     // Exactly one record per seq 2..396, in sequence order.
-    let seqs: Vec<u64> = out.iter().map(|(_, o)| o.record.seq).collect();
+    let seqs: Vec<u64> = out.iter().map(|(_, o)| o.seq).collect();
     assert_eq!(seqs, (2..396).collect::<Vec<_>>());
     let inv = TrackStatus::Invalid;
     for s in (50..53).chain(100..105).chain(150..156).chain(200..240) {
@@ -104,47 +104,18 @@ fn every_frame_and_every_gap_gets_exactly_one_record_with_its_reason() {
     }
     // Gap times sit between the frames around the gap; everything is finite.
     for (_, o) in &out {
-        assert_eq!(
-            o.record.t_ns,
-            o.record.seq as i64 * DT_NS,
-            "seq {}",
-            o.record.seq
-        );
-        assert!(
-            o.record
-                .joints_world
-                .iter()
-                .flatten()
-                .all(|v| v.is_finite())
-        );
-        match o.record.status {
-            TrackStatus::Invalid(_) => assert!(o.record.confidence.iter().all(|c| *c == 0.0)),
-            _ => assert!(o.record.confidence.iter().any(|c| *c > 0.0)),
+        assert_eq!(o.t_ns, o.seq as i64 * DT_NS, "seq {}", o.seq);
+        assert!(o.joints_world.iter().flatten().all(|v| v.is_finite()));
+        match o.status {
+            TrackStatus::Invalid(_) => assert!(o.confidence.iter().all(|c| *c == 0.0)),
+            _ => assert!(o.confidence.iter().any(|c| *c > 0.0)),
         }
     }
     // Invalid records repeat the last valid pose (zeros before the first).
-    let first = out.iter().find(|(_, o)| o.record.seq == 2).unwrap();
-    assert!(
-        first
-            .1
-            .record
-            .joints_world
-            .iter()
-            .flatten()
-            .all(|v| *v == 0.0)
-    );
-    let before = out
-        .iter()
-        .find(|(_, o)| o.record.seq == 299)
-        .unwrap()
-        .1
-        .record;
-    let bad = out
-        .iter()
-        .find(|(_, o)| o.record.seq == 300)
-        .unwrap()
-        .1
-        .record;
+    let first = out.iter().find(|(_, o)| o.seq == 2).unwrap();
+    assert!(first.1.joints_world.iter().flatten().all(|v| *v == 0.0));
+    let before = out.iter().find(|(_, o)| o.seq == 299).unwrap().1;
+    let bad = out.iter().find(|(_, o)| o.seq == 300).unwrap().1;
     assert_eq!(bad.joints_world, before.joints_world);
 }
 
@@ -153,13 +124,14 @@ fn a_duplicate_frame_is_answered_at_once_as_a_bad_frame() {
     use egopose::camera::Calibration;
     use egopose::hal::{Frame, PixelFormat};
     use egopose::local::INPUT_SIDE;
-    use egopose::pipeline::replay::camera_frame_truth;
     use egopose::pipeline::{Inputs, Pipeline, heatmap_ring};
     use egopose::tools::sim::detector::{NoisyConfig, NoisyDetector};
+    use egopose::tools::truth::JointTruth;
     let gt = walk_truth();
     let calib = Calibration::default_egowholemocap();
     let mut ring = heatmap_ring();
-    let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 1);
+    let truth = JointTruth::from_ground_truth(&gt);
+    let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 1, truth);
     let mut pipe = Box::new(Pipeline::new(
         &Config::DEFAULT,
         &calib,
@@ -172,8 +144,6 @@ fn a_duplicate_frame_is_answered_at_once_as_a_bad_frame() {
     for (n, seq) in [0u64, 1, 2, 2, 1, 3].into_iter().enumerate() {
         let g = &gt[seq as usize];
         let f = Frame::new_checked(seq, g.t_ns, s, s, s, PixelFormat::Grey8, &px).unwrap();
-        pipe.model_mut()
-            .set_truth(seq, g.t_ns, &camera_frame_truth(g));
         let o = pipe.step(
             g.t_ns,
             &Inputs {
@@ -183,7 +153,7 @@ fn a_duplicate_frame_is_answered_at_once_as_a_bad_frame() {
         );
         if n == 3 || n == 4 {
             assert_eq!(o.len(), 1);
-            let r = o.iter().next().unwrap().record;
+            let r = o.iter().next().unwrap();
             assert_eq!(r.seq, seq);
             assert_eq!(r.status, TrackStatus::Invalid(InvalidReason::BadFrame));
         } else {
@@ -206,7 +176,7 @@ fn records_come_out_within_the_documented_latency() {
         let out = drive(&cfg, &gt, ScriptedCamera::plain(&gt), 1, |_| Fate::Good);
         assert_eq!(out.len(), gt.len());
         for (tick, o) in &out {
-            let seq = o.record.seq as usize;
+            let seq = o.seq as usize;
             // Frame `seq` is captured at tick `seq`; the first segment waits up to B - 1 frames,
             // later frames up to hop - 1; the stream's tail leaves with `finish`.
             let bound = if seq < B { B - 1 } else { hop - 1 };
@@ -224,8 +194,8 @@ fn records_come_out_within_the_documented_latency() {
         if hop == 1 {
             assert!(
                 out.iter()
-                    .filter(|(_, o)| o.record.seq >= B as u64)
-                    .all(|(t, o)| *t == o.record.seq as usize)
+                    .filter(|(_, o)| o.seq >= B as u64)
+                    .all(|(t, o)| *t == o.seq as usize)
             );
         }
     }
@@ -237,15 +207,9 @@ fn same_inputs_same_bits_and_another_seed_differs() {
     let fate = |s: u64| if s == 40 { Fate::Dropped } else { Fate::Good };
     let a = drive(&Config::DEFAULT, &gt, ScriptedCamera::plain(&gt), 3, fate);
     let b = drive(&Config::DEFAULT, &gt, ScriptedCamera::plain(&gt), 3, fate);
-    let bits = |v: &[(usize, Output)]| -> Vec<u32> {
+    let bits = |v: &[(usize, PoseRecord)]| -> Vec<u32> {
         v.iter()
-            .flat_map(|(_, o)| {
-                o.record
-                    .joints_world
-                    .into_iter()
-                    .flatten()
-                    .map(f32::to_bits)
-            })
+            .flat_map(|(_, o)| o.joints_world.into_iter().flatten().map(f32::to_bits))
             .collect()
     };
     assert_eq!(bits(&a), bits(&b));
@@ -260,12 +224,9 @@ fn pa_mm(variant: Variant, gt: &[egopose::hal::recording::GroundTruth]) -> (f64,
         ..Config::DEFAULT
     };
     let out = drive(&cfg, gt, ScriptedCamera::plain(gt), 1, |_| Fate::Good);
-    let pred: Vec<_> = out.iter().map(|(_, o)| o.record.joints_world).collect();
+    let pred: Vec<_> = out.iter().map(|(_, o)| o.joints_world).collect();
     let truth: Vec<_> = gt.iter().map(|g| g.joints_world).collect();
-    assert!(
-        out.iter()
-            .all(|(_, o)| o.record.status == TrackStatus::Tracked)
-    );
+    assert!(out.iter().all(|(_, o)| o.status == TrackStatus::Tracked));
     let pa = metrics::pa_mpjpe(&pred, &truth).unwrap() * 1e3;
     let jit = metrics::jitter(&pred, 0.04).unwrap().mean().unwrap();
     (pa, jit)
@@ -296,7 +257,7 @@ struct RunawayCamera(ScriptedCamera);
 impl egopose::pipeline::CameraTracker for RunawayCamera {
     fn push_imu(&mut self, _: &egopose::hal::ImuSample) {}
     fn push_vo(&mut self, _: &egopose::hal::VoPose) {}
-    fn camera_at(&self, t_ns: i64) -> Option<egopose::pipeline::CameraPose> {
+    fn camera_at(&self, t_ns: i64) -> Option<egopose::pipeline::CameraFix> {
         let mut c = self.0.camera_at(t_ns)?;
         let t = t_ns as f32 * 1e-9;
         for v in c.p_world_cam.iter_mut() {
@@ -322,7 +283,7 @@ fn an_implausible_camera_path_skips_the_global_solve() {
         } else {
             drive(&cfg, &gt, cam, 1, |_| Fate::Good)
         };
-        out.iter().map(|(_, o)| o.record.joints_world).collect()
+        out.iter().map(|(_, o)| o.joints_world).collect()
     };
     let (full, no_global) = (run(Variant::Full, true), run(Variant::NoGlobal, true));
     assert_eq!(full.len(), gt.len());

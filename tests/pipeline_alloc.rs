@@ -1,7 +1,7 @@
 //! Zero heap allocations in `Pipeline::step` after start-up: a counting global allocator wraps
 //! `System` and the counter must not move across 1000 frame ticks (with the noisy detector,
 //! sequence gaps bridged and flushed, bad frames, model failures) and the final flush. The
-//! ground truth handed to the detector is computed before each counted window.
+//! detector's ground truth is a table made before the counted windows.
 mod alloc_support;
 
 mod pipeline_support;
@@ -10,9 +10,9 @@ use alloc_support::count;
 use egopose::camera::Calibration;
 use egopose::hal::{Frame, PixelFormat};
 use egopose::local::INPUT_SIDE;
-use egopose::pipeline::replay::camera_frame_truth;
 use egopose::pipeline::{Config, Inputs, Pipeline, Variant, heatmap_ring};
 use egopose::tools::sim::detector::{NoisyConfig, NoisyDetector};
+use egopose::tools::truth::{JointTruth, camera_frame_truth};
 use pipeline_support::{ScriptedCamera, long_truth};
 
 #[global_allocator]
@@ -33,7 +33,13 @@ fn step_allocates_nothing_over_a_1000_frame_stream() {
             variant,
             ..Config::DEFAULT
         };
-        let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 5);
+        // Frame 800 has no truth: a model failure.
+        let truth = JointTruth::from_pairs(
+            gt.iter()
+                .filter(|g| g.seq != 800)
+                .map(|g| (g.seq, camera_frame_truth(g))),
+        );
+        let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 5, truth);
         let mut ring = heatmap_ring();
         let mut pipe = Box::new(Pipeline::new(
             &cfg,
@@ -58,12 +64,7 @@ fn step_allocates_nothing_over_a_1000_frame_stream() {
             } else {
                 Frame::new_checked(seq, g.t_ns, s, s, s, PixelFormat::Grey8, &px).unwrap()
             };
-            let truth = camera_frame_truth(g);
-            let give_truth = seq != 800;
             let (n, a) = count(|| {
-                if give_truth {
-                    pipe.model_mut().set_truth(seq, g.t_ns, &truth);
-                }
                 let o = pipe.step(
                     g.t_ns,
                     &Inputs {

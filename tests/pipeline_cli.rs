@@ -50,11 +50,12 @@ fn damage(src: &Path, dst: &Path, drop: &[u64], bad: &[u64]) {
     }
     let tiny = [0u8; 64];
     for f in rec.frames() {
-        if drop.contains(&f.seq) {
+        if drop.contains(&f.seq()) {
             continue;
         }
-        if bad.contains(&f.seq) {
-            let b = Frame::new_checked(f.seq, f.t_ns, 8, 8, 8, PixelFormat::Grey8, &tiny).unwrap();
+        if bad.contains(&f.seq()) {
+            let b =
+                Frame::new_checked(f.seq(), f.t_ns(), 8, 8, 8, PixelFormat::Grey8, &tiny).unwrap();
             w.write_frame(&b).unwrap();
         } else {
             w.write_frame(&f).unwrap();

@@ -2,6 +2,7 @@
 //! exact, frames are deterministic, bad input is refused, and the standing view looks like the
 //! real rigs' (body at the lower edge, feet near the centre).
 use egopose::camera::Calibration;
+use egopose::skeleton::{Joint, MEAN3D_CAM, NUM_JOINTS};
 use egopose::tools::mocap::{Clip, ImportOptions, import_path};
 use egopose::tools::sim::clip_id;
 use egopose::tools::sim::render::{
@@ -9,7 +10,6 @@ use egopose::tools::sim::render::{
     Visibility, standing_pose_from_cam,
 };
 use egopose::tools::sim::scene::{Scene, trajectory_extent};
-use egopose::skeleton::{Joint, MEAN3D_CAM, NUM_JOINTS};
 use std::path::Path;
 
 const S: usize = SIDE as usize;

@@ -236,7 +236,8 @@ impl core::error::Error for WireError {}
 
 /// The number of pixel bytes a frame's geometry needs (the last row without stride padding).
 pub fn frame_pixel_len(width: u32, height: u32, stride: u32, format: PixelFormat) -> usize {
-    stride as usize * (height as usize).saturating_sub(1) + width as usize * format.bytes_per_pixel()
+    stride as usize * (height as usize).saturating_sub(1)
+        + width as usize * format.bytes_per_pixel()
 }
 
 /// Little-endian writer into a fixed buffer; the layouts fill it exactly.

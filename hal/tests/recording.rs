@@ -253,8 +253,10 @@ fn same_pose(a: &PoseRecord, b: &PoseRecord) -> bool {
         && a.status == b.status
         && bits(a.joints_world.as_flattened()) == bits(b.joints_world.as_flattened())
         && bits(&a.confidence) == bits(&b.confidence)
-        && a.camera.map(|c| (bits(&c.p_world_cam), bits(&c.q_world_cam)))
-            == b.camera.map(|c| (bits(&c.p_world_cam), bits(&c.q_world_cam)))
+        && a.camera
+            .map(|c| (bits(&c.p_world_cam), bits(&c.q_world_cam)))
+            == b.camera
+                .map(|c| (bits(&c.p_world_cam), bits(&c.q_world_cam)))
 }
 
 /// Asserts that what `rec` holds is exactly the first k written messages, for some k; returns k.
@@ -413,7 +415,10 @@ fn sources_replay_in_time_order_with_inclusive_until() {
     // The replay's clock stood at each frame's time; it stays at the last one.
     assert_eq!(replay.clock.now_ns(), rec.frame(24).unwrap().t_ns());
     // Cursors are independent: a fresh frame source starts over.
-    assert_eq!(rec.frame_source().next_frame(|f| f.seq()).unwrap(), Some(100));
+    assert_eq!(
+        rec.frame_source().next_frame(|f| f.seq()).unwrap(),
+        Some(100)
+    );
 }
 
 #[test]
@@ -747,7 +752,10 @@ fn the_writer_refuses_bad_samples_and_stays_usable() {
     // An inconsistent frame cannot reach the writer: `Frame` is made only by `new_checked`.
     let pixels = [0u8; 8];
     let bad = Frame::new_checked(1, 20, 4, 4, 4, PixelFormat::Grey8, &pixels).unwrap_err();
-    assert_eq!(bad.to_string(), "frame buffer holds 8 bytes, geometry needs 16");
+    assert_eq!(
+        bad.to_string(),
+        "frame buffer holds 8 bytes, geometry needs 16"
+    );
     let mut pose = PoseRecord {
         seq: 0,
         t_ns: 30,

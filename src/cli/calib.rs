@@ -3,8 +3,8 @@
 //! the size of the affine correction; rejected files print the reason and their raw radial
 //! round-trip error. Exits with an error when any file is rejected.
 use anyhow::{Context, bail};
-use egopose::device::calib::{self, Format};
 use egopose::camera::{Calibration, CalibrationParams};
+use egopose::device::calib::{self, Format};
 use glam::DVec2;
 use std::ffi::OsString;
 use std::path::PathBuf;

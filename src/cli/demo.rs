@@ -32,11 +32,11 @@ use egopose::device::csv::PoseRow;
 use egopose::geometry::{Align, umeyama};
 use egopose::hal::recording::GroundTruth;
 use egopose::hal::recording::{Recording, RecordingWriter, SessionInfo};
+use egopose::skeleton::{BONES, FEET, Joint};
 use egopose::tools::eval::figure::write_run_png;
 use egopose::tools::eval::report::{EvalOptions, evaluate};
 use egopose::tools::eval::table::{self, RunData, RunFiles, TableOptions};
 use egopose::tools::mocap::{Clip, ImportOptions, import_path};
-use egopose::skeleton::{BONES, FEET, Joint};
 use egopose::tools::viz::{Canvas, Rgb};
 use glam::{DVec3, Vec3};
 

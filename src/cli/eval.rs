@@ -12,10 +12,10 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use egopose::device::csv::read_pose_csv;
+use egopose::device::tum::read_tum;
 use egopose::tools::eval::figure::write_run_png;
 use egopose::tools::eval::report::{EvalReport, evaluate};
 use egopose::tools::eval::table::{self, RunData, RunFiles, TableOptions};
-use egopose::device::tum::read_tum;
 
 const HELP: &str = "\
 usage: egopose eval PRED.csv GT.csv [--json] [--window N] [--fps F] [--include-invalid]

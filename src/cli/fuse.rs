@@ -11,11 +11,11 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use egopose::tools::eval::fusion::{replay, scale_error, trajectory_error, vo_map_scales};
 use egopose::fusion::{CameraEstimate, FusionConfig, FusionHealth};
 use egopose::geometry::{Align, umeyama};
 use egopose::hal::VoState;
 use egopose::hal::recording::Recording;
+use egopose::tools::eval::fusion::{replay, scale_error, trajectory_error, vo_map_scales};
 use egopose::tools::viz::{Canvas, colour};
 use glam::DVec3;
 

@@ -174,8 +174,9 @@ fn overlay(o: Opts) -> Result<()> {
     for (file, name) in files {
         let mut canvas = super::overlay::decode(&file)?;
         let (w, h) = (canvas.width(), canvas.height());
-        let c = super::overlay::fit_to_image(&calib, w, h)
-            .with_context(|| format!("{}: the calibration does not fit the image", file.display()))?;
+        let c = super::overlay::fit_to_image(&calib, w, h).with_context(|| {
+            format!("{}: the calibration does not fit the image", file.display())
+        })?;
         if !runners.iter().any(|r| (r.0, r.1) == (w, h)) {
             runners.push((w, h, load_model(&o, precision, &c)?, Decoder::new(&c), c));
         }

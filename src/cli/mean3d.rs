@@ -8,8 +8,8 @@ use std::ffi::OsString;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use egopose::tools::matv5::read_mat_file;
 use egopose::skeleton::{BONES, MEAN3D_BONE_LENGTHS, MEAN3D_CAM, NAMES, NUM_JOINTS};
+use egopose::tools::matv5::read_mat_file;
 
 const HELP: &str = "\
 usage: egopose mean3d PATH/mean3D.mat [--var NAME]

@@ -2,9 +2,9 @@
 //! trajectory, and fit the head-to-camera offset.
 
 use anyhow::{Context, Result, bail};
+use egopose::skeleton::{Joint, MEAN3D_CAM, NUM_JOINTS};
 use egopose::tools::mocap::head_camera::{fit_head_camera, mean_pose_in_head};
 use egopose::tools::mocap::{Clip, ImportOptions, import_path, rig};
-use egopose::skeleton::{Joint, MEAN3D_CAM, NUM_JOINTS};
 use glam::DVec3;
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};

@@ -14,13 +14,13 @@
 //!   (documented in `docs/dataset.md`), with a progress bar; resumable.
 use anyhow::{Context, bail};
 use egopose::camera::{Calibration, CropMap};
+use egopose::skeleton::{BONES, MEAN3D_CAM};
 use egopose::tools::mocap::{ImportOptions, import_path};
 use egopose::tools::sim::dataset::{self, DatasetConfig};
 use egopose::tools::sim::render::{
     Aux, FrameLabels, ID_OUTSIDE, ID_ROOM, Renderer, SIDE, Visibility, standing_pose_from_cam,
 };
 use egopose::tools::sim::scene::Scene;
-use egopose::skeleton::{BONES, MEAN3D_CAM};
 use egopose::tools::viz::{Canvas, Rgb, colour};
 use glam::Vec2;
 use std::ffi::OsString;

@@ -316,7 +316,13 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
         if let Some(t) = tum.as_mut() {
             sinks.add("camera TUM", t);
         }
-        let outcome = run_loop(&mut dev, &mut pipe, &mut sinks, &MonotonicClock, &mut progress);
+        let outcome = run_loop(
+            &mut dev,
+            &mut pipe,
+            &mut sinks,
+            &MonotonicClock,
+            &mut progress,
+        );
         if let Some(e) = sinks.first_failure() {
             bail!("writing the replay's output: {e}");
         }

@@ -101,9 +101,7 @@ fn parse(args: Vec<OsString>) -> Result<SolveEvalOptions> {
         }
     }
     if o.noise.checked().is_none() {
-        bail!(
-            "--noise-m must be >= 0, --outliers and --white-fraction in [0, 1], --tau-s > 0"
-        );
+        bail!("--noise-m must be >= 0, --outliers and --white-fraction in [0, 1], --tau-s > 0");
     }
     Ok(o)
 }

@@ -27,8 +27,7 @@
 //! (a source error's message is formatted once, when it happens).
 
 use crate::hal::{
-    Clock, ErrorKind, FrameSource, ImuSample, ImuSource, OdometrySource, Polled,
-    VoPose,
+    Clock, ErrorKind, FrameSource, ImuSample, ImuSource, OdometrySource, Polled, VoPose,
 };
 use crate::local::LocalModel;
 use crate::pipeline::{CameraTracker, Inputs, Pipeline, PoseOutput};

@@ -257,13 +257,21 @@ mod tests {
             w.assign("bone=-1").unwrap_err().to_string(),
             "bone=-1: the value must be a number >= 0"
         );
-        assert!(w.assign("bone").unwrap_err().to_string().contains("NAME=VALUE"));
+        assert!(
+            w.assign("bone")
+                .unwrap_err()
+                .to_string()
+                .contains("NAME=VALUE")
+        );
 
         let mut f = FusionConfig::default();
         f.assign("gate_chi2=30").unwrap();
         f.assign("align_min_poses=0").unwrap();
         f.assign("init_samples=40").unwrap();
-        assert_eq!((f.gate_chi2, f.align_min_poses, f.init_samples), (30.0, 0, 40));
+        assert_eq!(
+            (f.gate_chi2, f.align_min_poses, f.init_samples),
+            (30.0, 0, 40)
+        );
         assert_eq!(
             f.assign("init_samples=0").unwrap_err().to_string(),
             "init_samples=0: the value must be a whole number >= 1"
@@ -272,7 +280,10 @@ mod tests {
             f.assign("align_min_poses=2.5").unwrap_err().to_string(),
             "align_min_poses=2.5: the value must be a whole number >= 0"
         );
-        assert!(f.assign("q_cam_imu=1").is_err(), "a vector is not a scalar setting");
+        assert!(
+            f.assign("q_cam_imu=1").is_err(),
+            "a vector is not a scalar setting"
+        );
         assert_eq!(FusionConfig::NAMES.len(), FusionConfig::FIELDS.len());
     }
 }

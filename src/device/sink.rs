@@ -282,12 +282,18 @@ mod tests {
             assert_eq!(stats[0].sent, 3);
             assert_eq!((stats[3].sent, stats[3].failed), (1, 2));
             let f = set.first_failure().unwrap();
-            assert!(f.starts_with("broken (2 records failed)") && f.contains("disk full"), "{f}");
+            assert!(
+                f.starts_with("broken (2 records failed)") && f.contains("disk full"),
+                "{f}"
+            );
         }
         let text = String::from_utf8(csv.finish().unwrap()).unwrap();
         let rows = csv::parse_pose_csv(&text, "x.csv").unwrap();
         assert_eq!(rows.len(), 3);
-        assert_eq!(rows[1].status, TrackStatus::Invalid(InvalidReason::SequenceGap));
+        assert_eq!(
+            rows[1].status,
+            TrackStatus::Invalid(InvalidReason::SequenceGap)
+        );
         let tum = String::from_utf8(tum.finish().unwrap()).unwrap();
         assert_eq!(
             tum,

@@ -30,10 +30,10 @@ use std::sync::Arc;
 use tract_onnx::prelude::*;
 use tract_onnx::tract_hir::infer::Factoid as _;
 
-use crate::local::preprocess::{INPUT_LEN, PreprocessError, Preprocessor};
-use crate::local::{HEATMAP_LEN, HEATMAP_SIDE, INPUT_SIDE, J, LocalError, LocalModel, LocalOutput};
 use crate::camera::Calibration;
 use crate::hal::Frame;
+use crate::local::preprocess::{INPUT_LEN, PreprocessError, Preprocessor};
+use crate::local::{HEATMAP_LEN, HEATMAP_SIDE, INPUT_SIDE, J, LocalError, LocalModel, LocalOutput};
 
 /// Name of the model's input.
 pub const INPUT_NAME: &str = "image";

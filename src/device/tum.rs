@@ -122,7 +122,10 @@ pub fn parse_tum(text: &str, file: &str) -> Result<Vec<StampedPose>, TumError> {
 /// Writes one TUM line: time `t_ns` as seconds with all nine decimals, position (metres) and
 /// quaternion `[x, y, z, w]`, `\n` line end. Formats straight into `w` (no allocation).
 pub fn write_pose<W: Write>(w: &mut W, t_ns: i64, p: [f64; 3], q: [f64; 4]) -> io::Result<()> {
-    let (s, ns) = (t_ns.div_euclid(1_000_000_000), t_ns.rem_euclid(1_000_000_000));
+    let (s, ns) = (
+        t_ns.div_euclid(1_000_000_000),
+        t_ns.rem_euclid(1_000_000_000),
+    );
     writeln!(
         w,
         "{s}.{ns:09} {} {} {} {} {} {} {}",

@@ -97,7 +97,6 @@ use crate::prior::net::SeqVae;
 use crate::prior::{self, T};
 use crate::solve::{self, Solver};
 
-
 /// Frames per segment (the priors' `T`).
 pub const B: usize = T;
 

@@ -63,7 +63,11 @@ mod tests {
         gaussian(&seq, &mut out, 1.0, |_| true);
         for t in 3..9 {
             // A symmetric kernel leaves a linear ramp where the whole kernel fits.
-            assert!((out[t][4][0] - t as f32).abs() < 1e-5, "{t}: {}", out[t][4][0]);
+            assert!(
+                (out[t][4][0] - t as f32).abs() < 1e-5,
+                "{t}: {}",
+                out[t][4][0]
+            );
             assert_eq!(out[t][0][1], 1.0);
             assert_eq!(out[t][14][2], -2.0);
         }

@@ -236,14 +236,26 @@ mod tests {
         assert_eq!(a.f32s(), data);
         let e = read(&p, Dtype::F32, &[4, 3]).unwrap_err().to_string();
         assert!(e.contains("shape [2, 3, 4], expected [N, [4, 3]]"), "{e}");
-        assert!(read(&p, Dtype::U8, &[3, 4]).unwrap_err().to_string().contains("dtype <f4"));
+        assert!(
+            read(&p, Dtype::U8, &[3, 4])
+                .unwrap_err()
+                .to_string()
+                .contains("dtype <f4")
+        );
         assert!(write_f32(&p, &data, &[5, 5]).is_err());
         write(&p, Dtype::I32, &[7], &[0; 28]).unwrap();
         assert_eq!(read(&p, Dtype::I32, &[]).unwrap().shape, [7]);
         let mut cut = std::fs::read(&p).unwrap();
         cut.truncate(cut.len() - 1);
-        assert!(parse(&cut, Dtype::F32, &[3, 4]).unwrap_err().contains("data length"));
-        assert_eq!(parse(b"hello", Dtype::F32, &[]).unwrap_err(), "no NUMPY magic");
+        assert!(
+            parse(&cut, Dtype::F32, &[3, 4])
+                .unwrap_err()
+                .contains("data length")
+        );
+        assert_eq!(
+            parse(b"hello", Dtype::F32, &[]).unwrap_err(),
+            "no NUMPY magic"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

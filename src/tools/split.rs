@@ -131,7 +131,11 @@ mod tests {
         let s = Split::read(&p).unwrap();
         assert_eq!(s.val.len(), 25);
         assert!(s.holds_file("003_02.bvh"));
-        let walk = s.val.iter().find(|c| c.clip == "cmu_cc3/003_02.bvh").unwrap();
+        let walk = s
+            .val
+            .iter()
+            .find(|c| c.clip == "cmu_cc3/003_02.bvh")
+            .unwrap();
         assert_eq!(walk.motion_type(), "locomotion");
     }
 

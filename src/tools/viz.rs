@@ -166,6 +166,18 @@ impl Canvas {
     }
 }
 
+/// The colour of joint `j` in skeleton drawings: right side red, left blue, the neck green.
+pub fn side_colour(j: usize) -> Rgb {
+    match crate::skeleton::NAMES
+        .get(j)
+        .and_then(|n| n.as_bytes().first())
+    {
+        Some(b'r') => colour::RED,
+        Some(b'l') => colour::BLUE,
+        _ => colour::GREEN,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -202,14 +214,5 @@ mod tests {
         assert_eq!((info.width, info.height), (7, 5));
         assert_eq!(&buf[..info.buffer_size()], c.rgb());
         std::fs::remove_dir_all(&dir).unwrap();
-    }
-}
-
-/// The colour of joint `j` in skeleton drawings: right side red, left blue, the neck green.
-pub fn side_colour(j: usize) -> Rgb {
-    match crate::skeleton::NAMES.get(j).and_then(|n| n.as_bytes().first()) {
-        Some(b'r') => colour::RED,
-        Some(b'l') => colour::BLUE,
-        _ => colour::GREEN,
     }
 }

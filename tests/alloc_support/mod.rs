@@ -64,3 +64,8 @@ pub fn count_bytes<R>(f: impl FnOnce() -> R) -> (R, (usize, usize)) {
     let after = ALLOCS.with(Cell::get);
     (r, (after.0 - before.0, after.1 - before.1))
 }
+
+/// This thread's (allocations, bytes) so far: for windows that open and close inside a loop.
+pub fn allocated() -> (usize, usize) {
+    ALLOCS.with(Cell::get)
+}

@@ -3,6 +3,18 @@
 
 use std::path::{Path, PathBuf};
 
+/// A frame 0 at time 0 of this geometry (which must be consistent).
+pub fn frame(
+    w: u32,
+    h: u32,
+    stride: u32,
+    format: egopose::hal::PixelFormat,
+    data: &[u8],
+) -> egopose::hal::Frame<'_> {
+    egopose::hal::Frame::new_checked(0, 0, w, h, stride, format, data)
+        .expect("a consistent test frame")
+}
+
 /// `tests/data/local/<name>`.
 pub fn data(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -3,14 +3,15 @@
 #![allow(dead_code)]
 
 use egopose::camera::Calibration;
-use egopose::hal::{Frame, GroundTruth, ImuSample, PixelFormat, VoPose};
+use egopose::hal::recording::GroundTruth;
+use egopose::hal::{Frame, ImuSample, PixelFormat, PoseRecord, VoPose};
 use egopose::local::INPUT_SIDE;
-use egopose::tools::mocap::{ImportOptions, import_path};
-use egopose::pipeline::replay::{TruthCamera, camera_frame_truth};
 use egopose::pipeline::{
-    CameraHealth, CameraPose, CameraTracker, Config, Inputs, Output, Pipeline, heatmap_ring,
+    CameraFix, CameraHealth, CameraTracker, Config, Inputs, Pipeline, heatmap_ring,
 };
+use egopose::tools::mocap::{ImportOptions, import_path};
 use egopose::tools::sim::detector::{NoisyConfig, NoisyDetector};
+use egopose::tools::truth::{JointTruth, TruthCamera, camera_frame_truth};
 use std::path::Path;
 
 /// Frame period of the tests, ns (25 fps).
@@ -78,7 +79,7 @@ impl ScriptedCamera {
 impl CameraTracker for ScriptedCamera {
     fn push_imu(&mut self, _: &ImuSample) {}
     fn push_vo(&mut self, _: &VoPose) {}
-    fn camera_at(&self, t_ns: i64) -> Option<CameraPose> {
+    fn camera_at(&self, t_ns: i64) -> Option<CameraFix> {
         if t_ns < self.none_until_ns {
             return None;
         }
@@ -114,9 +115,14 @@ pub fn drive<C: CameraTracker>(
     tracker: C,
     seed: u64,
     fate: impl Fn(u64) -> Fate,
-) -> Vec<(usize, Output)> {
+) -> Vec<(usize, PoseRecord)> {
     let calib = Calibration::default_egowholemocap();
-    let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, seed);
+    let truth = JointTruth::from_pairs(
+        gt.iter()
+            .filter(|g| fate(g.seq) != Fate::NoTruth)
+            .map(|g| (g.seq, camera_frame_truth(g))),
+    );
+    let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, seed, truth);
     let mut ring = heatmap_ring();
     let mut pipe = Box::new(Pipeline::new(cfg, &calib, det, tracker, &mut ring));
     let px = vec![0u8; INPUT_SIDE * INPUT_SIDE];
@@ -133,10 +139,6 @@ pub fn drive<C: CameraTracker>(
         } else {
             Frame::new_checked(g.seq, g.t_ns, s, s, s, PixelFormat::Grey8, &px).unwrap()
         };
-        if f != Fate::NoTruth {
-            pipe.model_mut()
-                .set_truth(g.seq, g.t_ns, &camera_frame_truth(g));
-        }
         let o = pipe.step(
             g.t_ns,
             &Inputs {

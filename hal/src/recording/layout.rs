@@ -3,9 +3,7 @@
 //! [`crate::wire`]; `docs/recording.md` gives the same tables, and the schema record of each
 //! channel carries its table as text ([`Stream::schema_text`]) so a file explains itself in any
 //! MCAP tool.
-pub use crate::wire::{
-    FRAME_HEADER_LEN, GROUND_TRUTH_LEN, IMU_LEN, POSE_LEN, POSE_V1_LEN, VO_LEN,
-};
+pub use crate::wire::{FRAME_HEADER_LEN, GROUND_TRUTH_LEN, IMU_LEN, POSE_LEN, POSE_V1_LEN, VO_LEN};
 
 /// Message encoding of every egopose channel: fixed little-endian layouts of `docs/recording.md`.
 pub const MESSAGE_ENCODING: &str = "egopose-le";
@@ -148,4 +146,3 @@ impl Stream {
         Stream::ALL.into_iter().find(|s| s.topic() == topic)
     }
 }
-

@@ -56,9 +56,9 @@ pub mod layout;
 mod reader;
 mod writer;
 
+pub use crate::wire::GroundTruth;
 pub use error::RecordingError;
 pub use layout::Stream;
-pub use crate::wire::GroundTruth;
 pub use reader::{ChannelStats, FrameCursor, Recording, Replay, ReplayClock, SampleCursor, Timed};
 pub use writer::{RecordingWriter, SessionInfo, WriterOptions};
 

@@ -555,7 +555,9 @@ impl<'b> Walker<'b> {
             }
             Stream::Imu => Decoded::Imu(wire::decode_imu(b).map_err(wire)?),
             Stream::Vo => Decoded::Vo(wire::decode_vo(b).map_err(wire)?),
-            Stream::GroundTruth => Decoded::GroundTruth(wire::decode_ground_truth(b).map_err(wire)?),
+            Stream::GroundTruth => {
+                Decoded::GroundTruth(wire::decode_ground_truth(b).map_err(wire)?)
+            }
             Stream::Pose => Decoded::Pose(wire::decode_pose(b, version).map_err(wire)?),
         };
         // The payload's time is the MCAP publish time; the log time is when the device received

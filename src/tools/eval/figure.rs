@@ -17,8 +17,8 @@ use std::path::Path;
 use anyhow::{Context, Result};
 
 use super::table::{RunData, RunResult, TableOptions, label, per_frame_rows};
-use crate::metrics::trajectory::{self, Alignment, StampedPose, TrajOptions};
 use crate::geometry::Similarity;
+use crate::metrics::trajectory::{self, Alignment, StampedPose, TrajOptions};
 use crate::tools::plot::{Axes, legend, text};
 use crate::tools::viz::{Canvas, Rgb};
 

@@ -404,10 +404,8 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
         let depth = npy::read(&dir.join("depth_m.npy"), Dtype::F32, &[J])?.f32s();
         let n = depth.len() / J;
         let mut l = Labels {
-            group: test_of(&s.clip).map_or_else(
-                || "(not a test clip)".into(),
-                |t| t.motion_type().into(),
-            ),
+            group: test_of(&s.clip)
+                .map_or_else(|| "(not a test clip)".into(), |t| t.motion_type().into()),
             source: test_of(&s.clip).map_or_else(
                 || "?".into(),
                 |t| t.clip.split('/').next().unwrap_or("?").to_string(),
@@ -565,7 +563,10 @@ mod tests {
             .motion_type()
         };
         assert_eq!(kind("salsa, subject 60 (1 of 5)"), "dance");
-        assert_eq!(kind("soccer kick (subject 10)"), "kicks, martial arts, acrobatics");
+        assert_eq!(
+            kind("soccer kick (subject 10)"),
+            "kicks, martial arts, acrobatics"
+        );
         assert_eq!(kind("run/jog (subject 9)"), "locomotion");
         assert_eq!(kind("something new"), "other");
     }

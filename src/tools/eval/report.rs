@@ -27,12 +27,12 @@ use serde::Serialize;
 
 use glam::DVec3;
 
+use crate::device::csv::{PoseRow, status_str};
+use crate::hal::TrackStatus;
 use crate::metrics::{
     Accum, FootContact, FootSkate, MetricError, Pose, ba_mpjpe, foot_skate, global_window, jitter,
     mpjpe, pa_frame, pa_mpjpe, v,
 };
-use crate::device::csv::{PoseRow, status_str};
-use crate::hal::TrackStatus;
 use crate::skeleton::NUM_JOINTS;
 
 /// Options of [`evaluate`].

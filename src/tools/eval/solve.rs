@@ -65,8 +65,8 @@ impl Part {
 
     fn takes(self, i: usize) -> bool {
         match self {
-            Part::Tune => i % 2 == 0,
-            Part::Report => i % 2 == 1,
+            Part::Tune => i.is_multiple_of(2),
+            Part::Report => !i.is_multiple_of(2),
             Part::All => true,
         }
     }
@@ -132,7 +132,9 @@ impl fmt::Display for SolveEvalReport {
         writeln!(f, "|---|---|---|---|---|---|")?;
         writeln!(f, "| ground truth | 0 | 0 | {:.2} | | |", self.truth_jitter)?;
         for r in &self.rows {
-            let ms = r.ms_per_segment.map_or(String::new(), |m| format!("{m:.3}"));
+            let ms = r
+                .ms_per_segment
+                .map_or(String::new(), |m| format!("{m:.3}"));
             writeln!(
                 f,
                 "| {} | {:.1} | {:.1} | {:.2} | {ms} | {} |",
@@ -268,8 +270,12 @@ pub fn evaluate(o: &SolveEvalOptions) -> Result<SolveEvalReport> {
             continue;
         }
         // One detector per clip (its correlated error starts afresh), seeded from the clip.
-        let truth =
-            JointTruth::from_pairs(clip.frames.iter().enumerate().map(|(i, f)| (i as u64, f.joints_cam)));
+        let truth = JointTruth::from_pairs(
+            clip.frames
+                .iter()
+                .enumerate()
+                .map(|(i, f)| (i as u64, f.joints_cam)),
+        );
         let mut det = NoisyDetector::new(
             &calib,
             noise,

@@ -40,10 +40,10 @@ use anyhow::{Context, Result, bail};
 use serde::Serialize;
 
 use super::report::{EvalOptions, EvalReport, FrameErrors, evaluate, per_frame};
-use crate::metrics::trajectory::{self, Alignment, StampedPose, TrajOptions};
 use crate::device::csv::{PoseRow, read_pose_csv};
-use crate::hal::TrackStatus;
 use crate::device::tum::read_tum;
+use crate::hal::TrackStatus;
+use crate::metrics::trajectory::{self, Alignment, StampedPose, TrajOptions};
 
 /// The table's rows: file stem and label, in the paper's order.
 pub const ROWS: [(&str, &str); 5] = [
@@ -590,7 +590,9 @@ pub fn evaluate_run(run: &RunData, opt: &TableOptions) -> Result<RunResult> {
             .with_context(|| format!("run {}: row {name} ({})", run.files.name, path.display()))?;
         let mut counts = std::collections::BTreeMap::new();
         for r in full {
-            *counts.entry(crate::device::csv::status_str(r.status)).or_insert(0) += 1;
+            *counts
+                .entry(crate::device::csv::status_str(r.status))
+                .or_insert(0) += 1;
         }
         out.push(RowResult {
             name: name.clone(),

@@ -29,8 +29,8 @@ use super::clip_id;
 use super::render::{FrameLabels, Renderer};
 use super::scene::Scene;
 use crate::camera::Calibration;
-use crate::tools::mocap::{Clip, ImportOptions, import_path};
 use crate::skeleton::{NAMES, NUM_JOINTS};
+use crate::tools::mocap::{Clip, ImportOptions, import_path};
 use crate::tools::npy::{self, Dtype};
 use std::path::{Path, PathBuf};
 
@@ -121,7 +121,6 @@ pub fn frame_indices(n: usize, k: usize) -> Vec<usize> {
     }
     (0..k).map(|i| ((2 * i + 1) * n) / (2 * k)).collect()
 }
-
 
 fn f32_bytes(v: impl Iterator<Item = f32>) -> Vec<u8> {
     v.flat_map(f32::to_le_bytes).collect()
@@ -280,7 +279,9 @@ pub fn write_shard(
     };
     let (s, j) = (cfg.side as usize, NUM_JOINTS);
     w("images.npy", Dtype::U8, &[k, s, s], &images)?;
-    w("joints_px.npy", Dtype::F32,
+    w(
+        "joints_px.npy",
+        Dtype::F32,
         &[k, j, 2],
         &f32_bytes(
             labels
@@ -293,11 +294,15 @@ pub fn write_shard(
         .flat_map(|l| l.visibility.map(|v| v.code()))
         .collect();
     w("visibility.npy", Dtype::U8, &[k, j], &vis)?;
-    w("depth_m.npy", Dtype::F32,
+    w(
+        "depth_m.npy",
+        Dtype::F32,
         &[k, j],
         &f32_bytes(labels.iter().flat_map(|l| l.depth_m)),
     )?;
-    w("joints_cam.npy", Dtype::F32,
+    w(
+        "joints_cam.npy",
+        Dtype::F32,
         &[k, j, 3],
         &f32_bytes(
             labels

@@ -439,8 +439,8 @@ mod tests {
             outlier_prob: 0.0,
             ..NoisyConfig::MO2CAP2
         };
-        let mut d = NoisyDetector::new(&calib, exact, 1);
-        d.set_truth(0, 0, &MEAN3D_CAM);
+        let truth = || JointTruth::from_pairs([(0, MEAN3D_CAM)]);
+        let mut d = NoisyDetector::new(&calib, exact, 1, truth());
         d.infer(&frame(0, &px), &mut out).unwrap();
         let crop = d.crop();
         for (j, p) in MEAN3D_CAM.iter().enumerate() {
@@ -467,8 +467,7 @@ mod tests {
             m.iter().filter(|v| **v > 0.5 * peak).count()
         };
         let narrow = width(&out, Joint::LToe as usize);
-        let mut d = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 1);
-        d.set_truth(0, 0, &MEAN3D_CAM);
+        let mut d = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 1, truth());
         d.infer(&frame(0, &px), &mut out).unwrap();
         assert!(width(&out, Joint::LToe as usize) > 4 * narrow);
         // The lower body is noisier, so its map is wider than the neck's.
@@ -480,25 +479,25 @@ mod tests {
         let calib = Calibration::default_egowholemocap();
         let px = vec![0u8; INPUT_SIDE * INPUT_SIDE];
         let mut out = Box::new(LocalOutput::zeroed());
-        let mut d = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 7);
+        let truth = JointTruth::from_pairs([(3, MEAN3D_CAM), (5, MEAN3D_CAM)]);
+        let mut d = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 7, truth);
+        // Frames it has no truth for.
         assert_eq!(d.infer(&frame(0, &px), &mut out), Err(LocalError::Runtime));
-        d.set_truth(3, 0, &MEAN3D_CAM);
-        // Truth for another frame.
         assert_eq!(d.infer(&frame(4, &px), &mut out), Err(LocalError::Runtime));
+        d.infer(&frame(3, &px), &mut out).unwrap();
         // A frame of the wrong size.
         let small = Frame::new_checked(5, 0, 8, 8, 8, PixelFormat::Grey8, &px[..64]).unwrap();
-        d.set_truth(5, 0, &MEAN3D_CAM);
         assert!(matches!(
             d.infer(&small, &mut out),
             Err(LocalError::BadFrame { width: 8, .. })
         ));
         // Same seed, same outputs; another seed, other outputs.
         let run = |seed: u64| {
-            let mut d = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, seed);
+            let truth = JointTruth::from_pairs((0..5).map(|k| (k, MEAN3D_CAM)));
+            let mut d = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, seed, truth);
             let mut o = Box::new(LocalOutput::zeroed());
             let mut depths = vec![];
             for k in 0..5 {
-                d.set_truth(k, k as i64 * 40_000_000, &MEAN3D_CAM);
                 d.infer(&frame(k, &px), &mut o).unwrap();
                 depths.extend_from_slice(&o.depth_m);
             }

@@ -66,8 +66,8 @@
 use super::scene::{FloorKind, MAX_BOXES, Material, Pattern, Scene, Subject};
 use super::{Stream, rng};
 use crate::camera::{Calibration, CropMap};
-use crate::tools::mocap::rig::RigidPose;
 use crate::skeleton::{Joint, NUM_JOINTS};
+use crate::tools::mocap::rig::RigidPose;
 use core::fmt;
 use glam::{Mat3, Quat, Vec2, Vec3};
 use rand::RngExt;
