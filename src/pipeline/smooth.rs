@@ -82,8 +82,8 @@ mod tests {
         let mut out = [[[0.0; 3]; NUM_JOINTS]; 12];
         gaussian(&seq, &mut out, 1.0, |t| t != 5);
         assert!(out[4][0][0] < 10.0 && out[6][0][0] < 10.0);
-        // A frame with no admitted frame in reach keeps its value.
-        gaussian(&seq, &mut out, 0.2, |t| t != 5);
+        // A frame with no admitted frame in reach keeps its value (sigma 0.2: radius 1).
+        gaussian(&seq, &mut out, 0.2, |t| !(4..=6).contains(&t));
         assert_eq!(out[5], seq[5]);
         gaussian(&seq, &mut out, 0.0, |_| true);
         assert_eq!(out, seq);

@@ -218,7 +218,7 @@ mod tests {
             assert!(text.contains(&format!("'shape': ({}, 10, 45)", shape[0])));
         }
         assert!(
-            std::str::from_utf8(&header(Dtype::U8, &[7]))
+            std::str::from_utf8(&header(Dtype::U8, &[7])[10..])
                 .unwrap()
                 .contains("'shape': (7,)")
         );
@@ -243,15 +243,12 @@ mod tests {
                 .contains("dtype <f4")
         );
         assert!(write_f32(&p, &data, &[5, 5]).is_err());
-        write(&p, Dtype::I32, &[7], &[0; 28]).unwrap();
-        assert_eq!(read(&p, Dtype::I32, &[]).unwrap().shape, [7]);
         let mut cut = std::fs::read(&p).unwrap();
         cut.truncate(cut.len() - 1);
-        assert!(
-            parse(&cut, Dtype::F32, &[3, 4])
-                .unwrap_err()
-                .contains("data length")
-        );
+        let e = parse(&cut, Dtype::F32, &[3, 4]).unwrap_err();
+        assert!(e.contains("data length"), "{e}");
+        write(&p, Dtype::I32, &[7], &[0; 28]).unwrap();
+        assert_eq!(read(&p, Dtype::I32, &[]).unwrap().shape, [7]);
         assert_eq!(
             parse(b"hello", Dtype::F32, &[]).unwrap_err(),
             "no NUMPY magic"

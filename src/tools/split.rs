@@ -93,7 +93,15 @@ impl Split {
             file: file.to_string(),
             message,
         };
-        let split: Split = toml::from_str(text).map_err(|e| err(e.to_string()))?;
+        let split: Split = toml::from_str(text).map_err(|e| {
+            let line = e
+                .span()
+                .map(|r| text[..r.start.min(text.len())].matches('\n').count() + 1);
+            match line {
+                Some(l) => err(format!("line {l}: {}", e.message())),
+                None => err(e.message().to_string()),
+            }
+        })?;
         if split.val.is_empty() {
             return Err(err("no [[val]] clip".into()));
         }
@@ -142,9 +150,13 @@ mod tests {
     #[test]
     fn bad_splits_say_what_is_wrong() {
         let e = |t: &str| Split::parse(t, "s.toml").unwrap_err().to_string();
-        assert_eq!(e(""), "s.toml: missing field `val`");
+        assert_eq!(e(""), "s.toml: line 1: missing field `val`");
         assert_eq!(e("val = []"), "s.toml: no [[val]] clip");
-        assert!(e("[[val]]\nclip = \"a\"\nwhy = \"x\"").contains("unknown field `why`"));
+        let unknown = e("[[val]]\nclip = \"a\"\nwhy = \"x\"");
+        assert!(
+            unknown.starts_with("s.toml: line 3: unknown field `why`"),
+            "{unknown}"
+        );
         assert!(e("[[val]]\nreason = \"x\"").contains("missing field `clip`"));
         assert_eq!(
             e("[[val]]\nclip = \"a/b\"\n[[val]]\nclip = \"a/b\""),
