@@ -84,7 +84,7 @@ pub mod prior;
 pub mod skeleton;
 pub mod solve;
 
-#[cfg(feature = "std")]
+#[cfg(feature = "device")]
 pub mod device;
-#[cfg(feature = "std")]
+#[cfg(feature = "tools")]
 pub mod tools;

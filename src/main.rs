@@ -11,23 +11,32 @@ egopose: egocentric full-body pose in a metric world frame
 
 usage: egopose <command> [options]      (egopose <command> --help for its options)
 
-commands (no command runs `demo`):
-  demo          the main job on the bundled data (calibration, mocap, recording, metrics, PNGs)
-  help          print this text
+device commands:
+  replay        the pipeline over a recording, as on the device: pose CSV, trajectories
+  record        inspect, check and benchmark MCAP session recordings (info, dump, bench)
   calib         check calibration files (calib check PATH...)
+  help          print this text
+";
+
+#[cfg(feature = "tools")]
+const TOOLS_USAGE: &str = "
+tool commands (no command runs `demo`):
+  demo          the main job on the bundled data (calibration, mocap, recording, metrics, PNGs)
   overlay       draw the mean skeleton through a calibration onto fisheye JPEGs
   eval          metrics of a pose CSV against ground truth (Global/PA/BA-MPJPE, jitter, skate)
   mean3d        read GlobalEgoMocap's mean3D.mat and check it against the skeleton constants
-  record        inspect, check and benchmark MCAP session recordings (info, dump, bench)
   fuse          IMU + VO fusion over a recording: metric camera trajectory, scale and its errors
   sim           a recorded session (frames, IMU, VO, ground truth) from a mocap clip
   mocap         import BVH / DeepMimic mocap to 15-joint world poses and a camera path
   imu           IMU noise tools (imu allan: Allan deviation of real or simulated static runs)
-  replay        the pipeline over a recording, as on the device: pose CSV, trajectories
   render        simulated fisheye views: contact sheet, real-vs-sim comparison, training set
   prior         export the motion priors' training windows (prior windows --out DIR)
   solve         evaluate the motion-prior segment solver on noisy validation clips (solve eval)
   local         the local pose CNN in tract: test-split metrics, overlays on real frames
+";
+#[cfg(not(feature = "tools"))]
+const TOOLS_USAGE: &str = "
+(a device build: the tools (demo, sim, eval, ...) need feature `tools`)
 ";
 
 fn main() -> ExitCode {
@@ -42,27 +51,16 @@ fn main() -> ExitCode {
     let mut args = std::env::args_os().skip(1);
     let cmd = args.next();
     let rest: Vec<OsString> = args.collect();
-    let result = match cmd.as_ref().map(|c| c.to_str().unwrap_or("\u{fffd}")) {
-        None | Some("demo") => cli::demo::run(rest),
+    let name = cmd.as_ref().map(|c| c.to_str().unwrap_or("\u{fffd}"));
+    let result = match name {
         Some("help" | "--help" | "-h") => {
-            print!("{USAGE}");
+            print!("{USAGE}{TOOLS_USAGE}");
             Ok(())
         }
         Some("calib") => cli::calib::run(rest),
-        Some("overlay") => cli::overlay::run(rest),
-        Some("eval") => cli::eval::run(rest),
-        Some("mean3d") => cli::mean3d::run(rest),
         Some("record") => cli::record::run(rest),
-        Some("mocap") => cli::mocap::run(rest),
-        Some("sim") => cli::sim::run(rest),
-        Some("fuse") => cli::fuse::run(rest),
-        Some("imu") => cli::imu::run(rest),
-        Some("render") => cli::render::run(rest),
         Some("replay") => cli::replay::run(rest),
-        Some("prior") => cli::prior::run(rest),
-        Some("solve") => cli::solve::run(rest),
-        Some("local") => cli::local::run(rest),
-        Some(other) => Err(anyhow::anyhow!("unknown command {other:?}\n\n{USAGE}")),
+        other => tool(other, rest),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -70,5 +68,41 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// The tool commands (feature `tools`).
+#[cfg(feature = "tools")]
+fn tool(name: Option<&str>, rest: Vec<OsString>) -> anyhow::Result<()> {
+    match name {
+        None | Some("demo") => cli::demo::run(rest),
+        Some("overlay") => cli::overlay::run(rest),
+        Some("eval") => cli::eval::run(rest),
+        Some("mean3d") => cli::mean3d::run(rest),
+        Some("mocap") => cli::mocap::run(rest),
+        Some("sim") => cli::sim::run(rest),
+        Some("fuse") => cli::fuse::run(rest),
+        Some("imu") => cli::imu::run(rest),
+        Some("render") => cli::render::run(rest),
+        Some("prior") => cli::prior::run(rest),
+        Some("solve") => cli::solve::run(rest),
+        Some("local") => cli::local::run(rest),
+        Some(other) => Err(anyhow::anyhow!(
+            "unknown command {other:?}\n\n{USAGE}{TOOLS_USAGE}"
+        )),
+    }
+}
+
+/// A device build has no tools: no command prints the usage.
+#[cfg(not(feature = "tools"))]
+fn tool(name: Option<&str>, _rest: Vec<OsString>) -> anyhow::Result<()> {
+    match name {
+        None => {
+            print!("{USAGE}{TOOLS_USAGE}");
+            Ok(())
+        }
+        Some(other) => Err(anyhow::anyhow!(
+            "unknown command {other:?}\n\n{USAGE}{TOOLS_USAGE}"
+        )),
     }
 }

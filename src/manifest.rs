@@ -23,7 +23,7 @@ pub fn artifact(name: &str) -> Option<&'static Artifact> {
     ARTIFACTS.iter().find(|a| a.name == name)
 }
 
-#[cfg(all(test, feature = "std"))]
+#[cfg(all(test, feature = "device"))]
 mod tests {
     #[test]
     fn the_embedded_default_calibration_is_the_checked_artifact() {

@@ -2,6 +2,7 @@
 //! bundled CMU walk's ground truth with known perturbations give the known answers; the
 //! common-frames policy, pooling and the trajectory block behave as documented; bad input is a
 //! clear error.
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

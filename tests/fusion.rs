@@ -1,6 +1,7 @@
 //! The visual-inertial filter on simulated sessions: scale, trajectory, gravity, resets,
 //! faults, gating, determinism. `cargo test -p egopose --test fusion -- --nocapture` prints the
 //! measured numbers.
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 use egopose::fusion::{CameraEstimate, FusionConfig, FusionCounters};
 use egopose::hal::{ImuSample, VoPose};
 use egopose::tools::eval::fusion::{replay, scale_error, trajectory_error};

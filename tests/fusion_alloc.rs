@@ -1,6 +1,7 @@
 //! Zero heap allocations in the filter: `Fusion::new`, `push_imu`, `push_vo` (anchoring,
 //! updates, gating, resets, the first map's alignment) and `camera_at` under a counting global allocator. The session is
 //! simulated before the count starts.
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 mod alloc_support;
 
 use alloc_support::count;

@@ -11,6 +11,7 @@
 //! tract picks its matrix kernels at run time by CPU feature, so the CNN's records are exact only
 //! on a CPU with the golden's features (`cpu` line of the file); elsewhere the statuses must
 //! match and the joints agree within 1 mm.
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 
 use egopose::camera::Calibration;
 use egopose::device::clock::MonotonicClock;

@@ -1,5 +1,6 @@
 //! The local model's runner: parity of tract with onnxruntime on the committed goldens, bad
 //! frames and bad model files, preprocessing geometry and decoding (tests/data/local/).
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 #![allow(clippy::needless_range_loop)] // (joint, row, col) index math reads plainer
 
 mod local_support;

@@ -2,6 +2,7 @@
 //! small-element format, a class it skips) and on two files written by scipy (an independent
 //! writer; `tests/data/metrics/make_mat.py`), plus damaged files: every cut and every bad tag is
 //! an error that says what and where, never a panic.
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 
 use egopose::tools::matv5::{NumClass, parse, read_mat_file};
 use std::path::Path;

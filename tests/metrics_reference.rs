@@ -9,6 +9,7 @@
 //! Tolerance: `|rust - numpy| <= 1e-9 * |numpy| + 1e-12` (1e-12 m = 1 pm absolute floor, for the
 //! near-zero PA error of the similarity-image frame). Both sides do the same f64 arithmetic on the
 //! same f32 inputs; what differs is the SVD (nalgebra vs LAPACK) and summation order, a few ulp.
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 
 use egopose::device::csv::{PoseRow, read_pose_csv, write_pose_csv};
 use egopose::metrics::{

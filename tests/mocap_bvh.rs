@@ -1,5 +1,6 @@
 //! The BVH reader and forward kinematics on hand-written files with known answers, and its
 //! errors on bad input.
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 
 use egopose::tools::mocap::bvh::{Channel, parse_bvh_str, read_bvh, rotation_from_channels};
 use egopose::tools::mocap::motion::WorldPose;

@@ -12,6 +12,7 @@
 //! two rigs of one take that puts the expected error at a few centimetres per joint, far below
 //! what a wrong mapping, a mirrored side, a wrong rotation order or a wrong time base gives
 //! (decimetres: a 0.2 s lag during the jumps alone moves the joints by ~0.15 m).
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 
 use egopose::geometry::{Align, umeyama};
 use egopose::skeleton::NUM_JOINTS;

@@ -1,5 +1,6 @@
 //! The import pipeline on the bundled clips: world frame, floor, rates, DeepMimic, and the
 //! head-mounted camera.
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 
 use egopose::skeleton::{FEET, Joint, MEAN3D_CAM, NUM_JOINTS};
 use egopose::tools::mocap::deepmimic::{self, HUMANOID3D};

@@ -1,6 +1,7 @@
 //! The pipeline's contract over whole streams: the ledger (one record per captured frame or
 //! missing frame, with the right status), the latency bound, determinism, and that each
 //! variant does what its row of the table says on the bundled walk with the noisy detector.
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 
 mod pipeline_support;
 

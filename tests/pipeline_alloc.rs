@@ -2,6 +2,7 @@
 //! `System` and the counter must not move across 1000 frame ticks (with the noisy detector,
 //! sequence gaps bridged and flushed, bad frames, model failures) and the final flush. The
 //! detector's ground truth is a table made before the counted windows.
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 mod alloc_support;
 
 mod pipeline_support;

@@ -1,6 +1,7 @@
 //! Renderer checks over real clips: the labels agree with the rendered pixels, culling is
 //! exact, frames are deterministic, bad input is refused, and the standing view looks like the
 //! real rigs' (body at the lower edge, feet near the centre).
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 use egopose::camera::Calibration;
 use egopose::skeleton::{Joint, MEAN3D_CAM, NUM_JOINTS};
 use egopose::tools::mocap::{Clip, ImportOptions, import_path};

@@ -1,5 +1,6 @@
 //! `egopose render` end to end: the contact sheet is a PNG of the right size, the dataset
 //! command writes and then keeps its shards, and bad usage names what is wrong.
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

@@ -1,6 +1,7 @@
 //! The training-set writer end to end: the `.npy` shards hold exactly what the renderer
 //! renders, do not depend on the thread count, are kept when complete and rewritten when the
 //! request changes, and a bad clip is refused by name.
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 use egopose::camera::Calibration;
 use egopose::tools::mocap::{ImportOptions, import_path};
 use egopose::tools::sim::dataset::{

@@ -1,6 +1,7 @@
 //! Sensor simulation: trajectory derivatives, IMU physics and frames, noise statistics, VO model,
 //! determinism. Run with `cargo test -p egopose --test sim_sensors -- --nocapture` to see the
 //! measured numbers.
+#![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 use egopose::hal::{ImuSample, VoState};
 use egopose::tools::mocap::rig::RigidPose;
 use egopose::tools::mocap::{Clip, ImportOptions, import_path};

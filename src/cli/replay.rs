@@ -27,9 +27,10 @@ use egopose::hal::TrackStatus;
 use egopose::hal::recording::Recording;
 use egopose::local::LocalModel;
 use egopose::pipeline::{CameraTracker, Config, Counters, Pipeline, Variant, heatmap_ring};
+#[cfg(feature = "tools")]
 use egopose::tools::sim::detector::{NoisyConfig, NoisyDetector};
+#[cfg(feature = "tools")]
 use egopose::tools::truth::{JointTruth, TruthCamera};
-use indicatif::{ProgressBar, ProgressStyle};
 
 const USAGE: &str = "\
 usage: egopose replay REC.mcap --out poses.csv [options]
@@ -145,6 +146,12 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
     if o.camera != "truth" && o.camera != "fused" {
         bail!("--camera {:?}: expected fused or truth", o.camera);
     }
+    if !cfg!(feature = "tools") && (o.detector == "noisy" || o.camera == "truth") {
+        bail!(
+            "--detector noisy and --camera truth are evaluation tools: this is a device build \
+             (build with feature `tools`)"
+        );
+    }
     if !(o.noise_scale.is_finite() && o.noise_scale >= 0.0) {
         bail!("--noise-scale {}: must be >= 0", o.noise_scale);
     }
@@ -179,6 +186,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         ..Config::DEFAULT
     };
     let res = match (o.detector.as_str(), o.camera.as_str()) {
+        #[cfg(feature = "tools")]
         ("noisy", cam) => {
             let base = NoisyConfig::MO2CAP2;
             let noisy = NoisyConfig {
@@ -199,12 +207,16 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         (_, cam) => {
             let model = TractModel::from_embedded(o.precision, &calib)
                 .context("loading the embedded local model")?;
-            if cam == "truth" {
-                let tracker = TruthCamera::new(rec.ground_truth());
-                replay_with(&o, &rec, &calib, &cfg, model, tracker)?
-            } else {
-                let tracker = Fusion::new(&FusionConfig::default());
-                replay_with(&o, &rec, &calib, &cfg, model, tracker)?
+            match cam {
+                #[cfg(feature = "tools")]
+                "truth" => {
+                    let tracker = TruthCamera::new(rec.ground_truth());
+                    replay_with(&o, &rec, &calib, &cfg, model, tracker)?
+                }
+                _ => {
+                    let tracker = Fusion::new(&FusionConfig::default());
+                    replay_with(&o, &rec, &calib, &cfg, model, tracker)?
+                }
             }
         }
     };
@@ -263,16 +275,35 @@ struct Replayed {
     wall_s: f64,
 }
 
-/// The replay's observer: the progress bar and each tick's time.
+/// The replay's observer: each tick's time, and a progress line on stderr every 2 s.
 struct Progress {
-    bar: ProgressBar,
     step_ns: Vec<i64>,
+    total: usize,
+    show: bool,
+    started: Instant,
+    last_shown: Instant,
 }
 
 impl Observer for Progress {
     fn frame_done(&mut self, frames: u64, step_ns: i64) {
         self.step_ns.push(step_ns);
-        self.bar.set_position(frames);
+        if self.show && self.last_shown.elapsed().as_secs_f64() >= 2.0 {
+            self.last_shown = Instant::now();
+            let rate = frames as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
+            let eta = (self.total as f64 - frames as f64).max(0.0) / rate.max(1e-9);
+            eprint!(
+                "\rreplay: {frames}/{} frames, {rate:.0} frames/s, eta {eta:.0} s ",
+                self.total
+            );
+        }
+    }
+}
+
+impl Progress {
+    fn finish(&self) {
+        if self.show && self.last_shown > self.started {
+            eprint!("\r{:60}\r", "");
+        }
     }
 }
 
@@ -293,22 +324,14 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
         Some(p) => Some(TumSink::new(create(p)?)),
         None => None,
     };
-    let bar = if o.progress {
-        ProgressBar::new(rec.frame_count() as u64)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} frames {per_sec} eta {eta}")
-            .expect("static template")
-            .progress_chars("=> "),
-    );
-    bar.set_prefix("replay");
-    let mut progress = Progress {
-        bar,
-        step_ns: Vec::with_capacity(rec.frame_count()),
-    };
     let started = Instant::now();
+    let mut progress = Progress {
+        step_ns: Vec::with_capacity(rec.frame_count()),
+        total: rec.frame_count(),
+        show: o.progress,
+        started,
+        last_shown: started,
+    };
     let mut dev = Device::from(rec.replay());
     let outcome = {
         let mut sinks = SinkSet::new();
@@ -329,7 +352,7 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
         outcome
     };
     let wall_s = started.elapsed().as_secs_f64();
-    progress.bar.finish_and_clear();
+    progress.finish();
     csv.finish()
         .with_context(|| format!("writing {}", o.out.display()))?;
     if let (Some(t), Some(p)) = (tum, &o.traj) {
@@ -346,7 +369,7 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
 
 fn calibration(rec: &Recording, path: Option<&Path>, rec_path: &Path) -> Result<Calibration> {
     if let Some(p) = path {
-        return Ok(egopose::device::calib::load(p)?.calibration);
+        return super::calib::load_calibration(p);
     }
     let name = rec
         .session()

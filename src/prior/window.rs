@@ -460,7 +460,7 @@ mod tests {
         );
     }
 
-    #[cfg(feature = "std")]
+    #[cfg(feature = "tools")]
     #[test]
     fn local_window_matches_the_clip_frames() {
         let path = concat!(
