@@ -11,7 +11,10 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use egopose::fusion::{CameraEstimate, FusionConfig, FusionHealth};
+use egopose::device::session::fusion_config;
+use egopose::device::settings::Settings;
+use egopose::device::tum::write_pose;
+use egopose::fusion::{CameraEstimate, FusionHealth};
 use egopose::geometry::{Align, umeyama};
 use egopose::hal::VoState;
 use egopose::hal::recording::Recording;
@@ -39,7 +42,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     let mut parser = lexopt::Parser::from_args(args);
     let (mut rec_path, mut traj, mut gt_traj, mut png) = (None::<PathBuf>, None, None, None);
     let mut delay_ms = 50.0f64;
-    let mut tune: Vec<(String, f64)> = Vec::new();
+    let mut tune: Vec<String> = Vec::new();
     while let Some(arg) = parser.next()? {
         match arg {
             Short('h') | Long("help") => {
@@ -55,16 +58,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
                     .parse()
                     .context("--query-delay-ms takes a number")?
             }
-            Long("set") => {
-                let kv = parser.value()?.string()?;
-                let (k, v) = kv
-                    .split_once('=')
-                    .with_context(|| format!("--set {kv:?}: expected FIELD=VALUE"))?;
-                let v: f64 = v
-                    .parse()
-                    .with_context(|| format!("--set {kv:?}: {v:?} is not a number"))?;
-                tune.push((k.to_string(), v));
-            }
+            Long("set") => tune.push(parser.value()?.string()?),
             Value(v) if rec_path.is_none() => rec_path = Some(v.into()),
             _ => return Err(arg.unexpected().into()),
         }
@@ -79,30 +73,17 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             rec_path.display()
         );
     }
-    let mut cfg = FusionConfig::default();
     let session = rec.session().cloned().unwrap_or_default();
-    match session.get("t_cam_imu") {
-        Some(text) => {
-            let (q, p) = parse_t_cam_imu(text)
-                .with_context(|| format!("{}: metadata t_cam_imu {text:?}", rec_path.display()))?;
-            cfg.q_cam_imu = q;
-            cfg.p_cam_imu = p;
-        }
-        None => log::warn!(
+    if !session.contains_key("t_cam_imu") {
+        log::warn!(
             "{}: no t_cam_imu in the session metadata; using the simulator's default extrinsic",
             rec_path.display()
-        ),
+        );
     }
-    if let Some(r) = session.get("imu_rate_hz") {
-        cfg.imu_rate_hz = r.parse().with_context(|| {
-            format!(
-                "{}: metadata imu_rate_hz {r:?} is not a number",
-                rec_path.display()
-            )
-        })?;
-    }
-    for (k, v) in &tune {
-        set_field(&mut cfg, k, *v)?;
+    let mut cfg =
+        fusion_config(&session).map_err(|e| anyhow::anyhow!("{}: {e}", rec_path.display()))?;
+    for kv in &tune {
+        cfg.assign(kv).with_context(|| format!("--set {kv}"))?;
     }
     let gt = rec.ground_truth();
     if gt.is_empty() {
@@ -263,46 +244,6 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     Ok(())
 }
 
-/// Sets one numeric field of the configuration by its name.
-fn set_field(c: &mut FusionConfig, name: &str, v: f64) -> Result<()> {
-    match name {
-        "gyro_noise_density" => c.gyro_noise_density = v,
-        "accel_noise_density" => c.accel_noise_density = v,
-        "gyro_bias_walk" => c.gyro_bias_walk = v,
-        "accel_bias_walk" => c.accel_bias_walk = v,
-        "gyro_bias_sigma0" => c.gyro_bias_sigma0 = v,
-        "accel_bias_sigma0" => c.accel_bias_sigma0 = v,
-        "init_velocity_sigma_m_s" => c.init_velocity_sigma_m_s = v,
-        "init_tilt_sigma_rad" => c.init_tilt_sigma_rad = v,
-        "vo_position_sigma_m" => c.vo_position_sigma_m = v,
-        "vo_rotation_sigma_rad" => c.vo_rotation_sigma_rad = v,
-        "vo_yaw_walk_rad_per_sqrt_s" => c.vo_yaw_walk_rad_per_sqrt_s = v,
-        "vo_tilt_walk_rad_per_sqrt_s" => c.vo_tilt_walk_rad_per_sqrt_s = v,
-        "vo_drift_m2_per_m" => c.vo_drift_m2_per_m = v,
-        "vo_position_walk_m_per_sqrt_s" => c.vo_position_walk_m_per_sqrt_s = v,
-        "scale_prior" => c.scale_prior = v,
-        "scale_prior_rel_sigma" => c.scale_prior_rel_sigma = v,
-        "scale_walk_rel_per_sqrt_s" => c.scale_walk_rel_per_sqrt_s = v,
-        "gate_chi2" => c.gate_chi2 = v,
-        "max_vo_delay_s" => c.max_vo_delay_s = v,
-        "coast_after_s" => c.coast_after_s = v,
-        "lost_after_s" => c.lost_after_s = v,
-        "scale_converged_rel_sigma" => c.scale_converged_rel_sigma = v,
-        "align_min_poses" if v >= 0.0 && v.fract() == 0.0 && v <= u32::MAX as f64 => {
-            c.align_min_poses = v as u32
-        }
-        "align_min_poses" => bail!("--set align_min_poses={v}: not a whole number of poses"),
-        "init_samples" if v >= 1.0 && v.fract() == 0.0 && v <= u32::MAX as f64 => {
-            c.init_samples = v as u32
-        }
-        "init_samples" => bail!("--set init_samples={v}: not a whole number of samples"),
-        "align_rel_sigma" => c.align_rel_sigma = v,
-        "align_velocity_sigma_m_s" => c.align_velocity_sigma_m_s = v,
-        _ => bail!("--set {name}: not a tunable FusionConfig field"),
-    }
-    Ok(())
-}
-
 /// Parses `id:scale id:scale ...`.
 pub fn parse_scales(text: &str) -> Result<Vec<(u32, f64)>> {
     text.split_whitespace()
@@ -320,45 +261,17 @@ pub fn parse_scales(text: &str) -> Result<Vec<(u32, f64)>> {
         .collect()
 }
 
-/// Parses `qx qy qz qw px py pz`.
-pub fn parse_t_cam_imu(text: &str) -> Result<([f64; 4], [f64; 3])> {
-    let v: Vec<f64> = text
-        .split_whitespace()
-        .map(|w| {
-            w.parse::<f64>()
-                .with_context(|| format!("{w:?} is not a number"))
-        })
-        .collect::<Result<_>>()?;
-    let [qx, qy, qz, qw, px, py, pz] = v.as_slice() else {
-        bail!("expected 7 numbers (qx qy qz qw px py pz), got {}", v.len());
-    };
-    let n = (qx * qx + qy * qy + qz * qz + qw * qw).sqrt();
-    if (n - 1.0).abs() >= 1e-6 || n.is_nan() || !v.iter().all(|x| x.is_finite()) {
-        bail!("the quaternion is not unit length (|q| = {n})");
-    }
-    Ok(([*qx, *qy, *qz, *qw], [*px, *py, *pz]))
-}
-
+/// The camera poses `rows` (t_ns, position, quaternion) as a TUM file.
 fn write_tum(path: &Path, rows: impl Iterator<Item = (i64, [f32; 3], [f32; 4])>) -> Result<()> {
-    let mut s = String::new();
-    for (t, p, q) in rows {
-        writeln!(
-            s,
-            "{:.9} {} {} {} {} {} {} {}",
-            t as f64 * 1e-9,
-            p[0],
-            p[1],
-            p[2],
-            q[0],
-            q[1],
-            q[2],
-            q[3]
-        )?;
-    }
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut w = std::io::BufWriter::new(f);
+    for (t, p, q) in rows {
+        write_pose(&mut w, t, p.map(f64::from), q.map(f64::from))?;
+    }
+    std::io::Write::flush(&mut w).with_context(|| format!("writing {}", path.display()))
 }
 
 fn draw_top_view(path: &Path, gt: &[DVec3], vo: &[Vec<DVec3>], fused: &[DVec3]) -> Result<()> {

@@ -18,11 +18,12 @@ use egopose::camera::Calibration;
 use egopose::device::clock::MonotonicClock;
 use egopose::device::csv::{PoseRow, write_pose_csv};
 use egopose::device::run::{Device, Observer, Outcome, run as run_loop};
+use egopose::device::session::fusion_config;
 use egopose::device::settings::Settings;
 use egopose::device::sink::{CsvSink, SinkSet, TumSink};
 use egopose::device::tract::{Precision, TractModel};
 use egopose::device::tum::write_pose;
-use egopose::fusion::{Fusion, FusionConfig};
+use egopose::fusion::Fusion;
 use egopose::hal::TrackStatus;
 use egopose::hal::recording::Recording;
 use egopose::local::LocalModel;
@@ -171,6 +172,8 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             o.rec.display()
         );
     }
+    let fusion = fusion_config(rec.session().unwrap_or(&Default::default()))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", o.rec.display()))?;
     let cfg = Config {
         variant: o.variant,
         hop: o.hop,
@@ -200,7 +203,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
                 let tracker = TruthCamera::new(rec.ground_truth());
                 replay_with(&o, &rec, &calib, &cfg, detector, tracker)?
             } else {
-                let tracker = Fusion::new(&FusionConfig::default());
+                let tracker = Fusion::new(&fusion);
                 replay_with(&o, &rec, &calib, &cfg, detector, tracker)?
             }
         }
@@ -214,7 +217,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
                     replay_with(&o, &rec, &calib, &cfg, model, tracker)?
                 }
                 _ => {
-                    let tracker = Fusion::new(&FusionConfig::default());
+                    let tracker = Fusion::new(&fusion);
                     replay_with(&o, &rec, &calib, &cfg, model, tracker)?
                 }
             }

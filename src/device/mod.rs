@@ -8,6 +8,7 @@
 //! - [`tract`]: the local pose CNN run by tract (load, check, run per frame).
 //! - [`calib`]: calibration file loaders (the JSON of the MPI rigs, OCamCalib's text file).
 //! - [`csv`], [`tum`]: the pose CSV of the evaluation contract and TUM trajectory files.
+//! - [`session`]: the fusion settings a recording's metadata carries (extrinsic, IMU rate).
 //! - [`settings`]: settings by name (`NAME=VALUE`) for the solver and the fusion.
 //! - [`heap`]: the C heap policy the binary sets at start-up.
 //!
@@ -18,6 +19,7 @@ pub mod clock;
 pub mod csv;
 pub mod heap;
 pub mod run;
+pub mod session;
 pub mod settings;
 pub mod sink;
 pub mod tract;

@@ -48,8 +48,8 @@ pub mod preprocess;
 pub use decode::{Decoder, LocalPose};
 pub use preprocess::{Geometry, INPUT_LEN, Preprocessor};
 
-/// Joints.
-pub const J: usize = crate::hal::NUM_JOINTS;
+/// Joints: the one joint count, [`crate::skeleton::NUM_JOINTS`], by its short name.
+pub use crate::skeleton::NUM_JOINTS as J;
 /// Model input side `S`, pixels.
 pub const INPUT_SIDE: usize = 256;
 /// Heatmap side `S/4`, cells.

@@ -32,13 +32,13 @@
 //! centimetre. Perturbing it by a small rigid `delta` gives `T_world_cam' = T_world_cam * delta`
 //! ([`offset_camera`]); the camera-frame joints are then recomputed from the world joints
 //! ([`camera_frame_joints`]) and the global frame from the perturbed first camera.
-use crate::skeleton::{MIRROR, NUM_JOINTS};
+use crate::skeleton::MIRROR;
 use glam::{DQuat, DVec3};
 
 /// Frames per window.
 pub const T: usize = 10;
-/// Joints per frame.
-pub const J: usize = NUM_JOINTS;
+/// Joints per frame: the one joint count, [`crate::skeleton::NUM_JOINTS`], by its short name.
+pub use crate::skeleton::NUM_JOINTS as J;
 /// Features per frame, `3 * J`.
 pub const C: usize = 3 * J;
 /// Frame rate of the windows, frames per second.

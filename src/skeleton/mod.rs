@@ -13,7 +13,8 @@
 //! shrinks the distances between them, e.g. forearm 0.145 m, shin 0.316 m); they are the
 //! paper's "standard skeleton" for BA-MPJPE all the same.
 
-/// Number of joints.
+/// Number of joints: the hal's (the wire carries 15), the one joint count of the crate
+/// (`local::J` and `prior::window::J` are this constant by a short name).
 pub const NUM_JOINTS: usize = egopose_hal::NUM_JOINTS;
 /// Number of bones (every joint but the root has one, to its parent).
 pub const NUM_BONES: usize = NUM_JOINTS - 1;

@@ -62,14 +62,10 @@
 //!   and test configuration, not a device one).
 //! - Keypoint reprojection: [`Observation::Keypoints`] instead of [`Observation::Heatmaps`].
 //!
-//! # Measured (prior D = 32, H = 24; 3 iterations)
-//! `taskset -c 0 cargo bench --bench solve` on the shared 2-core build machine: decoder
-//! Jacobian 88 µs (2.97 MFLOP, ~33 GFLOP/s), local solve 1.01 ms, global 0.82 ms, local +
-//! global 1.89 ms median at load ≈ 1 (2.5-2.9 ms when other builds share the core).
-//! `egopose solve eval --part report --ablations` (12 held-out clips, 266 segments, σ 4/7 cm,
-//! 3 % outliers): PA-MPJPE noisy 85.1, +Smooth 46.8, prior only 60.7, solve 48.9, keypoint
-//! ablation 62.6, no prior 48.3 mm; jitter 144 / 23.2 / 24.1 / 18.5 / 21.2 / 33.3 m/s² (ground
-//! truth 7.9). The solve is bounded by the prior's reconstruction error (38.6 mm local MPJPE).
+//! # Measured
+//! Speed (`taskset -c 1 cargo bench --bench solve`) and quality (`egopose solve eval`) of the
+//! shipped D = 80 priors are in the README ("Motion priors and solver"); the numbers of the
+//! module doc above are the tuning's, on the tune half.
 //!
 //! # Bad input
 //! Never NaN out, never a panic: non-finite joints, a degenerate (collapsed) segment, all

@@ -433,15 +433,12 @@ impl Clip {
     }
 
     /// Writes the camera trajectory in the TUM format (`t x y z qx qy qz qw`, seconds and
-    /// metres, world frame), which trajectory tools such as evo read.
+    /// metres, world frame; [`crate::device::tum`]), which trajectory tools such as evo read.
     pub fn write_tum<W: std::io::Write>(&self, mut w: W) -> std::io::Result<()> {
         for f in &self.frames {
             let (p, q) = (f.t_world_cam.translation, f.t_world_cam.rotation);
-            writeln!(
-                w,
-                "{:.9} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}",
-                f.t_s, p.x, p.y, p.z, q.x, q.y, q.z, q.w
-            )?;
+            let t_ns = (f.t_s * 1e9).round() as i64;
+            crate::device::tum::write_pose(&mut w, t_ns, p.to_array(), [q.x, q.y, q.z, q.w])?;
         }
         w.flush()
     }

@@ -1,0 +1,83 @@
+//! What a recording's session metadata tells the device: the fusion's extrinsic and IMU rate.
+//!
+//! `egopose sim` (and the live loop's recording tee) store `t_cam_imu` as `qx qy qz qw px py pz`
+//! (the IMU in the camera frame, metres; shortest round-trip decimals) and `imu_rate_hz`; a
+//! replay configures its fusion from them, as the board configures it from its config file.
+//! A key that is present but does not parse is an error naming it; an absent key keeps the
+//! default (the simulator's extrinsic and 400 Hz).
+
+use std::collections::BTreeMap;
+
+use crate::fusion::FusionConfig;
+
+/// Parses `qx qy qz qw px py pz` (a unit quaternion and a translation).
+pub fn parse_t_cam_imu(text: &str) -> Result<([f64; 4], [f64; 3]), String> {
+    let v: Vec<f64> = text
+        .split_whitespace()
+        .map(|w| {
+            w.parse::<f64>()
+                .map_err(|_| format!("{w:?} is not a number"))
+        })
+        .collect::<Result<_, _>>()?;
+    let [qx, qy, qz, qw, px, py, pz] = v.as_slice() else {
+        return Err(format!(
+            "expected 7 numbers (qx qy qz qw px py pz), got {}",
+            v.len()
+        ));
+    };
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err("a value is not finite".into());
+    }
+    let n = (qx * qx + qy * qy + qz * qz + qw * qw).sqrt();
+    if (n - 1.0).abs() >= 1e-6 {
+        return Err(format!("the quaternion is not unit length (|q| = {n})"));
+    }
+    Ok(([*qx, *qy, *qz, *qw], [*px, *py, *pz]))
+}
+
+/// The fusion's configuration for a recording with this session metadata (module doc).
+pub fn fusion_config(session: &BTreeMap<String, String>) -> Result<FusionConfig, String> {
+    let mut cfg = FusionConfig::default();
+    if let Some(text) = session.get("t_cam_imu") {
+        let (q, p) =
+            parse_t_cam_imu(text).map_err(|e| format!("metadata t_cam_imu {text:?}: {e}"))?;
+        cfg.q_cam_imu = q;
+        cfg.p_cam_imu = p;
+    }
+    if let Some(r) = session.get("imu_rate_hz") {
+        cfg.imu_rate_hz = r
+            .parse()
+            .ok()
+            .filter(|x: &f64| x.is_finite() && *x > 0.0)
+            .ok_or_else(|| format!("metadata imu_rate_hz {r:?} is not a positive rate"))?;
+    }
+    Ok(cfg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn extrinsic_and_rate_come_from_the_metadata() {
+        let mut m = BTreeMap::new();
+        assert_eq!(fusion_config(&m), Ok(FusionConfig::default()));
+        m.insert("t_cam_imu".into(), "0 0 0 1 0.03 0.01 0.005".into());
+        m.insert("imu_rate_hz".into(), "1000".into());
+        let c = fusion_config(&m).unwrap();
+        assert_eq!(c.q_cam_imu, [0.0, 0.0, 0.0, 1.0]);
+        assert_eq!(c.p_cam_imu, [0.03, 0.01, 0.005]);
+        assert_eq!(c.imu_rate_hz, 1000.0);
+        m.insert("t_cam_imu".into(), "0 0 0 2 0 0 0".into());
+        assert!(fusion_config(&m).unwrap_err().contains("not unit length"));
+        m.insert("t_cam_imu".into(), "0 0 0 1 0 0".into());
+        assert!(
+            fusion_config(&m)
+                .unwrap_err()
+                .contains("expected 7 numbers")
+        );
+        m.remove("t_cam_imu");
+        m.insert("imu_rate_hz".into(), "fast".into());
+        assert!(fusion_config(&m).unwrap_err().contains("imu_rate_hz"));
+    }
+}
