@@ -1,5 +1,5 @@
 //! Per-node time of an ONNX model in tract, one thread, with and without the firmware's heap
-//! policy (`src/heap.rs`):
+//! policy (`src/device/heap.rs`):
 //!
 //! ```sh
 //! taskset -c 1 cargo run --release --example tract_profile -- models/local/pose_f32.onnx [RUNS]
@@ -101,7 +101,7 @@ fn main() -> TractResult<()> {
     println!("== {path}, default heap");
     profile(&path, runs)?;
     println!(
-        "== {path}, retained heap (src/heap.rs; applied: {})",
+        "== {path}, retained heap (src/device/heap.rs; applied: {})",
         egopose::device::heap::retain_freed_memory()
     );
     profile(&path, runs)

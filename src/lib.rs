@@ -9,7 +9,7 @@
 //! ## Layers, top down
 //!
 //! ```text
-//! FrameSource ─► preprocess ─► local model (tract, std edge) ─► heatmaps + depths
+//! FrameSource ─► preprocess ─► local model (tract, device edge) ─► heatmaps + depths
 //!                                  └─► local 3D pose (camera frame) ─► 10-frame segment ring
 //!                                        └─► local solve over the motion-VAE latent
 //! ImuSource + OdometrySource ─► fusion (ESKF: metric, gravity-aligned camera pose)
@@ -17,38 +17,42 @@
 //!                                        └─► global solve ─► PoseRecord ─► PoseSink
 //! ```
 //!
-//! Modules and what each owns (present now):
-//! - [`camera`]: the OCam/Scaramuzza fisheye model (project, unproject, analytic Jacobian) and
-//!   its validation; calibration file loaders at the std edge.
-//! - [`skeleton`]: the 15-joint Mo2Cap2 skeleton (order, parents, bones, the `mean3D` pose and
-//!   its bone lengths).
-//! - [`fusion`]: the visual-inertial ESKF (IMU + monocular VO to a metric, gravity-aligned
-//!   camera pose with covariance and health).
-//! - [`geometry`]: small fixed-size geometry shared by the layers (rigid and similarity
-//!   alignment by Umeyama).
-//! - [`prior`]: the sequence-VAE motion priors (local and global 10-frame windows).
-//! - [`metrics`]: the paper's metrics (MPJPE, PA-, BA-, Global MPJPE) plus jitter and foot skate.
-//! - [`prior`]: the local and global sequence-VAE motion priors (encoder mean, decoder and its
-//!   forward-mode Jacobian), weights embedded by `build.rs`.
-//! - [`solve`]: the fixed-iteration Levenberg-Marquardt segment solver over a prior's latent.
-//! - `mocap` (std): real motion capture (BVH, DeepMimic) to 15-joint world trajectories and the
-//!   head-mounted camera's pose.
-//! - `csv` (std): the pose CSV of the evaluation contract; `tum` (std): TUM trajectory files.
-//! - `plot` (std): a bitmap font and plot axes on the `viz` canvas (evaluation figures).
-//! - `matv5` (std): a MATLAB Level-5 MAT file reader (`mean3D.mat`, BROAD IMU recordings).
-//! - `sim` (std): the simulator: the continuous camera trajectory, the IMU and visual-odometry
-//!   models (`sim::sensors` runs them over a clip).
-//! - `viz` (std): a small RGB canvas (points, lines, circles) written as PNG, for overlays and
-//!   plots.
-//! - [`manifest`]: the artifacts of `models/` this build embeds, as `build.rs` checked them
-//!   against `models/manifest.toml`.
-//! - `hal::recording` (std, in the hal crate): MCAP session files, replayed through the same
-//!   source traits as the device.
+//! ## Roles: core, device, tools
+//!
+//! The build says which code is which (features, `Cargo.toml`):
+//!
+//! - **core** (no features, `no_std`, no heap in the per-frame path): everything that runs per
+//!   frame on the board.
+//!   - [`camera`]: the OCam/Scaramuzza fisheye model (project, unproject, analytic Jacobian),
+//!     its validation and the crop map.
+//!   - [`skeleton`]: the 15-joint Mo2Cap2 skeleton (order, parents, bones, the `mean3D` pose
+//!     and its bone lengths).
+//!   - [`local`]: the local model's contract ([`local::LocalModel`]), preprocessing and
+//!     heatmap decoding.
+//!   - [`prior`]: the local and global sequence-VAE motion priors (encoder mean, decoder and
+//!     its forward-mode Jacobian), weights embedded by `build.rs`.
+//!   - [`solve`]: the fixed-iteration Levenberg-Marquardt segment solver over a prior's latent.
+//!   - [`fusion`]: the visual-inertial ESKF (IMU + monocular VO to a metric, gravity-aligned
+//!     camera pose with covariance and health), one file per concern.
+//!   - [`pipeline`]: `Pipeline::step(now, inputs)`, sans-IO: the segment ring, the segment
+//!     solve in stages ([`pipeline::segment`]), the ledger of one record per frame.
+//!   - [`metrics`]: the paper's metrics (MPJPE, PA-, BA-, Global MPJPE), jitter, foot skate,
+//!     camera-trajectory error.
+//!   - [`geometry`]: rigid and similarity alignment (Umeyama); [`manifest`]: the artifacts of
+//!     `models/` this build embeds, as `build.rs` checked them.
+//! - **device** (feature `device`, std, on the board): `device` — the one loop over the hal
+//!   traits (`device::run`; `egopose replay` is it over a recording), the sinks, the clock,
+//!   the tract runner, calibration loaders, the pose CSV and TUM formats, settings by name,
+//!   and the hal's recording backend. A device build links none of the tools.
+//! - **tools** (feature `tools`, std, on a workstation): `tools` — the simulator, mocap
+//!   import, evaluation tables and plots, training-data export, the truth oracles that plug
+//!   into the loop through the core's traits.
 //!
 //! The core never names a driver, a file or a socket: those sit behind the traits of
-//! [`egopose_hal`] (re-exported as [`hal`]) or in the std-only modules. `cargo build -p egopose
-//! --no-default-features` proves the core builds without std.
-//!
+//! [`egopose_hal`] (re-exported as [`hal`]) or in the device and tools modules.
+//! `cargo build -p egopose --no-default-features` proves the core builds without std, and
+//! `cargo build --no-default-features --features device` that the board needs no tool code.
+
 //! ## Units, frames and names
 //! - Metres, seconds and radians; times in records are integer nanoseconds, named `t_ns`.
 //! - Right-handed frames throughout. **World**: z up, gravity along -z, origin and yaw fixed at
@@ -65,8 +69,9 @@
 //!   nothing after start-up.
 //! - Time and inputs are passed in; the same inputs give the same outputs, bit for bit.
 //! - Every captured frame yields exactly one output record; degraded is a status, never silence.
-//! - No `unsafe` in the core. The crate denies it; the one exception is in the std edge,
-//!   `local::tract` (a `vzeroupper` after each tract run on x86, module doc there).
+//! - No `unsafe` in the core. The crate denies it; the two exceptions are in the device edge:
+//!   `device::tract` (a `vzeroupper` after each tract run on x86, module doc there) and
+//!   `device::heap` (one `mallopt` call at start-up).
 #![cfg_attr(not(feature = "std"), no_std)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]

@@ -49,7 +49,7 @@
 //! check` prints it), far below a keypoint's error, so neither choice can be told apart on real
 //! images. A test checks the order against OCamCalib's `world2cam` formula with a deliberately
 //! skewed affine. EgoWholeMocap's `01_12` file carries both a stale `affine` array (GlobalEgoMocap's) and
-//! its own `c`, `d`, `e` keys: the separate keys win (see [`load`]).
+//! its own `c`, `d`, `e` keys: the separate keys win (see `device::calib`).
 //!
 //! # Domain of validity
 //!

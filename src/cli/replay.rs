@@ -1,13 +1,15 @@
 //! `egopose replay REC.mcap --out poses.csv`: the firmware's pipeline over a recording, exactly
-//! as on the device (the same [`egopose::pipeline::Pipeline`], its sources the file's; see
-//! [`egopose::pipeline::replay`]).
+//! as on the device: the device's one loop ([`egopose::device::run`]) with the recording's
+//! sources and clock.
 //!
 //! Writes the pose CSV (ARCHITECTURE.md format, one row per captured frame or missing frame),
 //! optionally the recording's ground truth in the same format (`--gt`), and TUM trajectories
 //! (`t x y z qx qy qz qw`, t in seconds) of the camera the pipeline used and of the true camera
 //! (`--traj`, `--gt-traj`). `--variant` and `--detector` select the row of the paper's table,
 //! so any outside tool can recompute it from the files. Prints the ledger (records = frames +
-//! gaps), throughput, the per-frame `step` time distribution and the peak RSS.
+//! gaps), throughput, the per-frame `step` time distribution and the peak RSS. A damaged
+//! recording (a file cut by a power loss) is replayed up to the damage: its records are
+//! written, then the command says where the damage starts and exits with an error.
 use std::ffi::OsString;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};

@@ -36,7 +36,7 @@
 //! alignment; PA- and BA-MPJPE return [`MetricError::DegeneratePrediction`] for it, and BA-MPJPE
 //! returns [`MetricError::ZeroLengthBone`] for a bone of zero length (its direction is
 //! undefined). Which frames to evaluate is the caller's policy (the `egopose eval` CLI leaves out
-//! records whose status is invalid; see [`report`], std only).
+//! records whose status is invalid; see `tools::eval::report`).
 
 pub mod motion;
 mod procrustes;

@@ -7,7 +7,7 @@
 //! 75-frame take of unknown rate: all left out), `cmu_daz` (23; 60_*/61_* are 60 fps takes with
 //! a 120 fps header: `--source-fps 60`), `cmu_jump` (78; 88_06/08/09 are stored at twice their
 //! speed: source fps 15), `deepmimic` (17), `reactidle` (7, idle standing, header rate 24 fps).
-//! Each is imported by [`egopose::tools::mocap::import_path`] at 25 fps.
+//! Each is imported by [`crate::tools::mocap::import_path`] at 25 fps.
 //!
 //! **Split**: the clips of `models/train/split.toml` ([`crate::tools::split`]) are validation,
 //! whole; the rest training.
@@ -15,7 +15,7 @@
 //! **Windows**: 10 consecutive frames, starting every `--stride` frames (default 2) in training
 //! clips, and every 5 frames in validation clips; ReActIdle's training stride is 3x the stride
 //! (13.5 min of near-still standing would otherwise be a third of the set). Each window comes in
-//! both forms of [`egopose::prior::window`], local and global, row k of one file pairing with
+//! both forms of [`crate::prior::window`], local and global, row k of one file pairing with
 //! row k of the other.
 //!
 //! **Augmentation** (training only; validation windows are the clips as they are): every
