@@ -14,9 +14,7 @@ use egopose::camera::Calibration;
 use egopose::hal::{Frame, PixelFormat};
 use egopose::local::INPUT_SIDE;
 use egopose::pipeline::{Config, Inputs, Pipeline, Variant, heatmap_ring};
-use egopose::tools::sim::detector::{NoisyConfig, NoisyDetector};
-use egopose::tools::truth::{JointTruth, camera_frame_truth};
-use pipeline_support::{ScriptedCamera, long_truth};
+use pipeline_support::{ScriptedCamera, long_truth, noisy_detector};
 use std::time::Instant;
 
 fn pct(sorted: &[f64], q: f64) -> f64 {
@@ -45,8 +43,7 @@ fn main() {
             variant,
             ..Config::DEFAULT
         };
-        let truth = JointTruth::from_pairs(gt.iter().map(|g| (g.seq, camera_frame_truth(g))));
-        let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 1, truth.clone());
+        let det = noisy_detector(&gt, 1, |_| true);
         let mut ring = heatmap_ring();
         let mut pipe = Box::new(Pipeline::new(
             &cfg,
@@ -75,7 +72,7 @@ fn main() {
         std::hint::black_box(o);
         let wall = started.elapsed().as_secs_f64();
         // The detector alone, for the share of the tick it takes.
-        let mut det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 1, truth);
+        let mut det = noisy_detector(&gt, 1, |_| true);
         let mut out = Box::new(egopose::local::LocalOutput::zeroed());
         let mut dms: Vec<f64> = gt
             .iter()

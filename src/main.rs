@@ -75,18 +75,18 @@ fn main() -> ExitCode {
 #[cfg(feature = "tools")]
 fn tool(name: Option<&str>, rest: Vec<OsString>) -> anyhow::Result<()> {
     match name {
-        None | Some("demo") => cli::demo::run(rest),
-        Some("overlay") => cli::overlay::run(rest),
-        Some("eval") => cli::eval::run(rest),
-        Some("mean3d") => cli::mean3d::run(rest),
-        Some("mocap") => cli::mocap::run(rest),
-        Some("sim") => cli::sim::run(rest),
-        Some("fuse") => cli::fuse::run(rest),
-        Some("imu") => cli::imu::run(rest),
-        Some("render") => cli::render::run(rest),
-        Some("prior") => cli::prior::run(rest),
-        Some("solve") => cli::solve::run(rest),
-        Some("local") => cli::local::run(rest),
+        None | Some("demo") => cli::tool::demo::run(rest),
+        Some("overlay") => cli::tool::overlay::run(rest),
+        Some("eval") => cli::tool::eval::run(rest),
+        Some("mean3d") => cli::tool::mean3d::run(rest),
+        Some("mocap") => cli::tool::mocap::run(rest),
+        Some("sim") => cli::tool::sim::run(rest),
+        Some("fuse") => cli::tool::fuse::run(rest),
+        Some("imu") => cli::tool::imu::run(rest),
+        Some("render") => cli::tool::render::run(rest),
+        Some("prior") => cli::tool::prior::run(rest),
+        Some("solve") => cli::tool::solve::run(rest),
+        Some("local") => cli::tool::local::run(rest),
         Some(other) => Err(anyhow::anyhow!(
             "unknown command {other:?}\n\n{USAGE}{TOOLS_USAGE}"
         )),

@@ -56,7 +56,7 @@ fn against_goldens(precision: Precision, name: &str, tol: f32) -> GoldenDiff {
     let dp = npy(&data(&format!("golden_{name}_depth.npy")));
     assert_eq!(hm.shape, vec![n, J, W, W]);
     assert_eq!(dp.shape, vec![n, J]);
-    let (hm, dp) = (hm.f32(), dp.f32());
+    let (hm, dp) = (hm.f32s(), dp.f32s());
     let mut model = TractModel::from_embedded(precision, &calib()).unwrap();
     let mut out = Box::new(LocalOutput::zeroed());
     let mut d = GoldenDiff {
@@ -66,7 +66,7 @@ fn against_goldens(precision: Precision, name: &str, tol: f32) -> GoldenDiff {
         cells: n * J * W * W,
     };
     for k in 0..n {
-        let img = &input.u8()[k * S * S..(k + 1) * S * S];
+        let img = &input.data[k * S * S..(k + 1) * S * S];
         let f = frame(S as u32, S as u32, S as u32, PixelFormat::Grey8, img);
         model.infer(&f, &mut out).unwrap();
         let want = &hm[k * J * W * W..(k + 1) * J * W * W];
@@ -137,7 +137,7 @@ fn crop_frames_are_grey_over_255_and_the_mask_is_the_renderers() {
     let c = calib();
     let pre = Preprocessor::new(&c).unwrap();
     let input = npy(&data("golden_input.npy"));
-    let img = &input.u8()[..S * S];
+    let img = &input.data[..S * S];
     let mut out = Box::new([0.0f32; INPUT_LEN]);
     let f = frame(S as u32, S as u32, S as u32, PixelFormat::Grey8, img);
     assert_eq!(pre.run(&f, &mut out), Ok(Geometry::Crop));
@@ -635,7 +635,7 @@ fn each_int8_layer_matches_onnxruntime_within_one_step() {
             .unwrap()
             .into_runnable()
             .unwrap();
-        let input = Tensor::from_shape(&l.input_shape, x.u8()).unwrap();
+        let input = Tensor::from_shape(&l.input_shape, &x.data).unwrap();
         let out = model.run(tvec!(input.into())).unwrap();
         assert_eq!(
             out[0].datum_type().unquantized(),
@@ -645,9 +645,9 @@ fn each_int8_layer_matches_onnxruntime_within_one_step() {
         );
         let got = out[0].to_plain_array_view::<u8>().unwrap();
         let got = got.as_slice().unwrap();
-        assert_eq!(got.len(), want.u8().len(), "{}", l.node);
+        assert_eq!(got.len(), want.data.len(), "{}", l.node);
         let (mut worst, mut n) = (0u8, 0usize);
-        for (a, b) in got.iter().zip(want.u8()) {
+        for (a, b) in got.iter().zip(&want.data) {
             let d = a.abs_diff(*b);
             worst = worst.max(d);
             n += (d > 0) as usize;

@@ -126,13 +126,10 @@ fn a_duplicate_frame_is_answered_at_once_as_a_bad_frame() {
     use egopose::hal::{Frame, PixelFormat};
     use egopose::local::INPUT_SIDE;
     use egopose::pipeline::{Inputs, Pipeline, heatmap_ring};
-    use egopose::tools::sim::detector::{NoisyConfig, NoisyDetector};
-    use egopose::tools::truth::JointTruth;
     let gt = walk_truth();
     let calib = Calibration::default_egowholemocap();
     let mut ring = heatmap_ring();
-    let truth = JointTruth::from_ground_truth(&gt);
-    let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 1, truth);
+    let det = pipeline_support::noisy_detector(&gt, 1, |_| true);
     let mut pipe = Box::new(Pipeline::new(
         &Config::DEFAULT,
         &calib,

@@ -12,9 +12,7 @@ use egopose::camera::Calibration;
 use egopose::hal::{Frame, PixelFormat};
 use egopose::local::INPUT_SIDE;
 use egopose::pipeline::{Config, Inputs, Pipeline, Variant, heatmap_ring};
-use egopose::tools::sim::detector::{NoisyConfig, NoisyDetector};
-use egopose::tools::truth::{JointTruth, camera_frame_truth};
-use pipeline_support::{ScriptedCamera, long_truth};
+use pipeline_support::{ScriptedCamera, long_truth, noisy_detector};
 
 #[global_allocator]
 static GLOBAL: alloc_support::Counting = alloc_support::Counting;
@@ -35,12 +33,7 @@ fn step_allocates_nothing_over_a_1000_frame_stream() {
             ..Config::DEFAULT
         };
         // Frame 800 has no truth: a model failure.
-        let truth = JointTruth::from_pairs(
-            gt.iter()
-                .filter(|g| g.seq != 800)
-                .map(|g| (g.seq, camera_frame_truth(g))),
-        );
-        let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, 5, truth);
+        let det = noisy_detector(&gt, 5, |s| s != 800);
         let mut ring = heatmap_ring();
         let mut pipe = Box::new(Pipeline::new(
             &cfg,

@@ -342,27 +342,9 @@ pub fn encode_frame_header(f: &Frame<'_>) -> [u8; FRAME_HEADER_LEN] {
     out
 }
 
-/// A frame header as decoded, with the number of pixel bytes that follow it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct FrameHeader {
-    /// The sensor's frame counter.
-    pub seq: u64,
-    /// Capture time, ns.
-    pub t_ns: i64,
-    /// Width, pixels.
-    pub width: u32,
-    /// Height, pixels.
-    pub height: u32,
-    /// Row stride, bytes.
-    pub stride: u32,
-    /// Pixel layout.
-    pub format: PixelFormat,
-    /// Pixel bytes after the header.
-    pub pixel_len: usize,
-}
-
-/// Decodes a whole frame message (header and pixels) and lends the frame from it.
-pub fn decode_frame(b: &[u8]) -> Result<(FrameHeader, Frame<'_>), WireError> {
+/// Decodes a whole frame message (header and pixels) and lends the frame from it: its pixels
+/// are the `frame_pixel_len` bytes after the header, exactly (no trailing bytes).
+pub fn decode_frame(b: &[u8]) -> Result<Frame<'_>, WireError> {
     if b.len() < FRAME_HEADER_LEN {
         return Err(WireError::ShortFrameHeader { got: b.len() });
     }
@@ -389,16 +371,7 @@ pub fn decode_frame(b: &[u8]) -> Result<(FrameHeader, Frame<'_>), WireError> {
             needed: pixel_len,
         });
     }
-    let header = FrameHeader {
-        seq,
-        t_ns,
-        width,
-        height,
-        stride,
-        format,
-        pixel_len,
-    };
-    Ok((header, frame))
+    Ok(frame)
 }
 
 /// An IMU sample's 32 bytes.

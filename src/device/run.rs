@@ -130,9 +130,28 @@ fn fault<E: crate::hal::Error + core::fmt::Display>(e: &E, after_frames: u64) ->
     }
 }
 
-/// Whether a sample source is still polled.
-fn open(ended: bool, fault: &Option<Fault>) -> bool {
-    !ended && fault.is_none()
+/// Fills `batch` from `poll` while the source is open (not ended, not failed) and has a sample
+/// ready; marks it ended or failed as its answers say.
+fn drain<T, E, const N: usize>(
+    batch: &mut heapless::Vec<T, N>,
+    ended: &mut bool,
+    failed: &mut Option<Fault>,
+    frames: u64,
+    mut poll: impl FnMut() -> Result<Polled<T>, E>,
+) where
+    E: crate::hal::Error + core::fmt::Display,
+{
+    while !*ended && failed.is_none() && !batch.is_full() {
+        match poll() {
+            Ok(Polled::Ready(s)) => {
+                // Cannot fail: the loop runs only while the batch has room.
+                let _ = batch.push(s);
+            }
+            Ok(Polled::NotYet) => break,
+            Ok(Polled::Ended) => *ended = true,
+            Err(e) => *failed = Some(fault(&e, frames)),
+        }
+    }
 }
 
 fn deliver(out: &PoseOutput, sinks: &mut SinkSet<'_>, o: &mut Outcome) {
@@ -183,22 +202,17 @@ where
             loop {
                 imu_batch.clear();
                 vo_batch.clear();
-                while open(o.imu_ended, &o.imu_fault) && !imu_batch.is_full() {
-                    match imu.poll_imu(now) {
-                        Ok(Polled::Ready(s)) => imu_batch.push(s).expect("checked not full"),
-                        Ok(Polled::NotYet) => break,
-                        Ok(Polled::Ended) => o.imu_ended = true,
-                        Err(e) => o.imu_fault = Some(fault(&e, o.frames)),
-                    }
-                }
-                while open(o.vo_ended, &o.vo_fault) && !vo_batch.is_full() {
-                    match vo.poll_vo(now) {
-                        Ok(Polled::Ready(v)) => vo_batch.push(v).expect("checked not full"),
-                        Ok(Polled::NotYet) => break,
-                        Ok(Polled::Ended) => o.vo_ended = true,
-                        Err(e) => o.vo_fault = Some(fault(&e, o.frames)),
-                    }
-                }
+                let f = o.frames;
+                drain(
+                    &mut imu_batch,
+                    &mut o.imu_ended,
+                    &mut o.imu_fault,
+                    f,
+                    || imu.poll_imu(now),
+                );
+                drain(&mut vo_batch, &mut o.vo_ended, &mut o.vo_fault, f, || {
+                    vo.poll_vo(now)
+                });
                 o.imu_samples += imu_batch.len() as u64;
                 o.vo_poses += vo_batch.len() as u64;
                 if !(imu_batch.is_full() || vo_batch.is_full()) {

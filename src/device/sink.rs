@@ -43,30 +43,49 @@ impl hal::Error for SinkError {
     }
 }
 
-/// The pose CSV, header first (written by [`CsvSink::new`]).
+/// A writer and the name its errors carry.
 #[derive(Debug)]
-pub struct CsvSink<W: Write> {
+struct Named<W: Write> {
     w: W,
+    sink: &'static str,
 }
 
-impl<W: Write> CsvSink<W> {
-    /// Writes the header to `w`.
-    pub fn new(mut w: W) -> Result<Self, SinkError> {
-        writeln!(w, "{}", csv::header()).map_err(Self::err)?;
-        Ok(CsvSink { w })
-    }
-
-    fn err(error: io::Error) -> SinkError {
+impl<W: Write> Named<W> {
+    fn err(&self, error: io::Error) -> SinkError {
         SinkError {
-            sink: "pose CSV",
+            sink: self.sink,
             error,
         }
     }
 
+    fn finish(mut self) -> Result<W, SinkError> {
+        match self.w.flush() {
+            Ok(()) => Ok(self.w),
+            Err(e) => Err(self.err(e)),
+        }
+    }
+}
+
+/// The pose CSV, header first (written by [`CsvSink::new`]).
+#[derive(Debug)]
+pub struct CsvSink<W: Write>(Named<W>);
+
+impl<W: Write> CsvSink<W> {
+    /// Writes the header to `w`.
+    pub fn new(w: W) -> Result<Self, SinkError> {
+        let mut n = Named {
+            w,
+            sink: "pose CSV",
+        };
+        match writeln!(n.w, "{}", csv::header()) {
+            Ok(()) => Ok(CsvSink(n)),
+            Err(e) => Err(n.err(e)),
+        }
+    }
+
     /// Flushes and hands the writer back.
-    pub fn finish(mut self) -> Result<W, SinkError> {
-        self.w.flush().map_err(Self::err)?;
-        Ok(self.w)
+    pub fn finish(self) -> Result<W, SinkError> {
+        self.0.finish()
     }
 }
 
@@ -74,33 +93,26 @@ impl<W: Write> PoseSink for CsvSink<W> {
     type Error = SinkError;
 
     fn send(&mut self, pose: &PoseRecord) -> Result<(), SinkError> {
-        csv::write_row(&mut self.w, &csv::PoseRow::from(pose)).map_err(Self::err)
+        csv::write_row(&mut self.0.w, &csv::PoseRow::from(pose)).map_err(|e| self.0.err(e))
     }
 }
 
 /// The camera pose of every record that has one, as TUM lines.
 #[derive(Debug)]
-pub struct TumSink<W: Write> {
-    w: W,
-}
+pub struct TumSink<W: Write>(Named<W>);
 
 impl<W: Write> TumSink<W> {
     /// A sink writing to `w` (TUM has no header).
     pub fn new(w: W) -> Self {
-        TumSink { w }
-    }
-
-    fn err(error: io::Error) -> SinkError {
-        SinkError {
+        TumSink(Named {
+            w,
             sink: "TUM trajectory",
-            error,
-        }
+        })
     }
 
     /// Flushes and hands the writer back.
-    pub fn finish(mut self) -> Result<W, SinkError> {
-        self.w.flush().map_err(Self::err)?;
-        Ok(self.w)
+    pub fn finish(self) -> Result<W, SinkError> {
+        self.0.finish()
     }
 }
 
@@ -111,13 +123,8 @@ impl<W: Write> PoseSink for TumSink<W> {
         let Some(c) = pose.camera else {
             return Ok(());
         };
-        tum::write_pose(
-            &mut self.w,
-            pose.t_ns,
-            c.p_world_cam.map(f64::from),
-            c.q_world_cam.map(f64::from),
-        )
-        .map_err(Self::err)
+        let (p, q) = (c.p_world_cam.map(f64::from), c.q_world_cam.map(f64::from));
+        tum::write_pose(&mut self.0.w, pose.t_ns, p, q).map_err(|e| self.0.err(e))
     }
 }
 

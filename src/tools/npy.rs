@@ -5,7 +5,6 @@
 //! bytes (the format's alignment). The reader takes v1, v2 and v3 headers and checks the dtype
 //! and the trailing dimensions it is asked for; every error names the file and the problem.
 
-use std::fmt;
 use std::io::Write;
 
 // The writer's buffered file is synced (`sync_all`) before it returns: training sets are long
@@ -13,21 +12,7 @@ use std::io::Write;
 use std::path::Path;
 
 /// A `.npy` file that could not be used.
-#[derive(Debug)]
-pub struct NpyError {
-    /// The file.
-    pub file: String,
-    /// What is wrong.
-    pub message: String,
-}
-
-impl fmt::Display for NpyError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.file, self.message)
-    }
-}
-
-impl std::error::Error for NpyError {}
+pub type NpyError = super::FileError;
 
 /// The element types this module reads and writes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -106,10 +91,7 @@ pub fn header(dtype: Dtype, shape: &[usize]) -> Vec<u8> {
 /// Writes the little-endian bytes `data` (C order) as an array of `dtype` and `shape`, and
 /// syncs the file to disk.
 pub fn write(path: &Path, dtype: Dtype, shape: &[usize], data: &[u8]) -> Result<(), NpyError> {
-    let err = |message: String| NpyError {
-        file: path.display().to_string(),
-        message,
-    };
+    let err = |message: String| NpyError::new(path.display().to_string(), message);
     if data.len() != shape.iter().product::<usize>() * dtype.size() {
         return Err(err(format!(
             "{} bytes do not fill shape {shape:?} of {}",
@@ -137,18 +119,26 @@ pub fn write_f32(path: &Path, data: &[f32], shape: &[usize]) -> Result<(), NpyEr
 /// Reads a C-order array of `dtype` whose shape is `[N, tail...]`.
 pub fn read(path: &Path, dtype: Dtype, tail: &[usize]) -> Result<Npy, NpyError> {
     let name = path.display().to_string();
-    let b = std::fs::read(path).map_err(|e| NpyError {
-        file: name.clone(),
-        message: format!("cannot read: {e}"),
-    })?;
-    parse(&b, dtype, tail).map_err(|message| NpyError {
-        file: name,
-        message: format!("not a usable .npy file: {message}"),
-    })
+    let b = std::fs::read(path).map_err(|e| NpyError::new(&name, format!("cannot read: {e}")))?;
+    parse(&b, dtype, tail)
+        .map_err(|message| NpyError::new(name, format!("not a usable .npy file: {message}")))
+}
+
+/// Reads a C-order array of any [`Dtype`] and shape.
+pub fn read_any(path: &Path) -> Result<Npy, NpyError> {
+    let name = path.display().to_string();
+    let b = std::fs::read(path).map_err(|e| NpyError::new(&name, format!("cannot read: {e}")))?;
+    parse_as(&b, None, None)
+        .map_err(|message| NpyError::new(name, format!("not a usable .npy file: {message}")))
 }
 
 /// Parses the bytes of a `.npy` file (see [`read`]).
 pub fn parse(b: &[u8], dtype: Dtype, tail: &[usize]) -> Result<Npy, String> {
+    parse_as(b, Some(dtype), Some(tail))
+}
+
+/// Parses, checking the dtype and the trailing shape where given.
+fn parse_as(b: &[u8], want: Option<Dtype>, tail: Option<&[usize]>) -> Result<Npy, String> {
     if b.len() < 10 || &b[..6] != b"\x93NUMPY" {
         return Err("no NUMPY magic".into());
     }
@@ -172,9 +162,16 @@ pub fn parse(b: &[u8], dtype: Dtype, tail: &[usize]) -> Result<Npy, String> {
     }
     let d = value("'descr'")?;
     let d = &d[..d.find('\'').ok_or("descr")?];
-    if d != dtype.descr() {
-        return Err(format!("dtype {d}, expected {}", dtype.descr()));
-    }
+    let dtype = match want {
+        Some(w) if d != w.descr() => {
+            return Err(format!("dtype {d}, expected {}", w.descr()));
+        }
+        Some(w) => w,
+        None => [Dtype::F32, Dtype::U8, Dtype::I32]
+            .into_iter()
+            .find(|t| t.descr() == d)
+            .ok_or_else(|| format!("dtype {d} (known: <f4, |u1, <i4)"))?,
+    };
     let s = value("'shape'")?;
     let s = s
         .strip_prefix('(')
@@ -187,7 +184,9 @@ pub fn parse(b: &[u8], dtype: Dtype, tail: &[usize]) -> Result<Npy, String> {
         .map(|t| t.parse::<usize>())
         .collect::<Result<_, _>>()
         .map_err(|_| "shape")?;
-    if shape.len() != tail.len() + 1 || shape[1..] != *tail {
+    if let Some(tail) = tail
+        && (shape.len() != tail.len() + 1 || shape[1..] != *tail)
+    {
         return Err(format!("shape {shape:?}, expected [N, {tail:?}]"));
     }
     let data = b[start + len..].to_vec();

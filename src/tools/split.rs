@@ -6,7 +6,6 @@
 //! model's and the solver's evaluations) goes through [`Split::read`]: an unknown key, a missing
 //! `clip`, a clip listed twice or an empty split is an error naming the file and the clip.
 
-use std::fmt;
 use std::path::Path;
 
 /// One held-out clip.
@@ -60,39 +59,20 @@ pub struct Split {
 }
 
 /// A split file that could not be used.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct SplitError {
-    /// The file.
-    pub file: String,
-    /// What is wrong.
-    pub message: String,
-}
-
-impl fmt::Display for SplitError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.file, self.message)
-    }
-}
-
-impl std::error::Error for SplitError {}
+pub type SplitError = super::FileError;
 
 impl Split {
     /// Reads and checks a split file.
     pub fn read(path: &Path) -> Result<Split, SplitError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| SplitError {
-            file: name.clone(),
-            message: format!("cannot read: {e}"),
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| SplitError::new(&name, format!("cannot read: {e}")))?;
         Self::parse(&text, &name)
     }
 
     /// Parses the text of a split file; `file` names it in errors.
     pub fn parse(text: &str, file: &str) -> Result<Split, SplitError> {
-        let err = |message: String| SplitError {
-            file: file.to_string(),
-            message,
-        };
+        let err = |message: String| SplitError::new(file, message);
         let split: Split = toml::from_str(text).map_err(|e| {
             let line = e
                 .span()

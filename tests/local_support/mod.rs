@@ -1,4 +1,4 @@
-//! Helpers shared by the local model's tests: a minimal `.npy` reader and synthetic frames.
+//! Helpers shared by the local model's tests: `.npy` test data and synthetic frames.
 #![allow(dead_code)] // each test binary uses a subset
 
 use std::path::{Path, PathBuf};
@@ -22,61 +22,12 @@ pub fn data(name: &str) -> PathBuf {
         .join(name)
 }
 
-/// A `.npy` array: its shape and raw little-endian bytes.
-pub struct Npy {
-    pub shape: Vec<usize>,
-    pub descr: String,
-    pub bytes: Vec<u8>,
-}
+/// A `.npy` array (the tools' reader, any dtype and shape).
+pub use egopose::tools::npy::Npy;
 
-impl Npy {
-    pub fn f32(&self) -> Vec<f32> {
-        assert_eq!(self.descr, "<f4");
-        self.bytes
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-            .collect()
-    }
-    pub fn u8(&self) -> &[u8] {
-        assert_eq!(self.descr, "|u1");
-        &self.bytes
-    }
-}
-
-/// Reads a version 1 or 2 `.npy` file (C order only).
+/// Reads a `.npy` file of the test data, any dtype and shape.
 pub fn npy(path: &Path) -> Npy {
-    let b = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    assert_eq!(&b[..6], b"\x93NUMPY", "{}", path.display());
-    let (len, start) = match b[6] {
-        1 => (u16::from_le_bytes([b[8], b[9]]) as usize, 10),
-        _ => (
-            u32::from_le_bytes(b[8..12].try_into().unwrap()) as usize,
-            12,
-        ),
-    };
-    let header = std::str::from_utf8(&b[start..start + len]).unwrap();
-    assert!(header.contains("'fortran_order': False"), "{header}");
-    let field = |key: &str| {
-        let i = header.find(key).unwrap() + key.len();
-        header[i..].trim_start_matches([':', ' ']).to_string()
-    };
-    let descr = field("'descr'");
-    let descr = descr.split('\'').nth(1).unwrap().to_string();
-    let shape = field("'shape'");
-    let shape = &shape[1..shape.find(')').unwrap()];
-    let shape: Vec<usize> = shape
-        .split(',')
-        .filter(|s| !s.trim().is_empty())
-        .map(|s| s.trim().parse().unwrap())
-        .collect();
-    let bytes = b[start + len..].to_vec();
-    let elem = if descr == "|u1" { 1 } else { 4 };
-    assert_eq!(bytes.len(), shape.iter().product::<usize>() * elem);
-    Npy {
-        shape,
-        descr,
-        bytes,
-    }
+    egopose::tools::npy::read_any(path).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// A deterministic pseudo-random generator (64-bit LCG) for test inputs.

@@ -94,6 +94,22 @@ impl CameraTracker for ScriptedCamera {
     }
 }
 
+/// The noisy detector (mode b, seed `seed`) that knows the truth of every frame of `gt` for
+/// which `has_truth(seq)` (the others are model failures).
+pub fn noisy_detector(
+    gt: &[GroundTruth],
+    seed: u64,
+    has_truth: impl Fn(u64) -> bool,
+) -> NoisyDetector {
+    let calib = Calibration::default_egowholemocap();
+    let truth = JointTruth::from_pairs(
+        gt.iter()
+            .filter(|g| has_truth(g.seq))
+            .map(|g| (g.seq, camera_frame_truth(g))),
+    );
+    NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, seed, truth)
+}
+
 /// What happens to a frame of the plan.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Fate {
@@ -117,12 +133,7 @@ pub fn drive<C: CameraTracker>(
     fate: impl Fn(u64) -> Fate,
 ) -> Vec<(usize, PoseRecord)> {
     let calib = Calibration::default_egowholemocap();
-    let truth = JointTruth::from_pairs(
-        gt.iter()
-            .filter(|g| fate(g.seq) != Fate::NoTruth)
-            .map(|g| (g.seq, camera_frame_truth(g))),
-    );
-    let det = NoisyDetector::new(&calib, NoisyConfig::MO2CAP2, seed, truth);
+    let det = noisy_detector(gt, seed, |s| fate(s) != Fate::NoTruth);
     let mut ring = heatmap_ring();
     let mut pipe = Box::new(Pipeline::new(cfg, &calib, det, tracker, &mut ring));
     let px = vec![0u8; INPUT_SIDE * INPUT_SIDE];

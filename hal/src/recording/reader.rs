@@ -10,8 +10,8 @@ use super::layout::{self, Stream};
 use super::{METADATA_NAME, RecordingError};
 use crate::wire::{self, GroundTruth};
 use crate::{
-    Clock, ErrorKind, Frame, FrameSource, ImuSample, ImuSource, OdometrySource, PixelFormat,
-    Polled, PoseRecord, VoPose,
+    Clock, ErrorKind, Frame, FrameSource, ImuSample, ImuSource, OdometrySource, Polled, PoseRecord,
+    VoPose,
 };
 use std::cell::Cell;
 use std::rc::Rc;
@@ -21,16 +21,13 @@ const RECORD_PREFIX: usize = 9;
 /// Message header inside a message record: channel id u16, sequence u32, log and publish time.
 const MESSAGE_HEADER_LEN: usize = 2 + 4 + 8 + 8;
 
-/// A frame as indexed: its geometry and where its pixels sit in the file buffer.
+/// A frame as indexed: its time and where its message (header and pixels) sits in the file
+/// buffer. The message was decoded and checked when the file was read; lending decodes its
+/// header again (a few field reads) instead of keeping a copy of it.
 #[derive(Clone, Debug)]
 struct FrameEntry {
-    seq: u64,
     t_ns: i64,
-    width: u32,
-    height: u32,
-    stride: u32,
-    format: PixelFormat,
-    pixels: Range<usize>,
+    message: Range<usize>,
 }
 
 /// Per-channel statistics of a recording.
@@ -541,16 +538,10 @@ impl<'b> Walker<'b> {
         let wire = |e: wire::WireError| bad(e.to_string());
         let decoded = match s {
             Stream::Frame => {
-                let (h, _) = wire::decode_frame(b).map_err(wire)?;
-                let start = payload.start + wire::FRAME_HEADER_LEN;
+                let f = wire::decode_frame(b).map_err(wire)?;
                 Decoded::Frame(FrameEntry {
-                    seq: h.seq,
-                    t_ns: h.t_ns,
-                    width: h.width,
-                    height: h.height,
-                    stride: h.stride,
-                    format: h.format,
-                    pixels: start..start + h.pixel_len,
+                    t_ns: f.t_ns(),
+                    message: payload.clone(),
                 })
             }
             Stream::Imu => Decoded::Imu(wire::decode_imu(b).map_err(wire)?),
@@ -898,15 +889,7 @@ impl Recording {
     }
 
     fn lend(&self, e: &FrameEntry) -> Frame<'_> {
-        Frame {
-            seq: e.seq,
-            t_ns: e.t_ns,
-            width: e.width,
-            height: e.height,
-            stride: e.stride,
-            format: e.format,
-            data: &self.bytes[e.pixels.clone()],
-        }
+        wire::decode_frame(&self.bytes[e.message.clone()]).expect("checked when the file was read")
     }
 
     /// Frame `i` (in file order, which is time order), lent from the file buffer.

@@ -103,7 +103,7 @@ impl Common {
         match name {
             "calib" => {
                 let path: PathBuf = p.value()?.into();
-                self.calib = super::calib::load_calibration(&path)
+                self.calib = crate::cli::calib::load_calibration(&path)
                     .with_context(|| format!("--calib {}", path.display()))?;
             }
             "side" => {

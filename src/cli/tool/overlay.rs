@@ -58,7 +58,7 @@ pub fn run(args: Vec<OsString>) -> anyhow::Result<()> {
     let (Some(images), Some(calib_path), Some(out)) = (images, calib, out) else {
         bail!("--images, --calib and --out are required\n\n{HELP}");
     };
-    let calib = super::calib::load_calibration(&calib_path)?;
+    let calib = crate::cli::calib::load_calibration(&calib_path)?;
     let files = find_jpegs(&images)?;
     if files.is_empty() {
         bail!("no JPEG files found under {}", images.display());

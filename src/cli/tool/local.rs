@@ -119,7 +119,7 @@ fn load_model(o: &Opts, precision: Precision, calib: &Calibration) -> Result<Tra
 fn eval(o: Opts) -> Result<()> {
     let data = o.data.clone().context("--data DIR is required")?;
     let calib = match &o.calib {
-        Some(p) => super::calib::load_calibration(p)?,
+        Some(p) => crate::cli::calib::load_calibration(p)?,
         None => Calibration::default_egowholemocap(),
     };
     let report = local::evaluate(&LocalEvalOptions {
@@ -157,7 +157,7 @@ fn overlay(o: Opts) -> Result<()> {
     let (Some(images), Some(calib_path), Some(out)) = (&o.images, &o.calib, &o.out) else {
         bail!("--images, --calib and --out are required\n\n{USAGE}");
     };
-    let calib = super::calib::load_calibration(calib_path)?;
+    let calib = crate::cli::calib::load_calibration(calib_path)?;
     let precision = *o.precisions.first().expect("one");
     if o.precisions.len() > 1 {
         log::info!("overlay uses one precision: {}", precision.name());

@@ -241,7 +241,7 @@ fn paper_table(rec: &Path, run_dir: &Path, detector: &str, what: &str) -> Result
                 args.push(run_dir.join(file).into());
             }
         }
-        super::replay::run(args).with_context(|| format!("replaying variant {v}"))?;
+        crate::cli::replay::run(args).with_context(|| format!("replaying variant {v}"))?;
     }
     let topt = TableOptions::default();
     let runs = [RunData::read(RunFiles::from_dir(run_dir)?)?];
