@@ -269,3 +269,53 @@ fn file_name(name: &str) -> String {
         .file_name()
         .map_or(name.to_string(), |n| n.to_string_lossy().into_owned())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hal::recording::Recording;
+
+    #[test]
+    fn a_session_is_a_pure_function_of_its_options() {
+        let dir = std::env::temp_dir().join(format!("egopose-session-{}", std::process::id()));
+        let mut o = SimOptions::new(default_clip(), dir.join("a.mcap"));
+        o.duration_s = 1.0;
+        o.frames = false;
+        let text = write_session(&o).unwrap();
+        assert!(text.contains("frames 0 (not rendered)"), "{text}");
+        let a = std::fs::read(&o.out).unwrap();
+        o.out = dir.join("b.mcap");
+        write_session(&o).unwrap();
+        assert_eq!(
+            a,
+            std::fs::read(&o.out).unwrap(),
+            "same options, same bytes"
+        );
+        let rec = Recording::open(&o.out).unwrap();
+        rec.check().unwrap();
+        // 1 s at 25 fps: 26 frames of truth; 400 Hz IMU over them.
+        assert_eq!(rec.ground_truth().len(), 26);
+        assert!(
+            (395..=405).contains(&rec.imu().len()),
+            "{}",
+            rec.imu().len()
+        );
+        assert!(rec.session().unwrap().contains_key("t_cam_imu"));
+        o.seed = 2;
+        o.out = dir.join("c.mcap");
+        write_session(&o).unwrap();
+        assert_ne!(
+            a,
+            std::fs::read(&o.out).unwrap(),
+            "another seed, another session"
+        );
+        o.duration_s = -1.0;
+        assert!(
+            write_session(&o)
+                .unwrap_err()
+                .to_string()
+                .contains("--duration")
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

@@ -377,3 +377,42 @@ pub fn evaluate(o: &SolveEvalOptions) -> Result<SolveEvalReport> {
         rows: scores,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The solver on the bundled walk (a one-clip split of the test data): the solve and the
+    /// smoothing both beat the noisy input, and the same seed gives the same table.
+    #[test]
+    fn the_solve_beats_the_noisy_input_on_the_bundled_walk() {
+        let dir = std::env::temp_dir().join(format!("egopose-solve-eval-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let split = dir.join("split.toml");
+        std::fs::write(
+            &split,
+            "[[val]]\nclip = \"cmu_131_01_bvh11.bvh\"\nreason = \"walk\"\n",
+        )
+        .unwrap();
+        let o = SolveEvalOptions {
+            data: std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mocap"),
+            split,
+            part: Part::All,
+            seed: 1,
+            noise: NoisyConfig::MO2CAP2,
+            cfg: Config::DEFAULT,
+            smooth_sigma_frames: 1.0,
+            ablations: false,
+        };
+        let r = evaluate(&o).unwrap();
+        assert_eq!(r.clips, 1);
+        assert_eq!(r.frames % T, 0);
+        let pa = |k: usize| r.rows[k].pa_mm;
+        assert!(pa(1) < pa(0), "smoothing: {} vs {}", pa(1), pa(0));
+        assert!(pa(3) < pa(1), "solve: {} vs smooth {}", pa(3), pa(1));
+        assert!(r.rows[3].jitter < r.rows[0].jitter);
+        let again = evaluate(&o).unwrap();
+        assert_eq!(r.rows[3].pa_mm, again.rows[3].pa_mm);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
