@@ -23,9 +23,11 @@ pub fn data(name: &str) -> PathBuf {
 }
 
 /// A `.npy` array (the tools' reader, any dtype and shape).
+#[cfg(feature = "tools")]
 pub use egopose::tools::npy::Npy;
 
 /// Reads a `.npy` file of the test data, any dtype and shape.
+#[cfg(feature = "tools")]
 pub fn npy(path: &Path) -> Npy {
     egopose::tools::npy::read_any(path).unwrap_or_else(|e| panic!("{e}"))
 }
