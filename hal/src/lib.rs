@@ -22,8 +22,18 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+#[cfg(feature = "clock")]
+pub mod clock;
+#[cfg(feature = "json")]
+pub mod datagram;
+#[cfg(feature = "iio")]
+pub mod iio;
 #[cfg(feature = "recording")]
 pub mod recording;
+#[cfg(feature = "udp")]
+pub mod udp;
+#[cfg(feature = "v4l")]
+pub mod v4l;
 pub mod wire;
 
 /// Number of joints in the Mo2Cap2 skeleton every record carries.
@@ -135,7 +145,10 @@ impl core::fmt::Display for FrameError {
 /// Made only by [`Frame::new_checked`], so a `Frame` in hand is always consistent: its
 /// geometry is non-empty, YUYV frames have an even width, the stride holds a row and the buffer
 /// holds every row. The pipeline, the detectors and the writers rely on that and do not check
-/// again (smoltcp's `Packet::new_checked`).
+/// again (smoltcp's `Packet::new_checked`). The one exception says so: a frame the driver
+/// captured but flagged unusable ([`Frame::corrupt`], e.g. `V4L2_BUF_FLAG_ERROR`) carries its
+/// sequence number, time and nominal geometry and no pixels; [`Frame::is_corrupt`] tells, and
+/// the pipeline answers it `invalid:bad_frame` without reading it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Frame<'a> {
     seq: u64,
@@ -145,6 +158,7 @@ pub struct Frame<'a> {
     stride: u32,
     format: PixelFormat,
     data: &'a [u8],
+    corrupt: bool,
 }
 
 impl<'a> Frame<'a> {
@@ -183,7 +197,35 @@ impl<'a> Frame<'a> {
             stride,
             format,
             data,
+            corrupt: false,
         })
+    }
+
+    /// A frame that was captured but whose bytes are unusable: no pixels (module doc of
+    /// [`Frame`]).
+    pub const fn corrupt(
+        seq: u64,
+        t_ns: i64,
+        width: u32,
+        height: u32,
+        stride: u32,
+        format: PixelFormat,
+    ) -> Frame<'static> {
+        Frame {
+            seq,
+            t_ns,
+            width,
+            height,
+            stride,
+            format,
+            data: &[],
+            corrupt: true,
+        }
+    }
+
+    /// Whether this is a [`Frame::corrupt`] frame (no pixels).
+    pub const fn is_corrupt(&self) -> bool {
+        self.corrupt
     }
 
     /// The sensor's frame counter. Consecutive frames differ by one; a jump is a dropped frame
@@ -217,7 +259,8 @@ impl<'a> Frame<'a> {
         self.format
     }
 
-    /// The pixels: at least `stride * (height - 1) + width * bytes_per_pixel` bytes.
+    /// The pixels: at least `stride * (height - 1) + width * bytes_per_pixel` bytes (none for
+    /// a [`Frame::corrupt`] one).
     pub const fn data(&self) -> &'a [u8] {
         self.data
     }
@@ -228,7 +271,7 @@ impl<'a> Frame<'a> {
         Frame { seq, t_ns, ..self }
     }
 
-    /// The bytes of row `y` (`width * bytes_per_pixel` of them).
+    /// The bytes of row `y` (`width * bytes_per_pixel` of them). Panics on a corrupt frame.
     pub fn row(&self, y: u32) -> &'a [u8] {
         let start = y as usize * self.stride as usize;
         &self.data[start..start + self.width as usize * self.format.bytes_per_pixel()]

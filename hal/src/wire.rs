@@ -329,7 +329,8 @@ fn finite(what: &'static str, fields: &[(&'static str, &[f32])]) -> Result<(), W
     }
 }
 
-/// The 32-byte header of a frame message (the pixels follow it).
+/// The 32-byte header of a frame message, layout v2 (the pixels follow it; none for a corrupt
+/// frame, whose flag is bit 0 of byte 29).
 pub fn encode_frame_header(f: &Frame<'_>) -> [u8; FRAME_HEADER_LEN] {
     let mut out = [0u8; FRAME_HEADER_LEN];
     let mut p = Put { b: &mut out, at: 0 };
@@ -338,13 +339,14 @@ pub fn encode_frame_header(f: &Frame<'_>) -> [u8; FRAME_HEADER_LEN] {
     p.bytes(&f.width.to_le_bytes());
     p.bytes(&f.height.to_le_bytes());
     p.bytes(&f.stride.to_le_bytes());
-    p.bytes(&[f.format.code(), 0, 0, 0]);
+    p.bytes(&[f.format.code(), f.is_corrupt() as u8, 0, 0]);
     out
 }
 
-/// Decodes a whole frame message (header and pixels) and lends the frame from it: its pixels
-/// are the `frame_pixel_len` bytes after the header, exactly (no trailing bytes).
-pub fn decode_frame(b: &[u8]) -> Result<Frame<'_>, WireError> {
+/// Decodes a whole frame message (header and pixels) of layout `version` and lends the frame
+/// from it: its pixels are the `frame_pixel_len` bytes after the header, exactly (no trailing
+/// bytes); v2's corrupt flag (byte 29, bit 0) means no pixels at all. v1 has no flags byte.
+pub fn decode_frame(b: &[u8], version: u32) -> Result<Frame<'_>, WireError> {
     if b.len() < FRAME_HEADER_LEN {
         return Err(WireError::ShortFrameHeader { got: b.len() });
     }
@@ -356,7 +358,35 @@ pub fn decode_frame(b: &[u8]) -> Result<Frame<'_>, WireError> {
     let stride = f.u32();
     let code = f.u8();
     let format = PixelFormat::from_code(code).ok_or(WireError::PixelFormat { seq, code })?;
-    f.reserved(3, "frame header")?;
+    if version >= 2 {
+        match f.u8() {
+            0 => {}
+            1 if b.len() == FRAME_HEADER_LEN => {
+                f.reserved(2, "frame header")?;
+                return Ok(Frame::corrupt(seq, t_ns, width, height, stride, format));
+            }
+            1 => {
+                return Err(WireError::PixelLength {
+                    seq,
+                    got: b.len() - FRAME_HEADER_LEN,
+                    width,
+                    height,
+                    stride,
+                    needed: 0,
+                });
+            }
+            _ => {
+                return Err(WireError::Reserved {
+                    what: "frame flags",
+                    from: 29,
+                    to: 30,
+                });
+            }
+        }
+        f.reserved(2, "frame header")?;
+    } else {
+        f.reserved(3, "frame header")?;
+    }
     let pixels = &b[FRAME_HEADER_LEN..];
     let frame = Frame::new_checked(seq, t_ns, width, height, stride, format, pixels)
         .map_err(|error| WireError::Geometry { seq, error })?;

@@ -626,7 +626,7 @@ fn every_single_byte_flip_is_detected_and_never_panics() {
         .collect();
     assert!(msgs.iter().filter(|m| matches!(m, Msg::Frame(_))).count() >= 2);
     let bytes = write_session(&msgs, 512);
-    assert!(bytes.len() < 20_000, "{}", bytes.len());
+    assert!(bytes.len() < 24_000, "{}", bytes.len());
     for i in 0..bytes.len() {
         for mask in [0x01u8, 0x80, 0xff] {
             let mut bad = bytes.clone();

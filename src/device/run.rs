@@ -12,22 +12,29 @@
 //!    reported to the [`Observer`]);
 //! 4. every record the tick emitted goes to every sink of the [`SinkSet`].
 //!
+//! The [`Observer`] sees every input as it is handed over, with the tick's `now` (the live
+//! loop's recording tee writes them so, and a replay of that recording repeats the run), each
+//! tick's compute time, and may stop the loop.
+//!
 //! At the end of the frames (or when the observer asks to stop) [`Pipeline::finish`] flushes
 //! the frames still waiting, so every captured frame has its record.
 //!
 //! # Faults
-//! A source error never panics and never loses a record. A sample source (IMU, VO) that fails is
-//! not polled again (its backend reconnects by itself where it can); the pipeline coasts or
-//! reports `invalid:no_camera_pose` as its tracker decides. A frame source that fails ends the
-//! loop after the flush. The first error of each is in the [`Outcome`]. A source that has ended
-//! ([`Polled::Ended`], e.g. no VO at all) is not polled again either.
+//! A source error never panics and never loses a record. A frame source error (a camera that
+//! timed out or was unplugged, the damage at the end of a cut file) is counted and the loop goes
+//! on: it drains the IMU and VO in a tick without a frame and asks for the next frame; only the
+//! end of the frames ends it. A sample source (IMU, VO) that fails is not polled again (its
+//! backend reconnects by itself where it can); the pipeline coasts or reports
+//! `invalid:no_camera_pose` as its tracker decides. The first error of each is in the
+//! [`Outcome`]. A source that has ended ([`Polled::Ended`], e.g. no VO at all) is not polled
+//! again either.
 //!
 //! # Memory
 //! The batches are `heapless` buffers on the stack; the loop allocates nothing per frame
 //! (a source error's message is formatted once, when it happens).
 
 use crate::hal::{
-    Clock, ErrorKind, FrameSource, ImuSample, ImuSource, OdometrySource, Polled, VoPose,
+    Clock, ErrorKind, Frame, FrameSource, ImuSample, ImuSource, OdometrySource, Polled, VoPose,
 };
 use crate::local::LocalModel;
 use crate::pipeline::{CameraTracker, Inputs, Pipeline, PoseOutput};
@@ -71,10 +78,19 @@ impl<'r> From<crate::hal::recording::Replay<'r>>
     }
 }
 
-/// What the loop tells as it goes, and asks: progress bars, health lines, stop requests.
+/// What the loop tells as it goes, and asks: progress bars, health lines, the recording tee,
+/// stop requests.
 pub trait Observer {
+    /// A frame about to be handed to the pipeline at `now_ns`.
+    fn frame_in(&mut self, _frame: &Frame<'_>, _now_ns: i64) {}
+    /// An IMU sample about to be handed over at `now_ns`.
+    fn imu_in(&mut self, _s: &ImuSample, _now_ns: i64) {}
+    /// A VO pose about to be handed over at `now_ns`.
+    fn vo_in(&mut self, _v: &VoPose, _now_ns: i64) {}
     /// After each frame's tick: frames so far and the tick's compute time, ns.
     fn frame_done(&mut self, _frames: u64, _step_ns: i64) {}
+    /// A frame source error (counted; the loop goes on).
+    fn frame_error(&mut self, _fault: &Fault) {}
     /// Asked before each frame; `false` ends the loop (cleanly: the waiting frames are flushed).
     fn keep_going(&mut self) -> bool {
         true
@@ -114,8 +130,10 @@ pub struct Outcome {
     pub imu_ended: bool,
     /// The VO source ended.
     pub vo_ended: bool,
-    /// The frame source failed (the loop ended after the flush).
+    /// The first frame source error.
     pub frame_fault: Option<Fault>,
+    /// Frame source errors in all (the loop went on after each).
+    pub frame_errors: u64,
     /// The IMU source failed (not polled again).
     pub imu_fault: Option<Fault>,
     /// The VO source failed (not polled again).
@@ -161,8 +179,56 @@ fn deliver(out: &PoseOutput, sinks: &mut SinkSet<'_>, o: &mut Outcome) {
     }
 }
 
-/// Runs `pipe` over `dev` until the frames end, the frame source fails or `obs` asks to stop
-/// (module doc); `timer` times each tick.
+/// Hands the IMU and VO that had arrived by `now` to the pipeline: in frameless ticks while
+/// a batch fills (a backlog), the rest into `imu` and `vo` for the caller's tick.
+#[allow(clippy::too_many_arguments)]
+fn drain_inputs<I, V, M, C>(
+    now: i64,
+    imu: &mut I,
+    vo: &mut V,
+    pipe: &mut Pipeline<'_, M, C>,
+    sinks: &mut SinkSet<'_>,
+    obs: &mut impl Observer,
+    o: &mut Outcome,
+    imu_batch: &mut heapless::Vec<ImuSample, IMU_BATCH>,
+    vo_batch: &mut heapless::Vec<VoPose, VO_BATCH>,
+) where
+    I: ImuSource,
+    I::Error: core::fmt::Display,
+    V: OdometrySource,
+    V::Error: core::fmt::Display,
+    M: LocalModel,
+    C: CameraTracker,
+{
+    loop {
+        imu_batch.clear();
+        vo_batch.clear();
+        let f = o.frames;
+        drain(imu_batch, &mut o.imu_ended, &mut o.imu_fault, f, || imu.poll_imu(now));
+        drain(vo_batch, &mut o.vo_ended, &mut o.vo_fault, f, || vo.poll_vo(now));
+        o.imu_samples += imu_batch.len() as u64;
+        o.vo_poses += vo_batch.len() as u64;
+        imu_batch.iter().for_each(|s| obs.imu_in(s, now));
+        vo_batch.iter().for_each(|v| obs.vo_in(v, now));
+        if !(imu_batch.is_full() || vo_batch.is_full()) {
+            return;
+        }
+        // A backlog: hand it over in a frameless tick, then keep draining.
+        let out = pipe.step(
+            now,
+            &Inputs {
+                frame: None,
+                imu: imu_batch,
+                vo: vo_batch,
+            },
+        );
+        o.backlog_ticks += 1;
+        deliver(&out, sinks, o);
+    }
+}
+
+/// Runs `pipe` over `dev` until the frames end or `obs` asks to stop (module doc); `timer`
+/// times each tick.
 pub fn run<F, I, V, K, M, C>(
     dev: &mut Device<F, I, V, K>,
     pipe: &mut Pipeline<'_, M, C>,
@@ -189,6 +255,8 @@ where
         vo,
         clock,
     } = dev;
+    let mut imu_batch: heapless::Vec<ImuSample, IMU_BATCH> = heapless::Vec::new();
+    let mut vo_batch: heapless::Vec<VoPose, VO_BATCH> = heapless::Vec::new();
     loop {
         if !obs.keep_going() {
             o.stopped = true;
@@ -197,39 +265,18 @@ where
         let got = frames.next_frame(|frame| {
             let now = clock.now_ns().max(last_now);
             last_now = now;
-            let mut imu_batch: heapless::Vec<ImuSample, IMU_BATCH> = heapless::Vec::new();
-            let mut vo_batch: heapless::Vec<VoPose, VO_BATCH> = heapless::Vec::new();
-            loop {
-                imu_batch.clear();
-                vo_batch.clear();
-                let f = o.frames;
-                drain(
-                    &mut imu_batch,
-                    &mut o.imu_ended,
-                    &mut o.imu_fault,
-                    f,
-                    || imu.poll_imu(now),
-                );
-                drain(&mut vo_batch, &mut o.vo_ended, &mut o.vo_fault, f, || {
-                    vo.poll_vo(now)
-                });
-                o.imu_samples += imu_batch.len() as u64;
-                o.vo_poses += vo_batch.len() as u64;
-                if !(imu_batch.is_full() || vo_batch.is_full()) {
-                    break;
-                }
-                // A backlog: hand it over in a frameless tick, then keep draining.
-                let out = pipe.step(
-                    now,
-                    &Inputs {
-                        frame: None,
-                        imu: &imu_batch,
-                        vo: &vo_batch,
-                    },
-                );
-                o.backlog_ticks += 1;
-                deliver(&out, sinks, &mut o);
-            }
+            drain_inputs(
+                now,
+                imu,
+                vo,
+                pipe,
+                sinks,
+                obs,
+                &mut o,
+                &mut imu_batch,
+                &mut vo_batch,
+            );
+            obs.frame_in(frame, now);
             let t0 = timer.now_ns();
             let out = pipe.step(
                 now,
@@ -250,8 +297,35 @@ where
             }
             Ok(None) => break,
             Err(e) => {
-                o.frame_fault = Some(fault(&e, o.frames));
-                break;
+                let f = fault(&e, o.frames);
+                obs.frame_error(&f);
+                o.frame_errors += 1;
+                o.frame_fault.get_or_insert(f);
+                // No frame this tick: keep the IMU and VO flowing.
+                let now = clock.now_ns().max(last_now);
+                last_now = now;
+                drain_inputs(
+                    now,
+                    imu,
+                    vo,
+                    pipe,
+                    sinks,
+                    obs,
+                    &mut o,
+                    &mut imu_batch,
+                    &mut vo_batch,
+                );
+                if !(imu_batch.is_empty() && vo_batch.is_empty()) {
+                    let out = pipe.step(
+                        now,
+                        &Inputs {
+                            frame: None,
+                            imu: &imu_batch,
+                            vo: &vo_batch,
+                        },
+                    );
+                    deliver(&out, sinks, &mut o);
+                }
             }
         }
     }

@@ -228,7 +228,8 @@ impl Preprocessor {
             format: frame.format().code(),
         };
         let geometry = self.geometry_of(frame.width(), frame.height()).ok_or(bad)?;
-        if !frame_is_consistent(frame) {
+        // A `Frame` is consistent by construction; a corrupt one has no pixels.
+        if frame.is_corrupt() {
             return Err(bad);
         }
         match (geometry, frame.format()) {
@@ -284,15 +285,6 @@ impl Preprocessor {
 
 /// The checks of [`Frame::new_checked`], for frames built by hand: a frame that fails them would
 /// index past its buffer.
-fn frame_is_consistent(frame: &Frame<'_>) -> bool {
-    let row = frame.width() as usize * frame.format().bytes_per_pixel();
-    frame.width() > 0
-        && frame.height() > 0
-        && (frame.format() != PixelFormat::Yuyv || frame.width().is_multiple_of(2))
-        && frame.stride() as usize >= row
-        && frame.data().len() >= frame.stride() as usize * (frame.height() as usize - 1) + row
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -49,7 +49,7 @@
 //!   timing); each is emitted as `invalid:sequence_gap`. A longer jump flushes the ring and
 //!   emits the `n` gap records at once (a lazily expanded run, [`GapRun`], so any length fits
 //!   in fixed memory), then starts a new segment.
-//! - A frame whose geometry is inconsistent, or that the model refuses as a bad frame:
+//! - A frame its driver flagged corrupt (`Frame::is_corrupt`), or that the model refuses as a bad frame:
 //!   `invalid:bad_frame`; a model runtime failure, non-finite output or nothing decodable:
 //!   `invalid:model_failure`; a sequence number not above the last one (duplicate or
 //!   reordered): an immediate `invalid:bad_frame` record.
@@ -660,9 +660,18 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
             emitted: false,
             ..EMPTY_SLOT
         };
-        // A `Frame` is consistent by construction (`Frame::new_checked`); whether the model
-        // takes its size and format is the model's to say.
-        let result = self.model.infer(frame, &mut self.scratch);
+        // A `Frame` is consistent by construction (`Frame::new_checked`), or flagged corrupt by
+        // its driver (no pixels): that one is a bad frame without asking the model. Whether
+        // the model takes a frame's size and format is the model's to say.
+        let result = if frame.is_corrupt() {
+            Err(LocalError::BadFrame {
+                width: frame.width(),
+                height: frame.height(),
+                format: frame.format().code(),
+            })
+        } else {
+            self.model.infer(frame, &mut self.scratch)
+        };
         let mut heatmaps = false;
         match result {
             Err(LocalError::BadFrame { .. }) => {

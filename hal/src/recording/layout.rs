@@ -57,7 +57,7 @@ impl Stream {
     /// The schema name this build writes; the suffix is the channel's layout version.
     pub const fn schema_name(self) -> &'static str {
         match self {
-            Stream::Frame => "egopose.Frame.v1",
+            Stream::Frame => "egopose.Frame.v2",
             Stream::Imu => "egopose.ImuSample.v1",
             Stream::Vo => "egopose.VoPose.v1",
             Stream::GroundTruth => "egopose.GroundTruth.v1",
@@ -69,9 +69,14 @@ impl Stream {
     /// (`/pose` files of layout v1, before the camera pose, are still read).
     pub fn read_version(self, schema_name: &str) -> Option<u32> {
         if schema_name == self.schema_name() {
-            return Some(if self == Stream::Pose { 2 } else { 1 });
+            return Some(if matches!(self, Stream::Pose | Stream::Frame) { 2 } else { 1 });
         }
-        (self == Stream::Pose && schema_name == "egopose.PoseRecord.v1").then_some(1)
+        let v1 = match self {
+            Stream::Pose => "egopose.PoseRecord.v1",
+            Stream::Frame => "egopose.Frame.v1",
+            _ => return None,
+        };
+        (schema_name == v1).then_some(1)
     }
 
     /// The schema name without its version suffix (to tell "newer version" from "unknown").
@@ -89,15 +94,17 @@ impl Stream {
     pub const fn schema_text(self) -> &'static str {
         match self {
             Stream::Frame => {
-                "egopose.Frame v1, little-endian, 32-byte header then pixels\n\
+                "egopose.Frame v2, little-endian, 32-byte header then pixels\n\
                  0  u64 seq      sensor frame counter\n\
                  8  i64 t_ns     capture time (mid-exposure), ns, device monotonic clock\n\
                  16 u32 width    pixels\n\
                  20 u32 height   pixels\n\
                  24 u32 stride   bytes from one row to the next\n\
                  28 u8  format   0 = Grey8 (1 B/px), 1 = YUYV 4:2:2 (Y0 U Y1 V, 2 B/px)\n\
-                 29 u8[3]        reserved, zero\n\
-                 32 u8[n] pixels n = stride*(height-1) + width*bytes_per_pixel, row-major\n"
+                 29 u8  flags    bit 0: corrupt (captured, unusable; no pixels follow)\n\
+                 30 u8[2]        reserved, zero\n\
+                 32 u8[n] pixels n = stride*(height-1) + width*bytes_per_pixel, row-major\n\
+                 (v1: byte 29 reserved too)\n"
             }
             Stream::Imu => {
                 "egopose.ImuSample v1, little-endian, 32 bytes, IMU frame\n\

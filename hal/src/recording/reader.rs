@@ -27,7 +27,11 @@ const MESSAGE_HEADER_LEN: usize = 2 + 4 + 8 + 8;
 #[derive(Clone, Debug)]
 struct FrameEntry {
     t_ns: i64,
+    /// When it reached the device (its MCAP log time; >= its capture time).
+    received_ns: i64,
     message: Range<usize>,
+    /// The channel's layout version.
+    version: u32,
 }
 
 /// Per-channel statistics of a recording.
@@ -62,6 +66,8 @@ pub struct Recording {
     bytes: Vec<u8>,
     frames: Vec<FrameEntry>,
     imu: Vec<ImuSample>,
+    /// When each IMU sample reached the device (its MCAP log time; >= its measurement time).
+    imu_received_ns: Vec<i64>,
     vo: Vec<VoPose>,
     /// When each VO pose reached the device (its MCAP log time; >= its image time).
     vo_received_ns: Vec<i64>,
@@ -538,10 +544,12 @@ impl<'b> Walker<'b> {
         let wire = |e: wire::WireError| bad(e.to_string());
         let decoded = match s {
             Stream::Frame => {
-                let f = wire::decode_frame(b).map_err(wire)?;
+                let f = wire::decode_frame(b, version).map_err(wire)?;
                 Decoded::Frame(FrameEntry {
                     t_ns: f.t_ns(),
+                    received_ns: 0,
                     message: payload.clone(),
+                    version,
                 })
             }
             Stream::Imu => Decoded::Imu(wire::decode_imu(b).map_err(wire)?),
@@ -559,15 +567,14 @@ impl<'b> Walker<'b> {
                 "payload t_ns {t_ns} differs from the publish time {publish_time}"
             )));
         }
-        let delayed_ok = s == Stream::Vo && log_time >= publish_time;
+        // Sensor channels may carry an arrival later than the measurement (VO latency; the live
+        // loop's tee records when each input was handed to the pipeline); the others may not.
+        let sensor = matches!(s, Stream::Vo | Stream::Imu | Stream::Frame);
+        let delayed_ok = sensor && log_time >= publish_time;
         if log_time != publish_time && !delayed_ok {
             return Err(bad(format!(
                 "log time {log_time} differs from the payload t_ns {t_ns}{}",
-                if s == Stream::Vo {
-                    " and is before it"
-                } else {
-                    ""
-                }
+                if sensor { " and is before it" } else { "" }
             )));
         }
         if log_time > i64::MAX as u64 {
@@ -582,8 +589,14 @@ impl<'b> Walker<'b> {
             )));
         }
         match decoded {
-            Decoded::Frame(e) => self.rec.frames.push(e),
-            Decoded::Imu(v) => self.rec.imu.push(v),
+            Decoded::Frame(mut e) => {
+                e.received_ns = received_ns;
+                self.rec.frames.push(e);
+            }
+            Decoded::Imu(v) => {
+                self.rec.imu.push(v);
+                self.rec.imu_received_ns.push(received_ns);
+            }
             Decoded::Vo(v) => {
                 self.rec.vo.push(v);
                 self.rec.vo_received_ns.push(received_ns);
@@ -756,6 +769,7 @@ impl Recording {
                 bytes: Vec::new(),
                 frames: Vec::new(),
                 imu: Vec::new(),
+                imu_received_ns: Vec::new(),
                 vo: Vec::new(),
                 vo_received_ns: Vec::new(),
                 ground_truth: Vec::new(),
@@ -777,11 +791,13 @@ impl Recording {
         Ok(rec)
     }
 
-    /// When the channel's last message reached the device (its order): the measurement time,
-    /// or for /vo the arrival time.
+    /// When the channel's last message reached the device (its order): the arrival time of
+    /// the sensor channels, the time of the others.
     fn last_received_ns(&self, s: Stream) -> Option<i64> {
         match s {
             Stream::Vo => self.vo_received_ns.last().copied(),
+            Stream::Imu => self.imu_received_ns.last().copied(),
+            Stream::Frame => self.frames.last().map(|f| f.received_ns),
             _ => self.last_t_ns(s),
         }
     }
@@ -889,7 +905,8 @@ impl Recording {
     }
 
     fn lend(&self, e: &FrameEntry) -> Frame<'_> {
-        wire::decode_frame(&self.bytes[e.message.clone()]).expect("checked when the file was read")
+        wire::decode_frame(&self.bytes[e.message.clone()], e.version)
+            .expect("checked when the file was read")
     }
 
     /// Frame `i` (in file order, which is time order), lent from the file buffer.
@@ -918,6 +935,18 @@ impl Recording {
         &self.vo_received_ns
     }
 
+    /// When each sample of [`Recording::imu`] reached the device, ns (its measurement time for
+    /// samples written by `write_imu`).
+    pub fn imu_received_ns(&self) -> &[i64] {
+        &self.imu_received_ns
+    }
+
+    /// When frame `i` reached the device, ns (its capture time for frames written by
+    /// `write_frame`).
+    pub fn frame_received_ns(&self, i: usize) -> Option<i64> {
+        self.frames.get(i).map(|e| e.received_ns)
+    }
+
     /// Ground truth in time order.
     pub fn ground_truth(&self) -> &[GroundTruth] {
         &self.ground_truth
@@ -933,13 +962,15 @@ impl Recording {
         FrameCursor {
             rec: self,
             next: 0,
+            reported: false,
             clock: None,
         }
     }
 
-    /// An IMU source over this recording (its own cursor).
+    /// An IMU source over this recording (its own cursor), each sample handed over at its
+    /// arrival.
     pub fn imu_source(&self) -> SampleCursor<'_, ImuSample> {
-        SampleCursor::new(self, &self.imu)
+        SampleCursor::new(self, &self.imu).arriving_at(&self.imu_received_ns)
     }
 
     /// A VO source over this recording (its own cursor).
@@ -948,13 +979,14 @@ impl Recording {
     }
 
     /// The recording as the device: its three sources and its clock, which stands at the
-    /// capture time of the frame last lent (see [`ReplayClock`]).
+    /// arrival of the frame last lent (see [`ReplayClock`]).
     pub fn replay(&self) -> Replay<'_> {
         let clock = ReplayClock::default();
         Replay {
             frames: FrameCursor {
                 rec: self,
                 next: 0,
+                reported: false,
                 clock: Some(clock.clone()),
             },
             imu: self.imu_source(),
@@ -964,9 +996,10 @@ impl Recording {
     }
 }
 
-/// The clock of a replay: the recording's own time. It stands at the capture time of the last
-/// frame the replay's [`FrameCursor`] lent (before the first one: `i64::MIN`), as if each frame
-/// were handed over the instant it was captured; the samples are then polled up to that time.
+/// The clock of a replay: the recording's own time. It stands at the arrival of the last frame
+/// the replay's [`FrameCursor`] lent (before the first one: `i64::MIN`): its capture time in a
+/// simulated session, the time the live loop took it in a recording of a live run; the samples
+/// are then polled up to that time, by their own arrivals.
 /// Shared between the cursor that advances it and the loop that reads it: clones share one
 /// time, so a clone of a [`Replay`] moves the original's clock too.
 #[derive(Clone, Debug)]
@@ -988,12 +1021,14 @@ impl Clock for ReplayClock {
     }
 }
 
-/// Lends a recording's frames in time order; after the last one, `Ok(None)` for a clean file or
-/// the damage error (every call) for a damaged one.
+/// Lends a recording's frames in time order; after the last one `Ok(None)`, but for a damaged
+/// file the damage error first (once: the stream then ends, as a device's loop expects).
 #[derive(Clone, Debug)]
 pub struct FrameCursor<'r> {
     rec: &'r Recording,
     next: usize,
+    /// The damage was handed out.
+    reported: bool,
     /// The replay's clock, set to each frame's time as it is lent.
     clock: Option<ReplayClock>,
 }
@@ -1013,14 +1048,20 @@ impl FrameSource for FrameCursor<'_> {
             Some(frame) => {
                 self.next += 1;
                 if let Some(c) = &self.clock {
-                    c.t_ns.set(c.t_ns.get().max(frame.t_ns()));
+                    let at = self.rec.frames[self.next - 1].received_ns;
+                    c.t_ns.set(c.t_ns.get().max(at));
                 }
                 Ok(Some(f(&frame)))
             }
-            None => self.rec.check().map(|()| None),
+            None if self.reported => Ok(None),
+            None => {
+                self.reported = true;
+                self.rec.check().map(|()| None)
+            }
         }
     }
 }
+
 /// Something with a time stamp, for [`SampleCursor`].
 pub trait Timed: Copy {
     /// The sample's time, ns.

@@ -235,22 +235,63 @@ impl<W: Write + Seek> RecordingWriter<W> {
     /// (`stride * (height - 1) + width * bytes_per_pixel`), stride padding included; bytes of
     /// `frame.data` beyond that are not stored.
     pub fn write_frame(&mut self, frame: &Frame<'_>) -> Result<(), RecordingError> {
+        self.write_frame_received(frame, frame.t_ns)
+    }
+
+    /// Writes one frame that reached the device at `received_ns` (its MCAP log time; the live
+    /// loop's tee records when the pipeline took it). A corrupt frame is written as its header
+    /// alone, flagged.
+    pub fn write_frame_received(
+        &mut self,
+        frame: &Frame<'_>,
+        received_ns: i64,
+    ) -> Result<(), RecordingError> {
         let s = Stream::Frame;
-        self.check_time(s, frame.t_ns)?;
+        self.check_received(s, frame.t_ns, received_ns)?;
         // A `Frame` is consistent by construction (`Frame::new_checked`).
-        let n = wire::frame_pixel_len(frame.width, frame.height, frame.stride, frame.format);
+        let n = if frame.is_corrupt() {
+            0
+        } else {
+            wire::frame_pixel_len(frame.width, frame.height, frame.stride, frame.format)
+        };
         self.scratch.clear();
         self.scratch.reserve(wire::FRAME_HEADER_LEN + n);
         self.scratch
             .extend_from_slice(&wire::encode_frame_header(frame));
         self.scratch.extend_from_slice(&frame.data[..n]);
-        self.emit(s, frame.t_ns, Some(frame.seq))
+        self.emit_at(s, received_ns, frame.t_ns, Some(frame.seq))
+    }
+
+    /// `received_ns` is a valid arrival for a message of time `t_ns` on `s`.
+    fn check_received(&mut self, s: Stream, t_ns: i64, received_ns: i64) -> Result<(), RecordingError> {
+        if t_ns < 0 {
+            return Err(Self::refuse(format!(
+                "{}: t_ns {t_ns} is negative; MCAP times are unsigned",
+                s.topic()
+            )));
+        }
+        if received_ns < t_ns {
+            return Err(Self::refuse(format!(
+                "{}: message of time {t_ns} received at {received_ns}, before it was taken",
+                s.topic()
+            )));
+        }
+        self.check_time(s, received_ns).map(|_| ())
     }
 
     /// Writes one IMU sample (`/imu`). Non-finite values are refused (see the module doc).
     pub fn write_imu(&mut self, imu: &ImuSample) -> Result<(), RecordingError> {
+        self.write_imu_received(imu, imu.t_ns)
+    }
+
+    /// Writes one IMU sample that reached the device at `received_ns` (its MCAP log time).
+    pub fn write_imu_received(
+        &mut self,
+        imu: &ImuSample,
+        received_ns: i64,
+    ) -> Result<(), RecordingError> {
         let s = Stream::Imu;
-        self.check_time(s, imu.t_ns)?;
+        self.check_received(s, imu.t_ns, received_ns)?;
         Self::finite(
             || format!("{} t_ns {}", s.topic(), imu.t_ns),
             &[
@@ -260,7 +301,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
         )?;
         self.scratch.clear();
         self.scratch.extend_from_slice(&wire::encode_imu(imu));
-        self.emit(s, imu.t_ns, None)
+        self.emit_at(s, received_ns, imu.t_ns, None)
     }
 
     /// Writes one visual-odometry pose (`/vo`) that reached the device at its image time (no
@@ -280,21 +321,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
         received_ns: i64,
     ) -> Result<(), RecordingError> {
         let s = Stream::Vo;
-        if vo.t_ns < 0 {
-            return Err(Self::refuse(format!(
-                "{}: t_ns {} is negative; MCAP times are unsigned",
-                s.topic(),
-                vo.t_ns
-            )));
-        }
-        if received_ns < vo.t_ns {
-            return Err(Self::refuse(format!(
-                "{}: pose of image time {} received at {received_ns}, before it was taken",
-                s.topic(),
-                vo.t_ns
-            )));
-        }
-        self.check_time(s, received_ns)?;
+        self.check_received(s, vo.t_ns, received_ns)?;
         Self::finite(
             || format!("{} t_ns {}", s.topic(), vo.t_ns),
             &[("p_map_cam", &vo.p_map_cam), ("q_map_cam", &vo.q_map_cam)],

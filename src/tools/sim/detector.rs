@@ -262,6 +262,7 @@ impl LocalModel for NoisyDetector {
         if frame.width() != INPUT_SIDE as u32
             || frame.height() != INPUT_SIDE as u32
             || frame.format() != PixelFormat::Grey8
+            || frame.is_corrupt()
         {
             return Err(LocalError::BadFrame {
                 width: frame.width(),
