@@ -12,8 +12,9 @@ egopose: egocentric full-body pose in a metric world frame
 usage: egopose <command> [options]      (egopose <command> --help for its options)
 
 device commands:
+  run           the pipeline live: V4L2 camera, IIO IMU, UDP VO (or recordings), pose CSV, tee
   replay        the pipeline over a recording, as on the device: pose CSV, trajectories
-  record        inspect, check and benchmark MCAP session recordings (info, dump, bench)
+  record        capture the sensors; inspect, check and benchmark recordings (capture, info, dump, bench)
   calib         check calibration files (calib check PATH...)
   help          print this text
 ";
@@ -60,6 +61,7 @@ fn main() -> ExitCode {
         Some("calib") => cli::calib::run(rest),
         Some("record") => cli::record::run(rest),
         Some("replay") => cli::replay::run(rest),
+        Some("run") => cli::run::run(rest),
         other => tool(other, rest),
     };
     match result {

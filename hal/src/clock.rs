@@ -11,7 +11,9 @@ pub struct MonotonicClock;
 impl Clock for MonotonicClock {
     fn now_ns(&self) -> i64 {
         let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
-        t.tv_sec.saturating_mul(1_000_000_000).saturating_add(t.tv_nsec)
+        t.tv_sec
+            .saturating_mul(1_000_000_000)
+            .saturating_add(t.tv_nsec)
     }
 }
 

@@ -49,7 +49,9 @@ impl fmt::Display for DatagramError {
             DatagramError::NonFinite => f.write_str("a number is not finite"),
             DatagramError::NegativeTime => f.write_str("t_ns is negative"),
             DatagramError::NotUnitQuaternion => f.write_str("q is not a unit quaternion"),
-            DatagramError::UnknownState => f.write_str("state is neither \"tracking\" nor \"lost\""),
+            DatagramError::UnknownState => {
+                f.write_str("state is neither \"tracking\" nor \"lost\"")
+            }
         }
     }
 }
@@ -59,10 +61,17 @@ impl core::error::Error for DatagramError {}
 fn json_reason(e: serde_json_core::de::Error) -> &'static str {
     use serde_json_core::de::Error as E;
     match e {
-        E::EofWhileParsingObject | E::EofWhileParsingList | E::EofWhileParsingValue
-        | E::EofWhileParsingString | E::EofWhileParsingNumber => "it ends early",
-        E::ExpectedColon | E::ExpectedListCommaOrEnd | E::ExpectedObjectCommaOrEnd
-        | E::ExpectedSomeIdent | E::ExpectedSomeValue | E::KeyMustBeAString => "malformed JSON",
+        E::EofWhileParsingObject
+        | E::EofWhileParsingList
+        | E::EofWhileParsingValue
+        | E::EofWhileParsingString
+        | E::EofWhileParsingNumber => "it ends early",
+        E::ExpectedColon
+        | E::ExpectedListCommaOrEnd
+        | E::ExpectedObjectCommaOrEnd
+        | E::ExpectedSomeIdent
+        | E::ExpectedSomeValue
+        | E::KeyMustBeAString => "malformed JSON",
         E::InvalidNumber | E::InvalidType => "a value has the wrong type or length",
         E::TrailingCharacters => "bytes after the object",
         _ => "a key is missing or a value is malformed",
@@ -119,14 +128,38 @@ mod tests {
         let e = |b: &[u8]| parse_vo(b).unwrap_err();
         assert_eq!(e(b""), DatagramError::Json("it ends early"));
         assert!(matches!(e(b"garbage"), DatagramError::Json(_)));
-        assert_eq!(e(br#"{"t_ns":1 "p"}"#), DatagramError::Json("malformed JSON"));
-        assert!(matches!(e(br#"{"t_ns":1,"p":[0,0],"q":[0,0,0,1],"map_id":0,"state":"lost"}"#), DatagramError::Json(_)));
-        assert!(matches!(e(br#"{"t_ns":1.5,"p":[0,0,0],"q":[0,0,0,1],"map_id":0,"state":"lost"}"#), DatagramError::Json(_)));
-        assert!(matches!(e(br#"{"p":[0,0,0],"q":[0,0,0,1],"map_id":0,"state":"lost"}"#), DatagramError::Json(_)));
-        assert_eq!(e(br#"{"t_ns":-1,"p":[0,0,0],"q":[0,0,0,1],"map_id":0,"state":"lost"}"#), DatagramError::NegativeTime);
-        assert_eq!(e(br#"{"t_ns":1,"p":[0,0,0],"q":[0,0,0,2],"map_id":0,"state":"lost"}"#), DatagramError::NotUnitQuaternion);
-        assert_eq!(e(br#"{"t_ns":1,"p":[0,0,1e39],"q":[0,0,0,1],"map_id":0,"state":"lost"}"#), DatagramError::NonFinite);
-        assert_eq!(e(br#"{"t_ns":1,"p":[0,0,0],"q":[0,0,0,1],"map_id":0,"state":"ok"}"#), DatagramError::UnknownState);
+        assert_eq!(
+            e(br#"{"t_ns":1 "p"}"#),
+            DatagramError::Json("malformed JSON")
+        );
+        assert!(matches!(
+            e(br#"{"t_ns":1,"p":[0,0],"q":[0,0,0,1],"map_id":0,"state":"lost"}"#),
+            DatagramError::Json(_)
+        ));
+        assert!(matches!(
+            e(br#"{"t_ns":1.5,"p":[0,0,0],"q":[0,0,0,1],"map_id":0,"state":"lost"}"#),
+            DatagramError::Json(_)
+        ));
+        assert!(matches!(
+            e(br#"{"p":[0,0,0],"q":[0,0,0,1],"map_id":0,"state":"lost"}"#),
+            DatagramError::Json(_)
+        ));
+        assert_eq!(
+            e(br#"{"t_ns":-1,"p":[0,0,0],"q":[0,0,0,1],"map_id":0,"state":"lost"}"#),
+            DatagramError::NegativeTime
+        );
+        assert_eq!(
+            e(br#"{"t_ns":1,"p":[0,0,0],"q":[0,0,0,2],"map_id":0,"state":"lost"}"#),
+            DatagramError::NotUnitQuaternion
+        );
+        assert_eq!(
+            e(br#"{"t_ns":1,"p":[0,0,1e39],"q":[0,0,0,1],"map_id":0,"state":"lost"}"#),
+            DatagramError::NonFinite
+        );
+        assert_eq!(
+            e(br#"{"t_ns":1,"p":[0,0,0],"q":[0,0,0,1],"map_id":0,"state":"ok"}"#),
+            DatagramError::UnknownState
+        );
         assert_eq!(
             std::format!("{}", e(b"{")),
             "not a VO datagram: it ends early"

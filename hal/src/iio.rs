@@ -118,7 +118,11 @@ impl ScanType {
         }
         let v = word >> self.shift;
         let bits = self.bits as u32;
-        let masked = if bits == 64 { v } else { v & ((1u64 << bits) - 1) };
+        let masked = if bits == 64 {
+            v
+        } else {
+            v & ((1u64 << bits) - 1)
+        };
         if self.signed && bits < 64 && masked >> (bits - 1) & 1 == 1 {
             (masked | !((1u64 << bits) - 1)) as i64
         } else {
@@ -251,7 +255,8 @@ impl ScanLayout {
             gyro: None,
         };
         for c in &self.channels {
-            let raw = c.ty.decode(&scan[c.offset_in_scan..c.offset_in_scan + c.ty.bytes()]);
+            let raw =
+                c.ty.decode(&scan[c.offset_in_scan..c.offset_in_scan + c.ty.bytes()]);
             let v = (raw as f64 + c.offset) * c.scale;
             match c.role {
                 Role::Timestamp => out.t_ns = raw,
@@ -311,7 +316,13 @@ pub struct IioDevice {
 
 /// The `scale` / `offset` of channel `name` of type `ty`: per channel, else shared, else the
 /// default.
-fn channel_value(dir: &Path, ty: &str, name: &str, what: &str, default: f64) -> Result<f64, IioError> {
+fn channel_value(
+    dir: &Path,
+    ty: &str,
+    name: &str,
+    what: &str,
+    default: f64,
+) -> Result<f64, IioError> {
     for file in [format!("in_{name}_{what}"), format!("in_{ty}_{what}")] {
         let p = dir.join(&file);
         if p.exists() {
@@ -321,7 +332,11 @@ fn channel_value(dir: &Path, ty: &str, name: &str, what: &str, default: f64) -> 
                 .ok()
                 .filter(|v| v.is_finite())
                 .ok_or_else(|| {
-                    IioError::new(&p, ErrorKind::Unsupported, format!("{text:?} is not a number"))
+                    IioError::new(
+                        &p,
+                        ErrorKind::Unsupported,
+                        format!("{text:?} is not a number"),
+                    )
                 });
         }
     }
@@ -344,7 +359,11 @@ impl IioDevice {
             .into_iter()
             .find(|d| d.join("enable").exists())
             .ok_or_else(|| {
-                IioError::new(&dir.join("buffer"), ErrorKind::Unsupported, "no buffer/enable")
+                IioError::new(
+                    &dir.join("buffer"),
+                    ErrorKind::Unsupported,
+                    "no buffer/enable",
+                )
             })?;
         // Reconfigure from a stopped buffer.
         write_text(&buffer_dir.join("enable"), "0")?;
@@ -353,7 +372,9 @@ impl IioDevice {
             .filter_map(|e| e.ok())
             .filter_map(|e| {
                 let n = e.file_name().to_string_lossy().into_owned();
-                n.strip_prefix("in_")?.strip_suffix("_en").map(str::to_string)
+                n.strip_prefix("in_")?
+                    .strip_suffix("_en")
+                    .map(str::to_string)
             })
             .collect();
         names.sort();
@@ -361,7 +382,10 @@ impl IioDevice {
             if n == "timestamp" {
                 return Some(Role::Timestamp);
             }
-            for (ty, make) in [("accel", Role::Accel as fn(usize) -> Role), ("anglvel", Role::Gyro)] {
+            for (ty, make) in [
+                ("accel", Role::Accel as fn(usize) -> Role),
+                ("anglvel", Role::Gyro),
+            ] {
                 for (k, a) in AXES.iter().enumerate() {
                     if n == format!("{ty}_{a}") {
                         return Some(make(k));
@@ -383,7 +407,11 @@ impl IioDevice {
             let idx_path = scan_dir.join(format!("in_{n}_index"));
             let idx_text = read_text(&idx_path)?;
             let index = idx_text.parse::<u32>().map_err(|_| {
-                IioError::new(&idx_path, ErrorKind::Unsupported, format!("{idx_text:?} is not an index"))
+                IioError::new(
+                    &idx_path,
+                    ErrorKind::Unsupported,
+                    format!("{idx_text:?} is not an index"),
+                )
             })?;
             let (scale, offset) = match role {
                 Role::Timestamp => (1.0, 0.0),
@@ -415,7 +443,10 @@ impl IioDevice {
                 "no timestamp channel",
             ));
         }
-        for (ty, make) in [("accel", Role::Accel as fn(usize) -> Role), ("anglvel", Role::Gyro)] {
+        for (ty, make) in [
+            ("accel", Role::Accel as fn(usize) -> Role),
+            ("anglvel", Role::Gyro),
+        ] {
             let n = (0..3).filter(|k| has(make(*k))).count();
             if n != 0 && n != 3 {
                 let missing = (0..3).find(|k| !has(make(*k))).expect("one is missing");
@@ -437,20 +468,36 @@ impl IioDevice {
         write_text(&clock, "monotonic\n")?;
         let mut period_ns = None;
         if let Some(hz) = cfg.sampling_hz {
-            let f = ["sampling_frequency", "in_accel_sampling_frequency", "in_anglvel_sampling_frequency"]
-                .into_iter()
-                .map(|n| dir.join(n))
-                .find(|p| p.exists())
-                .ok_or_else(|| {
-                    IioError::new(&dir.join("sampling_frequency"), ErrorKind::Unsupported, "no sampling_frequency")
-                })?;
+            let f = [
+                "sampling_frequency",
+                "in_accel_sampling_frequency",
+                "in_anglvel_sampling_frequency",
+            ]
+            .into_iter()
+            .map(|n| dir.join(n))
+            .find(|p| p.exists())
+            .ok_or_else(|| {
+                IioError::new(
+                    &dir.join("sampling_frequency"),
+                    ErrorKind::Unsupported,
+                    "no sampling_frequency",
+                )
+            })?;
             write_text(&f, &format!("{hz}"))?;
             let got = read_text(&f)?;
             let got_hz: f64 = got.parse().map_err(|_| {
-                IioError::new(&f, ErrorKind::Unsupported, format!("{got:?} is not a frequency"))
+                IioError::new(
+                    &f,
+                    ErrorKind::Unsupported,
+                    format!("{got:?} is not a frequency"),
+                )
             })?;
             if got_hz.is_nan() || got_hz <= 0.0 {
-                return Err(IioError::new(&f, ErrorKind::Unsupported, format!("frequency {got_hz}")));
+                return Err(IioError::new(
+                    &f,
+                    ErrorKind::Unsupported,
+                    format!("frequency {got_hz}"),
+                ));
             }
             period_ns = Some((1e9 / got_hz).round() as i64);
         }
@@ -458,7 +505,11 @@ impl IioDevice {
         write_text(&buffer_dir.join("enable"), "1")?;
         let layout = ScanLayout::place(channels);
         let file = File::open(dev).map_err(|e| {
-            IioError::new(dev, ErrorKind::Disconnected, format!("cannot open the character device: {e}"))
+            IioError::new(
+                dev,
+                ErrorKind::Disconnected,
+                format!("cannot open the character device: {e}"),
+            )
         })?;
         Ok(IioDevice {
             dir: dir.to_path_buf(),
@@ -645,7 +696,10 @@ impl Merger {
     /// The accelerometer at `t` (which is at or before the newest accelerometer scan).
     fn accel_at(&self, t: i64) -> [f64; 3] {
         let i = self.accel.partition_point(|(ta, _)| *ta < t);
-        match (i.checked_sub(1).and_then(|k| self.accel.get(k)), self.accel.get(i)) {
+        match (
+            i.checked_sub(1).and_then(|k| self.accel.get(k)),
+            self.accel.get(i),
+        ) {
             (Some(&(t0, a0)), Some(&(t1, a1))) if t1 > t0 => {
                 let f = (t - t0) as f64 / (t1 - t0) as f64;
                 core::array::from_fn(|k| a0[k] + (a1[k] - a0[k]) * f)
@@ -684,10 +738,12 @@ impl IioImu {
     /// sensor axes the unit quaternion `mount` (`[x, y, z, w]`) rotates into the IMU frame.
     pub fn new(devices: Vec<IioDevice>, mount: [f64; 4]) -> Result<IioImu, IioError> {
         let has = |d: &IioDevice, accel: bool| {
-            d.layout
-                .channels
-                .iter()
-                .any(|c| matches!((c.role, accel), (Role::Accel(_), true) | (Role::Gyro(_), false)))
+            d.layout.channels.iter().any(|c| {
+                matches!(
+                    (c.role, accel),
+                    (Role::Accel(_), true) | (Role::Gyro(_), false)
+                )
+            })
         };
         let ok = match devices.as_slice() {
             [d] => has(d, true) && has(d, false),
@@ -733,12 +789,18 @@ impl IioImu {
     /// Waits up to `timeout` for any device to have data, reads each that has, and hands
     /// every sample that became complete to `f`. [`Read::Ended`] once every device's stream has
     /// ended.
-    pub fn read(&mut self, timeout: Duration, mut f: impl FnMut(ImuSample)) -> Result<Read, IioError> {
+    pub fn read(
+        &mut self,
+        timeout: Duration,
+        mut f: impl FnMut(ImuSample),
+    ) -> Result<Read, IioError> {
         let ts = rustix::time::Timespec {
             tv_sec: timeout.as_secs() as i64,
             tv_nsec: timeout.subsec_nanos() as i64,
         };
-        let open: Vec<usize> = (0..self.devices.len()).filter(|k| !self.ended[*k]).collect();
+        let open: Vec<usize> = (0..self.devices.len())
+            .filter(|k| !self.ended[*k])
+            .collect();
         if open.is_empty() {
             return Ok(Read::Ended);
         }
@@ -804,7 +866,10 @@ mod tests {
     #[test]
     fn scan_types_parse_and_decode() {
         let t = ScanType::parse("le:s16/16>>0").unwrap();
-        assert_eq!((t.big_endian, t.signed, t.bits, t.storage_bits, t.shift), (false, true, 16, 16, 0));
+        assert_eq!(
+            (t.big_endian, t.signed, t.bits, t.storage_bits, t.shift),
+            (false, true, 16, 16, 0)
+        );
         assert_eq!(t.decode(&(-1234i16).to_le_bytes()), -1234);
         let be = ScanType::parse("be:s16/16>>0").unwrap();
         assert_eq!(be.decode(&(-2i16).to_be_bytes()), -2);
@@ -816,10 +881,23 @@ mod tests {
         let ts = ScanType::parse("le:s64/64>>0\n").unwrap();
         assert_eq!(ts.decode(&i64::MIN.to_le_bytes()), i64::MIN);
         assert_eq!(ScanType::parse("le:s16/32X2>>0").unwrap().repeat, 2);
-        for bad in ["", "xe:s16/16>>0", "le:q16/16>>0", "le:s16/16", "le:s17/16>>0", "le:s16/24>>0", "le:s16/16>>16", "le:s16/16X0>>0"] {
+        for bad in [
+            "",
+            "xe:s16/16>>0",
+            "le:q16/16>>0",
+            "le:s16/16",
+            "le:s17/16>>0",
+            "le:s16/24>>0",
+            "le:s16/16>>16",
+            "le:s16/16X0>>0",
+        ] {
             assert!(ScanType::parse(bad).is_err(), "{bad:?}");
         }
-        assert!(ScanType::parse("le:s17/16>>0").unwrap_err().contains("\"le:s17/16>>0\""));
+        assert!(
+            ScanType::parse("le:s17/16>>0")
+                .unwrap_err()
+                .contains("\"le:s17/16>>0\"")
+        );
     }
 
     fn ch(name: &str, role: Role, index: u32, ty: &str) -> Channel {
@@ -870,7 +948,12 @@ mod tests {
         m.gyro(25, [4.0; 3], &mut out);
         assert_eq!(
             got,
-            [(5, 1.0, 10.0), (15, 2.0, 15.0), (20, 3.0, 20.0), (25, 4.0, 25.0)]
+            [
+                (5, 1.0, 10.0),
+                (15, 2.0, 15.0),
+                (20, 3.0, 20.0),
+                (25, 4.0, 25.0)
+            ]
         );
     }
 

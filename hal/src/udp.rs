@@ -83,15 +83,28 @@ impl UdpVo {
         };
         let sa = addr
             .to_socket_addrs()
-            .map_err(|e| err(ErrorKind::Unsupported, format!("not a HOST:PORT address: {e}")))?
+            .map_err(|e| {
+                err(
+                    ErrorKind::Unsupported,
+                    format!("not a HOST:PORT address: {e}"),
+                )
+            })?
             .next()
-            .ok_or_else(|| err(ErrorKind::Unsupported, "the host resolves to no address".into()))?;
-        let socket = UdpSocket::bind(sa).map_err(|e| err(ErrorKind::Io, format!("cannot bind: {e}")))?;
+            .ok_or_else(|| {
+                err(
+                    ErrorKind::Unsupported,
+                    "the host resolves to no address".into(),
+                )
+            })?;
+        let socket =
+            UdpSocket::bind(sa).map_err(|e| err(ErrorKind::Io, format!("cannot bind: {e}")))?;
         socket
             .set_read_timeout(Some(timeout.max(Duration::from_millis(1))))
             .map_err(|e| err(ErrorKind::Io, format!("cannot set the timeout: {e}")))?;
         Ok(UdpVo {
-            addr: socket.local_addr().map_or(addr.to_string(), |a| a.to_string()),
+            addr: socket
+                .local_addr()
+                .map_or(addr.to_string(), |a| a.to_string()),
             socket,
             buf: [0; DATAGRAM_MAX],
             counters: UdpCounters::default(),
@@ -132,7 +145,9 @@ impl UdpVo {
         };
         if n == DATAGRAM_MAX {
             self.counters.oversized += 1;
-            return Ok(Recv::Dropped(DatagramError::Json("longer than the receive buffer")));
+            return Ok(Recv::Dropped(DatagramError::Json(
+                "longer than the receive buffer",
+            )));
         }
         match parse_vo(&self.buf[..n]) {
             Ok(v) => {

@@ -304,7 +304,9 @@ impl V4l2Camera {
         fmt.width = self.cfg.width;
         fmt.height = self.cfg.height;
         fmt.fourcc = want;
-        let got = dev.set_format(&fmt).map_err(|e| self.io("VIDIOC_S_FMT", e))?;
+        let got = dev
+            .set_format(&fmt)
+            .map_err(|e| self.io("VIDIOC_S_FMT", e))?;
         if (got.width, got.height, got.fourcc) != (self.cfg.width, self.cfg.height, want) {
             return Err(self.err(
                 ErrorKind::Unsupported,
@@ -319,7 +321,10 @@ impl V4l2Camera {
         if (got.stride as usize) < row {
             return Err(self.err(
                 ErrorKind::Unsupported,
-                format!("the driver's stride {} is below one row ({row} bytes)", got.stride),
+                format!(
+                    "the driver's stride {} is below one row ({row} bytes)",
+                    got.stride
+                ),
             ));
         }
         if let Ok(c) = dev.control(V4L2_CID_EXPOSURE_ABSOLUTE)
@@ -345,7 +350,10 @@ impl V4l2Camera {
                 Ok(()) => drop(stream),
                 Err(e) if e.raw_os_error() == Some(19) => drop(stream),
                 Err(e) => {
-                    log::warn!("v4l:{}: STREAMOFF failed ({e}); the stream is leaked", self.path.display());
+                    log::warn!(
+                        "v4l:{}: STREAMOFF failed ({e}); the stream is leaked",
+                        self.path.display()
+                    );
                     self.counters.leaked_streams += 1;
                     std::mem::forget(stream);
                 }
@@ -357,9 +365,7 @@ impl V4l2Camera {
     /// Tries to reopen after an unplug, no more often than the backoff allows.
     fn reopen(&mut self) -> Result<(), V4l2Error> {
         let now = Instant::now();
-        let (at, backoff) = self
-            .next_try
-            .unwrap_or((now, Duration::from_millis(100)));
+        let (at, backoff) = self.next_try.unwrap_or((now, Duration::from_millis(100)));
         if now < at {
             std::thread::sleep((at - now).min(self.cfg.timeout));
             if Instant::now() < at {
@@ -373,7 +379,10 @@ impl V4l2Camera {
                 Ok(())
             }
             Err(e) => {
-                self.next_try = Some((Instant::now() + backoff, (backoff * 2).min(Duration::from_secs(2))));
+                self.next_try = Some((
+                    Instant::now() + backoff,
+                    (backoff * 2).min(Duration::from_secs(2)),
+                ));
                 Err(e)
             }
         }
@@ -393,8 +402,14 @@ impl FrameSource for V4l2Camera {
         if self.stream.is_none() {
             self.reopen()?;
         }
-        let (w, h, format, stride) = (self.cfg.width, self.cfg.height, self.cfg.format, self.stride);
-        let frame_bytes = stride as usize * (h as usize - 1) + w as usize * format.bytes_per_pixel();
+        let (w, h, format, stride) = (
+            self.cfg.width,
+            self.cfg.height,
+            self.cfg.format,
+            self.stride,
+        );
+        let frame_bytes =
+            stride as usize * (h as usize - 1) + w as usize * format.bytes_per_pixel();
         let (readout_ns, period) = (self.cfg.readout_us as i64 * 1000, self.cfg.frame_period_ns);
         let exposure_ns = self.exposure_ns;
         let (_, stream) = self.stream.as_mut().expect("started above");
@@ -476,14 +491,35 @@ mod tests {
     fn timestamps_become_mid_exposure_by_their_source() {
         let mut t = Tracker::default();
         // End of frame (the default): minus readout and half the exposure.
-        let c = t.convert(&meta(0, 1_000_000, MONO), 100, 0, 8_000_000, 12_000_000, 40_000_000);
+        let c = t.convert(
+            &meta(0, 1_000_000, MONO),
+            100,
+            0,
+            8_000_000,
+            12_000_000,
+            40_000_000,
+        );
         assert_eq!(c.t_ns, 1_000_000_000 - 12_000_000 - 4_000_000);
         assert!(!c.restamped && !c.corrupt);
         // Start of exposure: plus half the exposure.
-        let c = t.convert(&meta(1, 1_040_000, MONO | SOE), 100, 0, 8_000_000, 12_000_000, 40_000_000);
+        let c = t.convert(
+            &meta(1, 1_040_000, MONO | SOE),
+            100,
+            0,
+            8_000_000,
+            12_000_000,
+            40_000_000,
+        );
         assert_eq!(c.t_ns, 1_040_000_000 + 4_000_000);
         // Not monotonic: the dequeue time stands in.
-        let c = t.convert(&meta(2, 5, 0x4000), 100, 2_000_000_000, 8_000_000, 0, 40_000_000);
+        let c = t.convert(
+            &meta(2, 5, 0x4000),
+            100,
+            2_000_000_000,
+            8_000_000,
+            0,
+            40_000_000,
+        );
         assert_eq!((c.t_ns, c.restamped), (2_000_000_000 - 4_000_000, true));
     }
 
@@ -491,7 +527,8 @@ mod tests {
     fn sequence_jumps_stay_and_a_reopen_skips_the_outage() {
         let mut t = Tracker::default();
         let s = |t: &mut Tracker, seq: u32, ms: i64| {
-            t.convert(&meta(seq, ms * 1000, MONO), 100, 0, 0, 0, 40_000_000).seq
+            t.convert(&meta(seq, ms * 1000, MONO), 100, 0, 0, 0, 40_000_000)
+                .seq
         };
         assert_eq!(s(&mut t, 7, 0), 0);
         assert_eq!(s(&mut t, 8, 40), 1);
@@ -505,7 +542,10 @@ mod tests {
     #[test]
     fn flagged_and_short_buffers_are_corrupt() {
         let mut t = Tracker::default();
-        assert!(t.convert(&meta(0, 0, MONO | ERROR), 100, 0, 0, 0, 1).corrupt);
+        assert!(
+            t.convert(&meta(0, 0, MONO | ERROR), 100, 0, 0, 0, 1)
+                .corrupt
+        );
         assert!(t.convert(&meta(1, 40, MONO), 101, 0, 0, 0, 1).corrupt);
         assert!(!t.convert(&meta(2, 80, MONO), 100, 0, 0, 0, 1).corrupt);
     }

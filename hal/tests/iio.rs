@@ -24,7 +24,12 @@ struct Ch(&'static str, u32, &'static str);
 /// Writes a fake device directory: `scan_elements/in_<ch>_{en,index,type}`, the files the
 /// reader writes (`buffer/{enable,length}`, `current_timestamp_clock`, `sampling_frequency`),
 /// the given scale files, and a FIFO as its character device. Returns (dir, fifo).
-fn fake_device(root: &Path, name: &str, chans: &[Ch], files: &[(&str, &str)]) -> (PathBuf, PathBuf) {
+fn fake_device(
+    root: &Path,
+    name: &str,
+    chans: &[Ch],
+    files: &[(&str, &str)],
+) -> (PathBuf, PathBuf) {
     let dir = root.join(name);
     std::fs::create_dir_all(dir.join("scan_elements")).unwrap();
     std::fs::create_dir_all(dir.join("buffer")).unwrap();
@@ -46,7 +51,12 @@ fn fake_device(root: &Path, name: &str, chans: &[Ch], files: &[(&str, &str)]) ->
         std::fs::write(dir.join(f), v).unwrap();
     }
     let fifo = root.join(format!("{name}.fifo"));
-    rustix::fs::mkfifoat(rustix::fs::CWD, &fifo, rustix::fs::Mode::from_raw_mode(0o600)).unwrap();
+    rustix::fs::mkfifoat(
+        rustix::fs::CWD,
+        &fifo,
+        rustix::fs::Mode::from_raw_mode(0o600),
+    )
+    .unwrap();
     (dir, fifo)
 }
 
@@ -92,7 +102,10 @@ fn bmi160_one_device_little_endian_shared_scales() {
             Ch("timestamp", 6, "le:s64/64>>0"),
             Ch("temp", 7, "le:s16/16>>0"),
         ],
-        &[("in_anglvel_scale", "0.001065264\n"), ("in_accel_scale", "0.000598\n")],
+        &[
+            ("in_anglvel_scale", "0.001065264\n"),
+            ("in_accel_scale", "0.000598\n"),
+        ],
     );
     let scans: Vec<Vec<u8>> = (0..100i64)
         .map(|k| {
@@ -113,12 +126,21 @@ fn bmi160_one_device_little_endian_shared_scales() {
     let dev = IioDevice::open(&dir, &fifo, &cfg).unwrap();
     assert_eq!(dev.layout().size, 24);
     // What the reader set up.
-    let read = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap().trim().to_string();
+    let read = |f: &str| {
+        std::fs::read_to_string(dir.join(f))
+            .unwrap()
+            .trim()
+            .to_string()
+    };
     assert_eq!(read("current_timestamp_clock"), "monotonic");
     assert_eq!(read("buffer/enable"), "1");
     assert_eq!(read("buffer/length"), "512");
     assert_eq!(read("sampling_frequency"), "1000");
-    assert_eq!(read("scan_elements/in_temp_en"), "0", "channels it does not use are off");
+    assert_eq!(
+        read("scan_elements/in_temp_en"),
+        "0",
+        "channels it does not use are off"
+    );
     assert_eq!(read("scan_elements/in_accel_z_en"), "1");
     let mut imu = IioImu::new(vec![dev], ID).unwrap();
     let mut got = Vec::new();
@@ -128,10 +150,14 @@ fn bmi160_one_device_little_endian_shared_scales() {
     let s = got[3];
     assert_eq!(s.t_ns, 1_003_000_000);
     assert!((s.gyro_rad_s[1] - (-200.0 * 0.001065264) as f32).abs() < 1e-6);
-    assert!((s.accel_m_s2[2] - 16384.0 * 0.000598) .abs() < 1e-4);
+    assert!((s.accel_m_s2[2] - 16384.0 * 0.000598).abs() < 1e-4);
     assert_eq!(imu.devices()[0].counters().gaps, 0);
     drop(imu);
-    assert_eq!(read("buffer/enable"), "0", "dropping the device stops its buffer");
+    assert_eq!(
+        read("buffer/enable"),
+        "0",
+        "dropping the device stops its buffer"
+    );
 }
 
 /// inv_icm42600: an accelerometer and a gyro device, big-endian s16 x, y, z and temperature,
@@ -140,7 +166,8 @@ fn bmi160_one_device_little_endian_shared_scales() {
 fn icm42600_two_big_endian_devices_merge_by_time() {
     let root = tmp("icm42600");
     let chans = |ty: &'static str| -> Vec<Ch> {
-        let n = |a: &'static str| -> &'static str { Box::leak(format!("{ty}_{a}").into_boxed_str()) };
+        let n =
+            |a: &'static str| -> &'static str { Box::leak(format!("{ty}_{a}").into_boxed_str()) };
         vec![
             Ch(n("x"), 0, "be:s16/16>>0"),
             Ch(n("y"), 1, "be:s16/16>>0"),
@@ -149,8 +176,18 @@ fn icm42600_two_big_endian_devices_merge_by_time() {
             Ch("timestamp", 4, "le:s64/64>>0"),
         ]
     };
-    let (adir, afifo) = fake_device(&root, "iio:device1", &chans("accel"), &[("in_accel_scale", "0.0047856\n")]);
-    let (gdir, gfifo) = fake_device(&root, "iio:device2", &chans("anglvel"), &[("in_anglvel_scale", "0.0010652\n")]);
+    let (adir, afifo) = fake_device(
+        &root,
+        "iio:device1",
+        &chans("accel"),
+        &[("in_accel_scale", "0.0047856\n")],
+    );
+    let (gdir, gfifo) = fake_device(
+        &root,
+        "iio:device2",
+        &chans("anglvel"),
+        &[("in_anglvel_scale", "0.0010652\n")],
+    );
     // Accel at 500 Hz (t = 0, 2, 4 ... ms), gyro at 1 kHz offset by 0.5 ms.
     // The temperature is not enabled, so a scan is x, y, z, padding to 8, the timestamp.
     let scan = |v: [i16; 3], t: i64| {
@@ -163,8 +200,12 @@ fn icm42600_two_big_endian_devices_merge_by_time() {
         s
     };
     let base = 5_000_000_000i64;
-    let a: Vec<Vec<u8>> = (0..50).map(|k| scan([0, 0, (k * 10) as i16], base + k * 2_000_000)).collect();
-    let g: Vec<Vec<u8>> = (0..90).map(|k| scan([k as i16, 0, 0], base + 500_000 + k * 1_000_000)).collect();
+    let a: Vec<Vec<u8>> = (0..50)
+        .map(|k| scan([0, 0, (k * 10) as i16], base + k * 2_000_000))
+        .collect();
+    let g: Vec<Vec<u8>> = (0..90)
+        .map(|k| scan([k as i16, 0, 0], base + 500_000 + k * 1_000_000))
+        .collect();
     let (wa, wg) = (feed(&afifo, a), feed(&gfifo, g));
     let cfg = IioConfig::default();
     let acc = IioDevice::open(&adir, &afifo, &cfg).unwrap();
@@ -183,7 +224,11 @@ fn icm42600_two_big_endian_devices_merge_by_time() {
     let s = got[11]; // gyro k = 11 at 11.5 ms: accel z interpolated between 10 ms (50) and 12 ms (60)
     assert_eq!(s.t_ns, base + 11_500_000);
     assert!((s.gyro_rad_s[0] - 11.0 * 0.0010652).abs() < 1e-6);
-    assert!((s.accel_m_s2[2] - -(57.5 * 0.0047856) as f32).abs() < 1e-5, "{}", s.accel_m_s2[2]);
+    assert!(
+        (s.accel_m_s2[2] - -(57.5 * 0.0047856) as f32).abs() < 1e-5,
+        "{}",
+        s.accel_m_s2[2]
+    );
 }
 
 /// st_lsm6dsx: two devices, little-endian, a scale file per channel and an offset.
@@ -226,14 +271,20 @@ fn lsm6dsx_per_channel_scales_and_offsets() {
         s.extend_from_slice(&t.to_le_bytes());
         s
     };
-    let wa = feed(&fifo, vec![scan([90, 90, 90], 100), scan([90, 90, 90], 200)]);
+    let wa = feed(
+        &fifo,
+        vec![scan([90, 90, 90], 100), scan([90, 90, 90], 200)],
+    );
     let wg = feed(&gfifo, vec![scan([1, 2, 3], 150)]);
     let cfg = IioConfig {
         sampling_hz: None,
         buffer_scans: 64,
     };
     let mut imu = IioImu::new(
-        vec![IioDevice::open(&dir, &fifo, &cfg).unwrap(), IioDevice::open(&gdir, &gfifo, &cfg).unwrap()],
+        vec![
+            IioDevice::open(&dir, &fifo, &cfg).unwrap(),
+            IioDevice::open(&gdir, &gfifo, &cfg).unwrap(),
+        ],
         ID,
     )
     .unwrap();
@@ -241,7 +292,11 @@ fn lsm6dsx_per_channel_scales_and_offsets() {
     read_all(&mut imu, &mut got);
     wa.join().unwrap();
     wg.join().unwrap();
-    assert_eq!(got.len(), 1, "the gyro scan at 150, between the accelerometer's at 100 and 200");
+    assert_eq!(
+        got.len(),
+        1,
+        "the gyro scan at 150, between the accelerometer's at 100 and 200"
+    );
     assert_eq!(got[0].accel_m_s2, [0.1, 0.2, 0.4]);
     assert_eq!(got[0].gyro_rad_s, [0.01, 0.02, 0.03]);
 }
@@ -280,7 +335,10 @@ fn partial_scans_out_of_order_and_gaps() {
     let fifo2 = fifo.clone();
     let w = std::thread::spawn(move || {
         use std::io::Write;
-        let mut f = std::fs::OpenOptions::new().write(true).open(&fifo2).unwrap();
+        let mut f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(&fifo2)
+            .unwrap();
         f.write_all(&bytes).unwrap();
         f.flush().unwrap();
         std::thread::sleep(Duration::from_millis(50));
@@ -312,22 +370,43 @@ fn broken_devices_are_clear_errors_naming_the_file() {
     let ts = Ch("timestamp", 3, "le:s64/64>>0");
     // accel_y missing.
     let e = open(
-        &[Ch("accel_x", 0, "le:s16/16>>0"), Ch("accel_z", 2, "le:s16/16>>0"), Ch("timestamp", 3, "le:s64/64>>0")],
+        &[
+            Ch("accel_x", 0, "le:s16/16>>0"),
+            Ch("accel_z", 2, "le:s16/16>>0"),
+            Ch("timestamp", 3, "le:s64/64>>0"),
+        ],
         &[],
         "no-y",
     );
     assert_eq!(e.kind, ErrorKind::Unsupported);
-    assert!(e.to_string().contains("in_accel_y_en: channel accel_y missing"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("in_accel_y_en: channel accel_y missing"),
+        "{e}"
+    );
     // A type that does not parse.
     let e = open(
-        &[Ch("accel_x", 0, "le:s16/16>>0"), Ch("accel_y", 1, "le:s16"), Ch("accel_z", 2, "le:s16/16>>0"), ts],
+        &[
+            Ch("accel_x", 0, "le:s16/16>>0"),
+            Ch("accel_y", 1, "le:s16"),
+            Ch("accel_z", 2, "le:s16/16>>0"),
+            ts,
+        ],
         &[],
         "bad-type",
     );
-    assert!(e.to_string().contains("in_accel_y_type: \"le:s16\" is not an IIO scan type"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("in_accel_y_type: \"le:s16\" is not an IIO scan type"),
+        "{e}"
+    );
     // No timestamp.
     let e = open(
-        &[Ch("accel_x", 0, "le:s16/16>>0"), Ch("accel_y", 1, "le:s16/16>>0"), Ch("accel_z", 2, "le:s16/16>>0")],
+        &[
+            Ch("accel_x", 0, "le:s16/16>>0"),
+            Ch("accel_y", 1, "le:s16/16>>0"),
+            Ch("accel_z", 2, "le:s16/16>>0"),
+        ],
         &[],
         "no-ts",
     );
@@ -343,7 +422,11 @@ fn broken_devices_are_clear_errors_naming_the_file() {
         &[("in_accel_scale", "fast\n")],
         "bad-scale",
     );
-    assert!(e.to_string().contains("in_accel_scale: \"fast\" is not a number"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("in_accel_scale: \"fast\" is not a number"),
+        "{e}"
+    );
     // Not an IIO buffer device at all.
     let e = IioDevice::open(&root, Path::new("/nonexistent"), &cfg).unwrap_err();
     assert!(e.to_string().contains("scan_elements"), "{e}");
@@ -362,6 +445,10 @@ fn broken_devices_are_clear_errors_naming_the_file() {
     let w = feed(&fifo, vec![]);
     let d = IioDevice::open(&dir, &fifo, &cfg).unwrap();
     let e = IioImu::new(vec![d], ID).unwrap_err();
-    assert!(e.to_string().contains("need one device with accel and anglvel"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("need one device with accel and anglvel"),
+        "{e}"
+    );
     w.join().unwrap();
 }

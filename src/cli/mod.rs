@@ -4,6 +4,7 @@
 pub mod calib;
 pub mod record;
 pub mod replay;
+pub mod run;
 
 #[cfg(feature = "tools")]
 pub mod tool;

@@ -19,10 +19,14 @@ use egopose_hal::{Frame, FrameSource, ImuSample, PixelFormat, TrackStatus, VoPos
 use lexopt::prelude::*;
 
 const HELP: &str = "\
-usage: egopose record info FILE
+usage: egopose record capture [--config FILE] [--camera SRC] [--imu SRC] [--imu-dev PATH]
+                              [--vo SRC] --duration S --out FILE
+       egopose record info FILE
        egopose record dump FILE [--topic TOPIC] [--limit N]
        egopose record bench [--seconds S] [--width W] [--height H] [--out FILE]
 
+  capture  the sensors alone into a session recording (sources as for `egopose run`): every
+           frame, IMU sample and VO pose with the time the sensor gave it and its arrival
   info   summary (channels, counts, time span, rates, metadata); checks the whole file and
          exits with an error naming the damage (what, byte offset) if there is any
   dump   every message in time order, one line each
@@ -42,11 +46,58 @@ pub fn run(args: Vec<OsString>) -> anyhow::Result<()> {
         Some(other) => bail!("{}\n\n{HELP}", other.unexpected()),
     };
     match sub.as_str() {
+        "capture" => capture(p),
         "info" => info(p),
         "dump" => dump(p),
         "bench" => bench(p),
         other => bail!("unknown record command {other:?}\n\n{HELP}"),
     }
+}
+
+fn capture(mut p: lexopt::Parser) -> anyhow::Result<()> {
+    use crate::cli::run::{SourceArgs, stop_flag};
+    let mut src = SourceArgs::default();
+    let (mut out, mut duration) = (None::<PathBuf>, None::<f64>);
+    while let Some(arg) = p.next()? {
+        match arg {
+            Long(n) if SourceArgs::NAMES.contains(&n) => {
+                let n = n.to_string();
+                src.set(&n, p.value()?.string()?);
+            }
+            Long("out") => out = Some(p.value()?.into()),
+            Long("duration") => duration = Some(p.value()?.parse()?),
+            Long("help") | Short('h') => {
+                print!("{HELP}");
+                return Ok(());
+            }
+            _ => bail!("{}\n\n{HELP}", arg.unexpected()),
+        }
+    }
+    let out = out.context("record capture: --out FILE is required")?;
+    let d = duration.context("record capture: --duration S is required")?;
+    if !(d.is_finite() && d > 0.0) {
+        bail!("--duration {d}: must be a positive number of seconds");
+    }
+    let o = egopose::device::board::RunOptions {
+        config: src.config()?,
+        imu_dev: src.imu_dev,
+        out: None,
+        record: None,
+        duration_s: Some(d),
+        health: false,
+    };
+    let stop = stop_flag()?;
+    let s = egopose::device::board::capture(&o, &out, &stop)?;
+    println!(
+        "{}: {} frames, {} IMU samples, {} VO poses in {:.1} s; camera errors {}",
+        out.display(),
+        s.frames,
+        s.imu,
+        s.vo,
+        s.wall_s,
+        s.camera_errors
+    );
+    Ok(())
 }
 
 fn open(path: &PathBuf) -> anyhow::Result<Recording> {

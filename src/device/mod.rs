@@ -5,6 +5,10 @@
 //! - [`sink`]: the [`crate::hal::PoseSink`]s the loop feeds: the pose CSV and TUM files (the
 //!   MCAP recording writer of the hal is one too).
 //! - [`clock`]: the device's monotonic clock.
+//! - [`board`]: the board's composition (`egopose run`, `egopose record capture`).
+//! - [`live`]: the live sources (V4L2 camera, IIO and UDP capture threads and their bounded
+//!   queues, recordings played in real time) and the recording tee; [`config`]: the board's
+//!   TOML configuration.
 //! - [`tract`]: the local pose CNN run by tract (load, check, run per frame).
 //! - [`calib`]: calibration file loaders (the JSON of the MPI rigs, OCamCalib's text file).
 //! - [`csv`], [`tum`]: the pose CSV of the evaluation contract and TUM trajectory files.
@@ -14,10 +18,13 @@
 //!
 //! A device build (`--no-default-features --features device`) links this module and the core,
 //! and none of [`crate::tools`].
+pub mod board;
 pub mod calib;
 pub mod clock;
+pub mod config;
 pub mod csv;
 pub mod heap;
+pub mod live;
 pub mod run;
 pub mod session;
 pub mod settings;

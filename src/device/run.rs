@@ -204,8 +204,12 @@ fn drain_inputs<I, V, M, C>(
         imu_batch.clear();
         vo_batch.clear();
         let f = o.frames;
-        drain(imu_batch, &mut o.imu_ended, &mut o.imu_fault, f, || imu.poll_imu(now));
-        drain(vo_batch, &mut o.vo_ended, &mut o.vo_fault, f, || vo.poll_vo(now));
+        drain(imu_batch, &mut o.imu_ended, &mut o.imu_fault, f, || {
+            imu.poll_imu(now)
+        });
+        drain(vo_batch, &mut o.vo_ended, &mut o.vo_fault, f, || {
+            vo.poll_vo(now)
+        });
         o.imu_samples += imu_batch.len() as u64;
         o.vo_poses += vo_batch.len() as u64;
         imu_batch.iter().for_each(|s| obs.imu_in(s, now));

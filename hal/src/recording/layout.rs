@@ -69,7 +69,11 @@ impl Stream {
     /// (`/pose` files of layout v1, before the camera pose, are still read).
     pub fn read_version(self, schema_name: &str) -> Option<u32> {
         if schema_name == self.schema_name() {
-            return Some(if matches!(self, Stream::Pose | Stream::Frame) { 2 } else { 1 });
+            return Some(if matches!(self, Stream::Pose | Stream::Frame) {
+                2
+            } else {
+                1
+            });
         }
         let v1 = match self {
             Stream::Pose => "egopose.PoseRecord.v1",

@@ -263,7 +263,12 @@ impl<W: Write + Seek> RecordingWriter<W> {
     }
 
     /// `received_ns` is a valid arrival for a message of time `t_ns` on `s`.
-    fn check_received(&mut self, s: Stream, t_ns: i64, received_ns: i64) -> Result<(), RecordingError> {
+    fn check_received(
+        &mut self,
+        s: Stream,
+        t_ns: i64,
+        received_ns: i64,
+    ) -> Result<(), RecordingError> {
         if t_ns < 0 {
             return Err(Self::refuse(format!(
                 "{}: t_ns {t_ns} is negative; MCAP times are unsigned",

@@ -1,0 +1,168 @@
+//! `egopose run` end to end without sensors: a simulated session played live as camera, IMU
+//! and VO (`mcap:` sources, at the recording's own pace on the device's clock), its poses
+//! written and every input teed into a recording; `egopose replay` of the tee gives the same
+//! pose CSV, byte for byte. And `egopose record capture` from the same sources, and clear
+//! errors for bad sources and config files.
+#![cfg(feature = "tools")] // the session comes from the simulator
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use egopose::hal::recording::Recording;
+
+fn egopose(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_egopose"))
+        .args(args)
+        .output()
+        .expect("running egopose")
+}
+
+fn ok(args: &[&str]) -> String {
+    let o = egopose(args);
+    assert!(
+        o.status.success(),
+        "egopose {args:?} failed:\n{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn dir() -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("live_run");
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn a_live_run_from_a_recording_replays_to_the_same_records() {
+    let d = dir();
+    let rec = d.join("walk.mcap");
+    ok(&["sim", "--duration", "4", "--out", s(&rec)]);
+    let src = format!("mcap:{}", s(&rec));
+    let (live_csv, tee) = (d.join("live.csv"), d.join("tee.mcap"));
+    let out = ok(&[
+        "run",
+        "--camera",
+        &src,
+        "--imu",
+        &src,
+        "--vo",
+        &src,
+        "--out",
+        s(&live_csv),
+        "--record",
+        s(&tee),
+        "--no-health",
+    ]);
+    assert!(out.contains("101 frames -> 101 records"), "{out}");
+    let t = Recording::open(&tee).unwrap();
+    t.check().unwrap();
+    assert_eq!(t.frame_count(), 101);
+    assert!(t.imu().len() > 1500 && !t.vo().is_empty());
+    assert_eq!(t.session().unwrap()["source"], "egopose run");
+    // The replay of the tee: the same records, byte for byte.
+    let replay_csv = d.join("replay.csv");
+    ok(&["replay", s(&tee), "--out", s(&replay_csv), "--no-progress"]);
+    let (a, b) = (
+        std::fs::read(&live_csv).unwrap(),
+        std::fs::read(&replay_csv).unwrap(),
+    );
+    assert_eq!(a.len(), b.len());
+    assert!(a == b, "the replay of the tee differs from the live run");
+    let rows = egopose::device::csv::read_pose_csv(&live_csv).unwrap();
+    assert_eq!(rows.len(), 101);
+    assert!(
+        rows.iter()
+            .filter(|r| r.status == egopose::hal::TrackStatus::Tracked)
+            .count()
+            > 50
+    );
+
+    // The sensors alone into a recording, for 1.5 s; VO from nowhere.
+    let cap = d.join("capture.mcap");
+    let out = ok(&[
+        "record",
+        "capture",
+        "--camera",
+        &src,
+        "--imu",
+        &src,
+        "--vo",
+        "none",
+        "--duration",
+        "1.5",
+        "--out",
+        s(&cap),
+    ]);
+    let c = Recording::open(&cap).unwrap();
+    c.check().unwrap();
+    assert!(
+        (30..=45).contains(&c.frame_count()),
+        "{out}: {} frames",
+        c.frame_count()
+    );
+    assert!(c.vo().is_empty() && c.imu().len() > 400, "{out}");
+}
+
+#[test]
+fn bad_sources_and_configs_are_clear_errors() {
+    let d = dir();
+    let err = |args: &[&str]| {
+        let o = egopose(args);
+        assert!(!o.status.success(), "egopose {args:?} succeeded");
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let e = err(&[
+        "run",
+        "--camera",
+        "v4l:/dev/video-none",
+        "--imu",
+        "none",
+        "--vo",
+        "none",
+    ]);
+    assert!(e.contains("v4l:/dev/video-none: cannot open"), "{e}");
+    let e = err(&["run", "--camera", "tcp:x"]);
+    assert!(e.contains("camera source \"tcp:x\""), "{e}");
+    let e = err(&[
+        "run",
+        "--camera",
+        "mcap:/nonexistent.mcap",
+        "--imu",
+        "none",
+        "--vo",
+        "none",
+    ]);
+    assert!(e.contains("/nonexistent.mcap"), "{e}");
+    let cfg = d.join("bad.toml");
+    std::fs::write(
+        &cfg,
+        "[camera]\nsource = \"v4l:/dev/video0\"\nwidht = 640\n",
+    )
+    .unwrap();
+    let e = err(&["run", "--config", s(&cfg)]);
+    assert!(e.contains("bad.toml:3: unknown field `widht`"), "{e}");
+    let e = err(&[
+        "run",
+        "--imu",
+        "iio:/nonexistent/iio:device9",
+        "--camera",
+        "v4l:/dev/null",
+    ]);
+    assert!(e.contains("iio:device9") || e.contains("/dev/null"), "{e}");
+    let e = err(&[
+        "run",
+        "--vo",
+        "udp:no-such-host.invalid:5600",
+        "--imu",
+        "none",
+        "--camera",
+        "v4l:/dev/null",
+    ]);
+    assert!(e.contains("udp:no-such-host.invalid:5600"), "{e}");
+}
