@@ -737,6 +737,13 @@ impl IioImu {
     /// The IMU of `devices` (one with both vectors, or one accelerometer and one gyro), whose
     /// sensor axes the unit quaternion `mount` (`[x, y, z, w]`) rotates into the IMU frame.
     pub fn new(devices: Vec<IioDevice>, mount: [f64; 4]) -> Result<IioImu, IioError> {
+        if devices.is_empty() || devices.len() > 2 {
+            return Err(IioError::new(
+                Path::new("iio"),
+                ErrorKind::Unsupported,
+                format!("{} devices: an IMU is one IIO device or two", devices.len()),
+            ));
+        }
         let has = |d: &IioDevice, accel: bool| {
             d.layout.channels.iter().any(|c| {
                 matches!(
@@ -798,30 +805,40 @@ impl IioImu {
             tv_sec: timeout.as_secs() as i64,
             tv_nsec: timeout.subsec_nanos() as i64,
         };
-        let open: Vec<usize> = (0..self.devices.len())
-            .filter(|k| !self.ended[*k])
-            .collect();
-        if open.is_empty() {
+        // At most two devices: fixed arrays, no heap per read.
+        let mut open = [0usize; 2];
+        let mut n_open = 0;
+        for k in 0..self.devices.len() {
+            if !self.ended[k] {
+                open[n_open] = k;
+                n_open += 1;
+            }
+        }
+        if n_open == 0 {
             return Ok(Read::Ended);
         }
-        let ready: Vec<bool> = {
-            let mut fds: Vec<PollFd<'_>> = open
-                .iter()
-                .map(|k| PollFd::new(&self.devices[*k].file, PollFlags::IN))
-                .collect();
-            match rustix::event::poll(&mut fds, Some(&ts)) {
+        let mut ready = [false; 2];
+        {
+            let d = &self.devices;
+            let mut fds = [
+                PollFd::new(&d[open[0]].file, PollFlags::IN),
+                PollFd::new(&d[open[n_open - 1]].file, PollFlags::IN),
+            ];
+            match rustix::event::poll(&mut fds[..n_open], Some(&ts)) {
                 Ok(0) | Err(rustix::io::Errno::INTR) => return Ok(Read::Timeout),
                 Ok(_) => {}
                 Err(e) => {
                     return Err(IioError::new(
-                        &self.devices[open[0]].dev,
+                        &d[open[0]].dev,
                         ErrorKind::Io,
                         format!("poll failed: {e}"),
                     ));
                 }
             }
-            fds.iter().map(|p| !p.revents().is_empty()).collect()
-        };
+            for (r, p) in ready.iter_mut().zip(&fds[..n_open]) {
+                *r = !p.revents().is_empty();
+            }
+        }
         let mount = self.mount;
         let mut emit = |t_ns: i64, w: [f64; 3], a: [f64; 3]| {
             let (w, a) = (rotate(mount, w), rotate(mount, a));
@@ -832,7 +849,7 @@ impl IioImu {
             });
         };
         let (mut bytes, mut ended_now) = (0, false);
-        for (k, _) in open.iter().zip(&ready).filter(|(_, r)| **r) {
+        for (k, _) in open[..n_open].iter().zip(&ready).filter(|(_, r)| **r) {
             let merger = &mut self.merger;
             match self.devices[*k].read_now(|s| match (s.gyro, s.accel) {
                 (Some(w), Some(a)) => emit(s.t_ns, w, a),

@@ -101,6 +101,9 @@ impl UdpVo {
         socket
             .set_read_timeout(Some(timeout.max(Duration::from_millis(1))))
             .map_err(|e| err(ErrorKind::Io, format!("cannot set the timeout: {e}")))?;
+        // A deep kernel buffer (1 MiB, thousands of datagrams: seconds at 100 Hz) rides out a
+        // capture thread that is descheduled for a while; the system may cap it lower.
+        let _ = rustix::net::sockopt::set_socket_recv_buffer_size(&socket, 1 << 20);
         Ok(UdpVo {
             addr: socket
                 .local_addr()

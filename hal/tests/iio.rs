@@ -4,73 +4,14 @@
 //! the build machines; these trees follow the kernel's ABI documentation
 //! (Documentation/ABI/testing/sysfs-bus-iio) and the drivers' channel tables.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Duration;
 
 use egopose_hal::ErrorKind;
 use egopose_hal::iio::{IioConfig, IioDevice, IioImu, Read};
 
-/// A fresh directory under the target's temp dir.
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("egopose-iio-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// One channel of a fake device: name, index, type.
-struct Ch(&'static str, u32, &'static str);
-
-/// Writes a fake device directory: `scan_elements/in_<ch>_{en,index,type}`, the files the
-/// reader writes (`buffer/{enable,length}`, `current_timestamp_clock`, `sampling_frequency`),
-/// the given scale files, and a FIFO as its character device. Returns (dir, fifo).
-fn fake_device(
-    root: &Path,
-    name: &str,
-    chans: &[Ch],
-    files: &[(&str, &str)],
-) -> (PathBuf, PathBuf) {
-    let dir = root.join(name);
-    std::fs::create_dir_all(dir.join("scan_elements")).unwrap();
-    std::fs::create_dir_all(dir.join("buffer")).unwrap();
-    for c in chans {
-        let s = dir.join("scan_elements");
-        std::fs::write(s.join(format!("in_{}_en", c.0)), "0\n").unwrap();
-        std::fs::write(s.join(format!("in_{}_index", c.0)), format!("{}\n", c.1)).unwrap();
-        std::fs::write(s.join(format!("in_{}_type", c.0)), format!("{}\n", c.2)).unwrap();
-    }
-    for (f, v) in [
-        ("buffer/enable", "0\n"),
-        ("buffer/length", "0\n"),
-        ("current_timestamp_clock", "realtime\n"),
-        ("sampling_frequency", "100\n"),
-    ]
-    .iter()
-    .chain(files)
-    {
-        std::fs::write(dir.join(f), v).unwrap();
-    }
-    let fifo = root.join(format!("{name}.fifo"));
-    rustix::fs::mkfifoat(
-        rustix::fs::CWD,
-        &fifo,
-        rustix::fs::Mode::from_raw_mode(0o600),
-    )
-    .unwrap();
-    (dir, fifo)
-}
-
-/// Writes `scans` into the FIFO from a thread (opening it blocks until the reader opens).
-fn feed(fifo: &Path, scans: Vec<Vec<u8>>) -> std::thread::JoinHandle<()> {
-    let fifo = fifo.to_path_buf();
-    std::thread::spawn(move || {
-        use std::io::Write;
-        let mut f = std::fs::OpenOptions::new().write(true).open(&fifo).unwrap();
-        for s in scans {
-            f.write_all(&s).unwrap();
-        }
-    })
-}
+mod support;
+use support::iio_fake::{Ch, fake_device, feed, tmp};
 
 fn read_all(imu: &mut IioImu, out: &mut Vec<egopose_hal::ImuSample>) {
     loop {
@@ -451,4 +392,60 @@ fn broken_devices_are_clear_errors_naming_the_file() {
         "{e}"
     );
     w.join().unwrap();
+}
+
+#[path = "../../tests/alloc_support/mod.rs"]
+mod alloc_support;
+
+#[global_allocator]
+static GLOBAL: alloc_support::Counting = alloc_support::Counting;
+
+/// Reading scans allocates nothing after the device is open: 2,000 scans at 1 kHz's worth of
+/// data through the character device, counted on the reading thread.
+#[test]
+fn reading_scans_allocates_nothing() {
+    let root = tmp("alloc");
+    let (dir, fifo) = fake_device(
+        &root,
+        "iio:device7",
+        &[
+            Ch("anglvel_x", 0, "le:s16/16>>0"),
+            Ch("anglvel_y", 1, "le:s16/16>>0"),
+            Ch("anglvel_z", 2, "le:s16/16>>0"),
+            Ch("accel_x", 3, "le:s16/16>>0"),
+            Ch("accel_y", 4, "le:s16/16>>0"),
+            Ch("accel_z", 5, "le:s16/16>>0"),
+            Ch("timestamp", 6, "le:s64/64>>0"),
+        ],
+        &[],
+    );
+    let scans: Vec<Vec<u8>> = (0..2000i64)
+        .map(|k| {
+            let mut s = vec![1u8; 16];
+            s.extend_from_slice(&(k * 1_000_000).to_le_bytes());
+            s
+        })
+        .collect();
+    let w = feed(&fifo, scans);
+    let cfg = IioConfig {
+        sampling_hz: Some(1000.0),
+        buffer_scans: 64,
+    };
+    let mut imu = IioImu::new(vec![IioDevice::open(&dir, &fifo, &cfg).unwrap()], ID).unwrap();
+    let mut n = 0usize;
+    // Warm up with the first read, then count.
+    imu.read(Duration::from_secs(5), |_| n += 1).unwrap();
+    let (r, allocs) = alloc_support::count(|| {
+        loop {
+            match imu.read(Duration::from_secs(5), |_| n += 1).unwrap() {
+                Read::Ended => break,
+                Read::Timeout => panic!("stalled"),
+                Read::Data(_) => {}
+            }
+        }
+        n
+    });
+    w.join().unwrap();
+    assert_eq!(r, 2000);
+    assert_eq!(allocs, 0, "allocations while reading {r} scans");
 }

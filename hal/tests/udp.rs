@@ -73,3 +73,37 @@ fn bad_addresses_are_clear_errors() {
     let e = UdpVo::bind(&addr, Duration::from_millis(10)).unwrap_err();
     assert!(e.to_string().contains("cannot bind"), "{e}");
 }
+
+#[path = "../../tests/alloc_support/mod.rs"]
+mod alloc_support;
+
+#[global_allocator]
+static GLOBAL: alloc_support::Counting = alloc_support::Counting;
+
+/// Receiving and parsing a datagram allocates nothing (bad ones included).
+#[test]
+fn receiving_allocates_nothing() {
+    let mut vo = UdpVo::bind("127.0.0.1:0", Duration::from_millis(500)).unwrap();
+    // Resolved once: sending to a text address resolves it (and allocates) every time.
+    let to: std::net::SocketAddr = vo.local_addr().parse().unwrap();
+    let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let good =
+        br#"{"t_ns": 1, "p": [0, 0.5, -1], "q": [0, 0, 0, 1], "map_id": 0, "state": "tracking"}"#;
+    let (got, allocs) = alloc_support::count(|| {
+        let mut n = 0;
+        for round in 0..30 {
+            for k in 0..10 {
+                let d: &[u8] = if (round + k) % 3 == 0 { b"junk" } else { good };
+                tx.send_to(d, to).unwrap();
+            }
+            for _ in 0..10 {
+                if let Recv::Pose(_) = vo.recv().unwrap() {
+                    n += 1;
+                }
+            }
+        }
+        n
+    });
+    assert_eq!(got, 200);
+    assert_eq!(allocs, 0);
+}
