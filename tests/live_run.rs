@@ -110,6 +110,57 @@ fn a_live_run_from_a_recording_replays_to_the_same_records() {
 }
 
 #[test]
+fn sigterm_ends_a_live_run_cleanly_with_nothing_lost() {
+    let d = dir().join("sigterm");
+    std::fs::create_dir_all(&d).unwrap();
+    let rec = d.join("walk.mcap");
+    ok(&["sim", "--duration", "6", "--out", s(&rec)]);
+    let src = format!("mcap:{}", s(&rec));
+    let (live_csv, tee) = (d.join("live.csv"), d.join("tee.mcap"));
+    let mut child = Command::new(env!("CARGO_BIN_EXE_egopose"))
+        .args(["run", "--camera", &src, "--imu", &src, "--vo", &src])
+        .args(["--out", s(&live_csv), "--record", s(&tee)])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The 6 s session plays at its own pace: stop it after its first health line (a second
+    // into the capture, whatever the model's load took).
+    let mut err = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut health = String::new();
+    while !health.starts_with("health") {
+        health.clear();
+        let n = std::io::BufRead::read_line(&mut err, &mut health).unwrap();
+        assert!(n > 0, "the run ended before its first health line");
+    }
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
+    let o = child.wait_with_output().unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "a SIGTERM'd run must exit 0:\n{out}{rest}"
+    );
+    // Stopped before the end, and every frame it captured has its record.
+    let t = Recording::open(&tee).unwrap();
+    t.check().unwrap();
+    let n = t.frame_count();
+    assert!(n > 0 && n < 151, "{n} frames before the stop: {out}");
+    let rows = egopose::device::csv::read_pose_csv(&live_csv).unwrap();
+    assert_eq!(rows.len(), n, "{out}");
+    assert!(out.contains(&format!("{n} frames -> {n} records")), "{out}");
+    // The finished tee replays to the same records.
+    let replay_csv = d.join("replay.csv");
+    ok(&["replay", s(&tee), "--out", s(&replay_csv), "--no-progress"]);
+    assert!(std::fs::read(&live_csv).unwrap() == std::fs::read(&replay_csv).unwrap());
+}
+
+#[test]
 fn bad_sources_and_configs_are_clear_errors() {
     let d = dir();
     let err = |args: &[&str]| {

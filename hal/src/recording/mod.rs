@@ -10,16 +10,16 @@
 //! ## Channels
 //! | topic | schema | payload | MCAP `sequence` |
 //! |---|---|---|---|
-//! | `/camera/image` | `egopose.Frame.v1` | 32-byte header + pixels | frame `seq` (low 32 bits) |
+//! | `/camera/image` | `egopose.Frame.v2` (v1 read too) | 32-byte header + pixels | frame `seq` (low 32 bits) |
 //! | `/imu` | `egopose.ImuSample.v1` | 32 bytes | per-channel counter |
 //! | `/vo` | `egopose.VoPose.v1` | 44 bytes | per-channel counter |
 //! | `/ground_truth` | `egopose.GroundTruth.v1` | 224 bytes | frame `seq` (low 32 bits) |
 //! | `/pose` | `egopose.PoseRecord.v2` (v1 read too) | 292 bytes (v1: 260) | frame `seq` (low 32 bits) |
 //!
 //! Payloads are the fixed little-endian layouts of [`crate::wire`] (schemas in [`layout`]); `publish_time` is the sample's `t_ns`
-//! and `log_time` the time the device received it: the same, except on `/vo`, where it carries
-//! the VO's latency ([`RecordingWriter::write_vo_received`]; a replay hands a pose over at its
-//! arrival). The writer refuses negative times, since MCAP times are unsigned. The
+//! and `log_time` the time the device received it: on the sensor channels (`/camera/image`,
+//! `/imu`, `/vo`) it may be later (`write_*_received`; a replay hands each input over at its
+//! arrival), on `/ground_truth` and `/pose` it is the same. The writer refuses negative times, since MCAP times are unsigned. The
 //! version is in the schema name: a new layout gets a new name, and a reader of this build
 //! reports a file with a newer one as [`crate::ErrorKind::Unsupported`].
 //!
