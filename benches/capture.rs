@@ -24,7 +24,7 @@ use egopose::hal::iio::{IioConfig, IioDevice, IioImu};
 use egopose::hal::udp::UdpVo;
 use egopose::hal::{ImuSample, ImuSource, OdometrySource, Polled, VoPose};
 use heapless::spsc::Queue;
-use iio_fake::{Ch, fake_device, tmp};
+use iio_fake::{SIX_AXIS_LE16, fake_device, tmp};
 
 fn pct(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -33,20 +33,7 @@ fn pct(v: &mut [f64], q: f64) -> f64 {
 
 fn iio_at_1khz(seconds: u64) {
     let root = tmp("bench");
-    let (dir, fifo) = fake_device(
-        &root,
-        "iio:device0",
-        &[
-            Ch("anglvel_x", 0, "le:s16/16>>0"),
-            Ch("anglvel_y", 1, "le:s16/16>>0"),
-            Ch("anglvel_z", 2, "le:s16/16>>0"),
-            Ch("accel_x", 3, "le:s16/16>>0"),
-            Ch("accel_y", 4, "le:s16/16>>0"),
-            Ch("accel_z", 5, "le:s16/16>>0"),
-            Ch("timestamp", 6, "le:s64/64>>0"),
-        ],
-        &[],
-    );
+    let (dir, fifo) = fake_device(&root, "iio:device0", &SIX_AXIS_LE16, &[]);
     let n = seconds as i64 * 1000;
     let fifo2 = fifo.clone();
     let writer = std::thread::spawn(move || {

@@ -10,23 +10,8 @@ use std::process::Command;
 
 use egopose::hal::recording::Recording;
 
-fn egopose(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_egopose"))
-        .args(args)
-        .output()
-        .expect("running egopose")
-}
-
-fn ok(args: &[&str]) -> String {
-    let o = egopose(args);
-    assert!(
-        o.status.success(),
-        "egopose {args:?} failed:\n{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
+mod cli_support;
+use cli_support::{egopose, ok};
 
 fn dir() -> PathBuf {
     let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("live_run");

@@ -7,24 +7,9 @@ use egopose::device::csv::read_pose_csv;
 use egopose::hal::recording::{Recording, RecordingWriter, SessionInfo};
 use egopose::hal::{Frame, InvalidReason, PixelFormat, TrackStatus};
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-fn egopose(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_egopose"))
-        .args(args)
-        .output()
-        .expect("running egopose")
-}
-
-fn ok(args: &[&str]) -> String {
-    let o = egopose(args);
-    assert!(
-        o.status.success(),
-        "egopose {args:?} failed:\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
+mod cli_support;
+use cli_support::{egopose, ok};
 
 fn out_dir() -> PathBuf {
     let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("pipeline_cli");

@@ -11,7 +11,7 @@ use egopose_hal::ErrorKind;
 use egopose_hal::iio::{IioConfig, IioDevice, IioImu, Read};
 
 mod support;
-use support::iio_fake::{Ch, fake_device, feed, tmp};
+use support::iio_fake::{Ch, SIX_AXIS_LE16, fake_device, feed, tmp};
 
 fn read_all(imu: &mut IioImu, out: &mut Vec<egopose_hal::ImuSample>) {
     loop {
@@ -247,20 +247,7 @@ fn lsm6dsx_per_channel_scales_and_offsets() {
 #[test]
 fn partial_scans_out_of_order_and_gaps() {
     let root = tmp("faults");
-    let (dir, fifo) = fake_device(
-        &root,
-        "iio:device5",
-        &[
-            Ch("anglvel_x", 0, "le:s16/16>>0"),
-            Ch("anglvel_y", 1, "le:s16/16>>0"),
-            Ch("anglvel_z", 2, "le:s16/16>>0"),
-            Ch("accel_x", 3, "le:s16/16>>0"),
-            Ch("accel_y", 4, "le:s16/16>>0"),
-            Ch("accel_z", 5, "le:s16/16>>0"),
-            Ch("timestamp", 6, "le:s64/64>>0"),
-        ],
-        &[],
-    );
+    let (dir, fifo) = fake_device(&root, "iio:device5", &SIX_AXIS_LE16, &[]);
     let scan = |t: i64| {
         let mut s = vec![0u8; 16];
         s.extend_from_slice(&t.to_le_bytes());
@@ -405,20 +392,7 @@ static GLOBAL: alloc_support::Counting = alloc_support::Counting;
 #[test]
 fn reading_scans_allocates_nothing() {
     let root = tmp("alloc");
-    let (dir, fifo) = fake_device(
-        &root,
-        "iio:device7",
-        &[
-            Ch("anglvel_x", 0, "le:s16/16>>0"),
-            Ch("anglvel_y", 1, "le:s16/16>>0"),
-            Ch("anglvel_z", 2, "le:s16/16>>0"),
-            Ch("accel_x", 3, "le:s16/16>>0"),
-            Ch("accel_y", 4, "le:s16/16>>0"),
-            Ch("accel_z", 5, "le:s16/16>>0"),
-            Ch("timestamp", 6, "le:s64/64>>0"),
-        ],
-        &[],
-    );
+    let (dir, fifo) = fake_device(&root, "iio:device7", &SIX_AXIS_LE16, &[]);
     let scans: Vec<Vec<u8>> = (0..2000i64)
         .map(|k| {
             let mut s = vec![1u8; 16];

@@ -14,6 +14,18 @@ pub fn tmp(name: &str) -> PathBuf {
 /// One channel of a fake device: name, index, type.
 pub struct Ch(pub &'static str, pub u32, pub &'static str);
 
+/// The common layout: gyro then accelerometer as little-endian s16, then the s64 timestamp
+/// (16 bytes of samples, padded to the timestamp's 8-byte alignment).
+pub const SIX_AXIS_LE16: [Ch; 7] = [
+    Ch("anglvel_x", 0, "le:s16/16>>0"),
+    Ch("anglvel_y", 1, "le:s16/16>>0"),
+    Ch("anglvel_z", 2, "le:s16/16>>0"),
+    Ch("accel_x", 3, "le:s16/16>>0"),
+    Ch("accel_y", 4, "le:s16/16>>0"),
+    Ch("accel_z", 5, "le:s16/16>>0"),
+    Ch("timestamp", 6, "le:s64/64>>0"),
+];
+
 /// Writes a fake device directory: `scan_elements/in_<ch>_{en,index,type}`, the files the
 /// reader writes (`buffer/{enable,length}`, `current_timestamp_clock`, `sampling_frequency`),
 /// the given scale files, and a FIFO as its character device. Returns (dir, fifo).
