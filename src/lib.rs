@@ -78,6 +78,7 @@
 
 pub use egopose_hal as hal;
 
+pub mod avatar;
 pub mod camera;
 pub mod fusion;
 pub mod geometry;
