@@ -38,6 +38,8 @@
 //! [`RESCALE_THRESHOLD_M`], and each change bumps a counter ([`ProportionEstimator::changes`],
 //! as OpenXR's skeleton-changed count) so a renderer knows when to rescale the avatar.
 
+pub mod vmc;
+
 use glam::{Mat3, Quat, Vec3};
 
 use crate::skeleton::{Joint, MEAN3D_CAM, NUM_JOINTS};
@@ -298,7 +300,7 @@ pub struct BodyPose {
 /// direction exactly, the hinge as far as it is orthogonal to it.
 fn aim(rest_dir: Vec3, rest_hinge: Vec3, dir: Vec3, hinge: Vec3) -> Quat {
     let frame = |d: Vec3, h: Vec3| {
-        let d = d.normalize();
+        let d = d.normalize_or(rest_dir);
         let h = (h - d * h.dot(d)).normalize_or(d.any_orthonormal_vector());
         Mat3::from_cols(d, h, d.cross(h))
     };
@@ -453,7 +455,9 @@ impl ProportionEstimator {
     /// Takes one tracked frame's world joints and confidences (frames not all confident are
     /// ignored); `true` when the published proportions changed.
     pub fn update(&mut self, j: &[[f32; 3]; NUM_JOINTS], confidence: &[f32; NUM_JOINTS]) -> bool {
-        if confidence.iter().any(|c| c.is_nan() || *c < Self::MIN_CONFIDENCE)
+        if confidence
+            .iter()
+            .any(|c| c.is_nan() || *c < Self::MIN_CONFIDENCE)
             || j.iter().flatten().any(|v| !v.is_finite())
         {
             return false;

@@ -163,3 +163,12 @@ fn proportions_are_estimated_and_changes_counted_once_they_settle() {
     }
     assert_eq!(est.proportions(), &before);
 }
+
+#[test]
+fn an_all_zero_pose_gives_finite_rotations() {
+    // Invalid records before the first valid one carry zero joints.
+    let pose = BodyPose::from_joints(&[[0.0; 3]; NUM_JOINTS], None);
+    for q in pose.world.iter().chain(&pose.local) {
+        assert!(q.is_finite() && (q.length() - 1.0).abs() < 1e-5, "{q:?}");
+    }
+}
