@@ -85,6 +85,7 @@ fn capture(mut p: lexopt::Parser) -> anyhow::Result<()> {
         record: None,
         duration_s: Some(d),
         health: false,
+        vmc: None,
     };
     let stop = stop_flag()?;
     let s = egopose::device::board::capture(&o, &out, &stop)?;

@@ -25,6 +25,7 @@ use egopose::device::settings::Settings;
 use egopose::device::sink::{CsvSink, SinkSet, TumSink};
 use egopose::device::tract::{Precision, TractModel};
 use egopose::device::tum::write_pose;
+use egopose::device::vmc::VmcSink;
 use egopose::fusion::Fusion;
 use egopose::hal::TrackStatus;
 use egopose::hal::recording::Recording;
@@ -41,6 +42,8 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --gt FILE            also write the recording's ground truth as a pose CSV
   --traj FILE          TUM trajectory of the camera poses the pipeline lifted with
   --gt-traj FILE       TUM trajectory of the true camera
+  --vmc HOST:PORT      also send each record's avatar frame over VMC (OSC over UDP; VMC's
+                       port is 39539), at the recording's pace (docs/output.md)
   --variant V          raw | smooth | no-local | no-global | full (default full)
   --detector D         model (default): the shipped local CNN in tract on the recorded frames
                        (evaluation mode a); noisy: synthesised from the ground truth (mode b)
@@ -63,6 +66,7 @@ struct Opts {
     gt: Option<PathBuf>,
     traj: Option<PathBuf>,
     gt_traj: Option<PathBuf>,
+    vmc: Option<String>,
     variant: Variant,
     detector: String,
     precision: Precision,
@@ -87,6 +91,7 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         gt: None,
         traj: None,
         gt_traj: None,
+        vmc: None,
         variant: Variant::Full,
         detector: "model".into(),
         precision: Precision::F32,
@@ -108,6 +113,7 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
             Long("gt") => o.gt = Some(p.value()?.into()),
             Long("traj") => o.traj = Some(p.value()?.into()),
             Long("gt-traj") => o.gt_traj = Some(p.value()?.into()),
+            Long("vmc") => o.vmc = Some(p.value()?.string()?),
             Long("variant") => {
                 let v: String = p.value()?.parse()?;
                 o.variant = Variant::parse(&v).with_context(|| {
@@ -329,6 +335,11 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
         Some(p) => Some(TumSink::new(create(p)?)),
         None => None,
     };
+    let mut vmc = o
+        .vmc
+        .as_deref()
+        .map(|a| VmcSink::new(a, true))
+        .transpose()?;
     let started = Instant::now();
     let mut progress = Progress {
         step_ns: Vec::with_capacity(rec.frame_count()),
@@ -344,6 +355,9 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
         if let Some(t) = tum.as_mut() {
             sinks.add("camera TUM", t);
         }
+        if let Some(v) = vmc.as_mut() {
+            sinks.add("VMC", v);
+        }
         let outcome = run_loop(
             &mut dev,
             &mut pipe,
@@ -358,6 +372,9 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
     };
     let wall_s = started.elapsed().as_secs_f64();
     progress.finish();
+    if let Some(v) = &vmc {
+        eprintln!("  {}", v.summary());
+    }
     csv.finish()
         .with_context(|| format!("writing {}", o.out.display()))?;
     if let (Some(t), Some(p)) = (tum, &o.traj) {

@@ -11,7 +11,8 @@ use egopose::device::config::Config;
 
 const USAGE: &str = "\
 usage: egopose run [--config FILE] [--camera SRC] [--imu SRC] [--imu-dev PATH] [--vo SRC]
-                   [--out poses.csv] [--record FILE] [--duration S] [--no-health]
+                   [--out poses.csv] [--record FILE] [--vmc HOST:PORT] [--duration S]
+                   [--no-health]
 
   --config FILE   the board's TOML configuration (docs/deploy/egopose.toml); flags override it
   --camera SRC    v4l:/dev/videoN | mcap:FILE (a recording played at its own pace)
@@ -21,6 +22,8 @@ usage: egopose run [--config FILE] [--camera SRC] [--imu SRC] [--imu-dev PATH] [
   --out FILE      the pose CSV, one row per captured frame (default poses.csv)
   --record FILE   also tee every input, as it was handed to the pipeline, into a session
                   recording that `egopose replay` turns into the same records
+  --vmc HOST:PORT send each record's avatar frame over VMC (OSC over UDP; VMC's port is
+                  39539; docs/output.md)
   --duration S    stop after S seconds (default: until SIGINT / SIGTERM or the frames end)
   --no-health     no health line each second";
 
@@ -90,6 +93,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     let mut src = SourceArgs::default();
     let mut out = PathBuf::from("poses.csv");
     let (mut record, mut duration, mut health) = (None, None, true);
+    let mut vmc = None;
     while let Some(arg) = p.next()? {
         match arg {
             Long(n) if SourceArgs::NAMES.contains(&n) => {
@@ -106,6 +110,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
                 duration = Some(s);
             }
             Long("no-health") => health = false,
+            Long("vmc") => vmc = Some(p.value()?.string()?),
             Long("help") | Short('h') => {
                 println!("{USAGE}");
                 return Ok(());
@@ -122,6 +127,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         record: record.clone(),
         duration_s: duration,
         health,
+        vmc,
     };
     let s = board::run(&o, &stop)?;
     let c = &s.outcome;
@@ -148,6 +154,9 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         c.frame_errors,
         if c.stopped { "; stopped" } else { "" }
     );
+    if let Some(v) = &s.vmc {
+        println!("  {v}");
+    }
     if let Some(r) = record {
         println!(
             "  recording: {} (egopose replay {} --out poses.csv gives these records)",

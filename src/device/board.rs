@@ -28,6 +28,7 @@ use super::live::{
 use super::run::{Device, Fault, Observer, Outcome, run as run_loop};
 use super::sink::{CsvSink, SinkSet};
 use super::tract::{Precision, TractModel};
+use super::vmc::VmcSink;
 use crate::camera::Calibration;
 use crate::fusion::Fusion;
 use crate::hal::iio::{IioConfig, IioDevice, IioImu};
@@ -55,6 +56,8 @@ pub struct RunOptions {
     pub duration_s: Option<f64>,
     /// Print the health line each second.
     pub health: bool,
+    /// Send each record's avatar frame over VMC to this `HOST:PORT` ([`super::vmc`]).
+    pub vmc: Option<String>,
 }
 
 /// How a run went.
@@ -70,6 +73,8 @@ pub struct RunSummary {
     pub vo: [u64; 4],
     /// Wall time, s.
     pub wall_s: f64,
+    /// The VMC sender's closing line, when there was one.
+    pub vmc: Option<String>,
 }
 
 /// The recordings the `mcap:` sources play, loaded once (one offset per file).
@@ -400,6 +405,11 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
     let mut vo_q: Box<Queue<VoPose, VO_QUEUE>> = Box::new(Queue::new());
     let (imu_stats, vo_stats) = (CaptureStats::default(), CaptureStats::default());
     let threads_stop = AtomicBool::new(false);
+    let mut vmc = o
+        .vmc
+        .as_deref()
+        .map(|a| VmcSink::new(a, false))
+        .transpose()?;
     let mut csv = match &o.out {
         Some(p) => {
             if let Some(d) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -467,6 +477,9 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
             if let Some(c) = csv.as_mut() {
                 sinks.add("pose CSV", c);
             }
+            if let Some(v) = vmc.as_mut() {
+                sinks.add("VMC", v);
+            }
             let (outcome, tee_failed) = match writer.as_mut() {
                 Some(w) => {
                     let mut tee = Tee::new(w);
@@ -516,6 +529,7 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
         imu: tally(&imu_stats),
         vo: tally(&vo_stats),
         wall_s: started.elapsed().as_secs_f64(),
+        vmc: vmc.map(|v| v.summary()),
     })
 }
 

@@ -31,6 +31,7 @@ pub mod settings;
 pub mod sink;
 pub mod tract;
 pub mod tum;
+pub mod vmc;
 
 /// Peak resident set of this process, KiB (`VmHWM` of `/proc/self/status`; `None` where there
 /// is no such file).

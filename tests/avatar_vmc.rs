@@ -1,0 +1,64 @@
+//! The VMC output checked from outside: `egopose replay --vmc` on a simulated session, received
+//! on 127.0.0.1 by `scripts/vmc_check.py` with python-osc's parser, which checks every frame's
+//! messages, type tags and quaternions and runs forward kinematics of the bones against the
+//! replay's pose CSV (limb directions within 1 degree, hip centre within 1 cm).
+//!
+//! python-osc is pinned and installed by `.ci/run`; where it is missing outside CI the test
+//! says so and passes without checking (under CI, `CI` set, it fails instead).
+#![cfg(feature = "tools")] // the session comes from the simulator
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+mod cli_support;
+use cli_support::ok;
+
+#[test]
+fn python_osc_receives_one_checked_frame_per_record() {
+    let has_osc = Command::new("python3")
+        .args(["-c", "import pythonosc"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !has_osc {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "python-osc is missing (pip install python-osc==1.10.2, as .ci/run does)"
+        );
+        eprintln!("SKIPPED: python-osc is not installed (pip install python-osc==1.10.2)");
+        return;
+    }
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("avatar_vmc");
+    std::fs::create_dir_all(&d).unwrap();
+    let rec = d.join("walk.mcap");
+    ok(&["sim", "--duration", "3", "--out", rec.to_str().unwrap()]);
+    let csv = d.join("poses.csv");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/vmc_check.py");
+    let mut check = Command::new("python3")
+        .arg(&script)
+        .args(["--csv", csv.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("python3 runs scripts/vmc_check.py");
+    let mut out = BufReader::new(check.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    let port = line.trim().strip_prefix("port ").expect(&line).to_string();
+    let replay = ok(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--out",
+        csv.to_str().unwrap(),
+        "--detector",
+        "noisy",
+        "--vmc",
+        &format!("127.0.0.1:{port}"),
+        "--no-progress",
+    ]);
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut out, &mut rest).unwrap();
+    let status = check.wait().unwrap();
+    assert!(status.success(), "{rest}\n(replay said: {replay})");
+    assert!(rest.contains("vmc_check: OK: 76 frames"), "{rest}");
+    eprintln!("{rest}");
+}
