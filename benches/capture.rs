@@ -9,6 +9,8 @@
 //!   that runs on the loop (a V4L2 frame is lent from its mmap buffer without a copy; the
 //!   dequeue itself needs a device and is not measured here).
 //!
+//! - **The VMC output stage**: one record's avatar frame encoded and sent (median, p99).
+//!
 //! A plain harness: the questions are counts and a distribution, not a mean.
 
 #[path = "../hal/tests/support/iio_fake.rs"]
@@ -192,10 +194,53 @@ fn loop_share() {
     );
 }
 
+/// The VMC output stage per record: bone rotations, proportions, two OSC bundles encoded and
+/// sent to a socket on 127.0.0.1 (median, p99 over 5,000 records; target 0.2 ms).
+fn vmc_output() {
+    use egopose::device::vmc::VmcSink;
+    use egopose::hal::{CameraPose, PoseRecord, PoseSink, TrackStatus};
+    let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut sink = VmcSink::new(&rx.local_addr().unwrap().to_string(), false).unwrap();
+    let mut joints = egopose::skeleton::MEAN3D_CAM;
+    for p in &mut joints {
+        p[2] = 1.6 - p[2];
+    }
+    let mut t = Vec::with_capacity(5000);
+    for k in 0..5000i64 {
+        let rec = PoseRecord {
+            seq: k as u64,
+            t_ns: k * 40_000_000,
+            status: TrackStatus::Tracked,
+            joints_world: joints,
+            confidence: [0.9; 15],
+            camera: Some(CameraPose {
+                p_world_cam: [0.0, 0.0, 1.7],
+                q_world_cam: [1.0, 0.0, 0.0, 0.0],
+            }),
+        };
+        let t0 = Instant::now();
+        let _ = sink.send(&rec);
+        t.push(t0.elapsed().as_secs_f64() * 1e6);
+        if k % 64 == 0 {
+            // Keep the receiver's buffer from filling (a full one still takes the send).
+            let mut buf = [0u8; 2048];
+            rx.set_nonblocking(true).unwrap();
+            while rx.recv(&mut buf).is_ok() {}
+        }
+    }
+    println!(
+        "VMC output per record (rotations, bundles, 2 UDP sends): median {:.1} us, p99 {:.1} us; {}",
+        pct(&mut t, 0.5),
+        pct(&mut t, 0.99),
+        sink.summary()
+    );
+}
+
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let secs = if quick { 2 } else { 5 };
     loop_share();
+    vmc_output();
     iio_at_1khz(secs);
     udp_at_100hz(secs);
 }

@@ -1,8 +1,8 @@
 //! The live loop's own parts allocate nothing per frame after start-up: the device's loop over
 //! the live source types (a recording played as camera, IMU and VO on the device's clock, as
 //! `egopose run --camera mcap:F` does; the same `Camera`/`Imu`/`Vo` enums the board builds) with
-//! the noisy detector, the ESKF, the pose CSV sink and the health-line tally, counted over 600
-//! frames. The recording tee is counted apart: the MCAP writer buffers a chunk in memory and
+//! the noisy detector, the ESKF, the pose CSV sink and the VMC sender (bone rotations, OSC
+//! bundles, UDP sends to 127.0.0.1), counted over the frames after the first 50. The recording tee is counted apart: the MCAP writer buffers a chunk in memory and
 //! its allocations are reported, not asserted (the tee is off unless `--record` asks for it).
 #![cfg(feature = "tools")] // the session and the detector are the simulator's
 
@@ -14,6 +14,7 @@ use egopose::device::clock::MonotonicClock;
 use egopose::device::live::{Camera, Imu, PacedFrames, PacedSamples, Tee, Vo, offset_of};
 use egopose::device::run::{Device, Observer, run};
 use egopose::device::sink::{CsvSink, SinkSet};
+use egopose::device::vmc::VmcSink;
 use egopose::fusion::{Fusion, FusionConfig};
 use egopose::hal::Clock;
 use egopose::hal::recording::{Recording, RecordingWriter, SessionInfo};
@@ -63,8 +64,11 @@ fn replay_live(rec: &Recording, tee: bool) -> (u64, usize) {
         clock: MonotonicClock,
     };
     let mut csv = CsvSink::new(std::io::sink()).unwrap();
+    let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut vmc = VmcSink::new(&rx.local_addr().unwrap().to_string(), false).unwrap();
     let mut sinks = SinkSet::new();
     sinks.add("pose CSV", &mut csv);
+    sinks.add("VMC", &mut vmc);
     let mut w = Window {
         warm: 50,
         at_warm: None,
@@ -89,6 +93,9 @@ fn replay_live(rec: &Recording, tee: bool) -> (u64, usize) {
     };
     let end = allocated();
     let start = w.at_warm.expect("past start-up");
+    drop(sinks);
+    assert_eq!(vmc.stats().failed, 0, "{}", vmc.summary());
+    assert_eq!(vmc.stats().frames, out.records);
     drop(writer);
     std::fs::remove_dir_all(&dir).ok();
     (out.frames, end.0 - start.0)
