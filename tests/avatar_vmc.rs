@@ -33,6 +33,7 @@ fn python_osc_receives_one_checked_frame_per_record() {
     let rec = d.join("walk.mcap");
     ok(&["sim", "--duration", "3", "--out", rec.to_str().unwrap()]);
     let csv = d.join("poses.csv");
+    let jsonl = d.join("poses.jsonl");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/vmc_check.py");
     let mut check = Command::new("python3")
         .arg(&script)
@@ -53,6 +54,8 @@ fn python_osc_receives_one_checked_frame_per_record() {
         "noisy",
         "--vmc",
         &format!("127.0.0.1:{port}"),
+        "--jsonl",
+        jsonl.to_str().unwrap(),
         "--no-progress",
     ]);
     let mut rest = String::new();
@@ -60,5 +63,22 @@ fn python_osc_receives_one_checked_frame_per_record() {
     let status = check.wait().unwrap();
     assert!(status.success(), "{rest}\n(replay said: {replay})");
     assert!(rest.contains("vmc_check: OK: 76 frames"), "{rest}");
+    // The JSON lines of the same replay: one object per CSV row, the same joints.
+    let rows = egopose::device::csv::read_pose_csv(&csv).unwrap();
+    let text = std::fs::read_to_string(&jsonl).unwrap();
+    let objs: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(objs.len(), rows.len());
+    for (o, r) in objs.iter().zip(&rows) {
+        assert_eq!(o["seq"].as_u64(), Some(r.frame));
+        for j in 0..15 {
+            for a in 0..3 {
+                let v = o["joints"][j][a].as_f64().unwrap() as f32;
+                assert!((v - r.joints_world[j][a]).abs() < 1e-6, "{o}");
+            }
+        }
+    }
     eprintln!("{rest}");
 }

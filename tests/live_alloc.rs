@@ -1,9 +1,10 @@
 //! The live loop's own parts allocate nothing per frame after start-up: the device's loop over
 //! the live source types (a recording played as camera, IMU and VO on the device's clock, as
 //! `egopose run --camera mcap:F` does; the same `Camera`/`Imu`/`Vo` enums the board builds) with
-//! the noisy detector, the ESKF, the pose CSV sink and the VMC sender (bone rotations, OSC
-//! bundles, UDP sends to 127.0.0.1), counted over the frames after the first 50. The recording tee is counted apart: the MCAP writer buffers a chunk in memory and
-//! its allocations are reported, not asserted (the tee is off unless `--record` asks for it).
+//! the noisy detector, the ESKF, the pose CSV sink, the VMC sender (bone rotations, OSC
+//! bundles, UDP sends to 127.0.0.1) and the JSON-lines writer, counted over the frames after
+//! the first 50. The recording tee is counted apart: the MCAP writer buffers a chunk in memory
+//! and its allocations are reported, not asserted (the tee is off unless `--record` asks).
 #![cfg(feature = "tools")] // the session and the detector are the simulator's
 
 mod alloc_support;
@@ -11,6 +12,7 @@ mod alloc_support;
 use alloc_support::allocated;
 use egopose::camera::Calibration;
 use egopose::device::clock::MonotonicClock;
+use egopose::device::jsonl::JsonlSink;
 use egopose::device::live::{Camera, Imu, PacedFrames, PacedSamples, Tee, Vo, offset_of};
 use egopose::device::run::{Device, Observer, run};
 use egopose::device::sink::{CsvSink, SinkSet};
@@ -66,9 +68,11 @@ fn replay_live(rec: &Recording, tee: bool) -> (u64, usize) {
     let mut csv = CsvSink::new(std::io::sink()).unwrap();
     let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let mut vmc = VmcSink::new(&rx.local_addr().unwrap().to_string(), false).unwrap();
+    let mut jsonl = JsonlSink::new("/dev/null").unwrap();
     let mut sinks = SinkSet::new();
     sinks.add("pose CSV", &mut csv);
     sinks.add("VMC", &mut vmc);
+    sinks.add("JSON lines", &mut jsonl);
     let mut w = Window {
         warm: 50,
         at_warm: None,

@@ -42,6 +42,7 @@ pub mod vmc;
 
 use glam::{Mat3, Quat, Vec3};
 
+use crate::hal::{PoseRecord, TrackStatus};
 use crate::skeleton::{Joint, MEAN3D_CAM, NUM_JOINTS};
 
 /// Bones of the rig.
@@ -494,6 +495,36 @@ impl ProportionEstimator {
     /// How many times the published proportions have changed.
     pub fn changes(&self) -> u32 {
         self.changes
+    }
+}
+
+/// What every avatar output keeps between records: the wearer's proportions and the last head
+/// orientation (module doc; `docs/output.md`).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Avatar {
+    proportions: ProportionEstimator,
+    head: Option<Quat>,
+}
+
+impl Avatar {
+    /// The avatar of `rec`: its bones, and the rig's rest offsets for the proportions so far.
+    /// Tracked records update the proportions; records with a camera pose the head.
+    pub fn pose(&mut self, rec: &PoseRecord) -> (BodyPose, [Vec3; NUM_BONES]) {
+        if rec.status == TrackStatus::Tracked {
+            self.proportions.update(&rec.joints_world, &rec.confidence);
+        }
+        if let Some(c) = rec.camera {
+            self.head = Some(Quat::from_array(c.q_world_cam).normalize());
+        }
+        (
+            BodyPose::from_joints(&rec.joints_world, self.head),
+            rest_offsets(self.proportions.proportions()),
+        )
+    }
+
+    /// The proportions estimate.
+    pub fn proportions(&self) -> &ProportionEstimator {
+        &self.proportions
     }
 }
 

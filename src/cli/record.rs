@@ -86,6 +86,7 @@ fn capture(mut p: lexopt::Parser) -> anyhow::Result<()> {
         duration_s: Some(d),
         health: false,
         vmc: None,
+        jsonl: None,
     };
     let stop = stop_flag()?;
     let s = egopose::device::board::capture(&o, &out, &stop)?;

@@ -19,6 +19,7 @@ use anyhow::{Context, Result, bail};
 use egopose::camera::Calibration;
 use egopose::device::clock::MonotonicClock;
 use egopose::device::csv::{PoseRow, write_pose_csv};
+use egopose::device::jsonl::JsonlSink;
 use egopose::device::run::{Device, Observer, Outcome, run as run_loop};
 use egopose::device::session::fusion_config;
 use egopose::device::settings::Settings;
@@ -44,6 +45,7 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --gt-traj FILE       TUM trajectory of the true camera
   --vmc HOST:PORT      also send each record's avatar frame over VMC (OSC over UDP; VMC's
                        port is 39539), at the recording's pace (docs/output.md)
+  --jsonl TARGET       also write each record as a JSON line: a FILE, or udp:HOST:PORT
   --variant V          raw | smooth | no-local | no-global | full (default full)
   --detector D         model (default): the shipped local CNN in tract on the recorded frames
                        (evaluation mode a); noisy: synthesised from the ground truth (mode b)
@@ -67,6 +69,7 @@ struct Opts {
     traj: Option<PathBuf>,
     gt_traj: Option<PathBuf>,
     vmc: Option<String>,
+    jsonl: Option<String>,
     variant: Variant,
     detector: String,
     precision: Precision,
@@ -92,6 +95,7 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         traj: None,
         gt_traj: None,
         vmc: None,
+        jsonl: None,
         variant: Variant::Full,
         detector: "model".into(),
         precision: Precision::F32,
@@ -114,6 +118,7 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
             Long("traj") => o.traj = Some(p.value()?.into()),
             Long("gt-traj") => o.gt_traj = Some(p.value()?.into()),
             Long("vmc") => o.vmc = Some(p.value()?.string()?),
+            Long("jsonl") => o.jsonl = Some(p.value()?.string()?),
             Long("variant") => {
                 let v: String = p.value()?.parse()?;
                 o.variant = Variant::parse(&v).with_context(|| {
@@ -340,6 +345,7 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
         .as_deref()
         .map(|a| VmcSink::new(a, true))
         .transpose()?;
+    let mut jsonl = o.jsonl.as_deref().map(JsonlSink::new).transpose()?;
     let started = Instant::now();
     let mut progress = Progress {
         step_ns: Vec::with_capacity(rec.frame_count()),
@@ -358,6 +364,9 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
         if let Some(v) = vmc.as_mut() {
             sinks.add("VMC", v);
         }
+        if let Some(j) = jsonl.as_mut() {
+            sinks.add("JSON lines", j);
+        }
         let outcome = run_loop(
             &mut dev,
             &mut pipe,
@@ -374,6 +383,12 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
     progress.finish();
     if let Some(v) = &vmc {
         eprintln!("  {}", v.summary());
+    }
+    if let Some(j) = jsonl {
+        if j.failed_sends > 0 {
+            eprintln!("  JSON lines: {} datagrams failed to send", j.failed_sends);
+        }
+        j.finish()?;
     }
     csv.finish()
         .with_context(|| format!("writing {}", o.out.display()))?;

@@ -21,6 +21,7 @@ use heapless::spsc::Queue;
 
 use super::clock::MonotonicClock;
 use super::config::{Config, Source};
+use super::jsonl::JsonlSink;
 use super::live::{
     Both, Camera, CaptureStats, IMU_QUEUE, Imu, NoSamples, PacedFrames, PacedSamples, Queued, Tee,
     VO_QUEUE, Vo, offset_of, spawn_imu, spawn_vo,
@@ -58,6 +59,8 @@ pub struct RunOptions {
     pub health: bool,
     /// Send each record's avatar frame over VMC to this `HOST:PORT` ([`super::vmc`]).
     pub vmc: Option<String>,
+    /// Write each record as a JSON line to this file or `udp:HOST:PORT` ([`super::jsonl`]).
+    pub jsonl: Option<String>,
 }
 
 /// How a run went.
@@ -410,6 +413,7 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
         .as_deref()
         .map(|a| VmcSink::new(a, false))
         .transpose()?;
+    let mut jsonl = o.jsonl.as_deref().map(JsonlSink::new).transpose()?;
     let mut csv = match &o.out {
         Some(p) => {
             if let Some(d) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -480,6 +484,9 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
             if let Some(v) = vmc.as_mut() {
                 sinks.add("VMC", v);
             }
+            if let Some(j) = jsonl.as_mut() {
+                sinks.add("JSON lines", j);
+            }
             let (outcome, tee_failed) = match writer.as_mut() {
                 Some(w) => {
                     let mut tee = Tee::new(w);
@@ -516,6 +523,9 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
     })?;
     if let Some(c) = csv {
         c.finish()?;
+    }
+    if let Some(j) = jsonl {
+        j.finish()?;
     }
     if let Some(w) = writer {
         w.finish().context("finishing the recording")?;

@@ -8,7 +8,7 @@
 //!   dropped. A receiver that comes back later gets the frames from then on. A lost receiver
 //!   does not fail the run.
 //! - The wearer's proportions are estimated from the tracked records
-//!   ([`ProportionEstimator`]); the bones' rest offsets follow them.
+//!   ([`Avatar`]); the bones' rest offsets follow them.
 //! - Invalid records send the pose they carry (the last valid one, held) with tracking 0; the
 //!   head keeps the last camera orientation.
 //! - `paced` (replay): each record is sent at its own time relative to the first, so a
@@ -20,10 +20,8 @@ use std::io;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::time::{Duration, Instant};
 
-use glam::Quat;
-
+use crate::avatar::Avatar;
 use crate::avatar::vmc::Frame;
-use crate::avatar::{BodyPose, ProportionEstimator, rest_offsets};
 use crate::hal::{PoseRecord, PoseSink, TrackStatus};
 
 /// How the sender fared.
@@ -45,8 +43,7 @@ pub struct VmcSink {
     socket: UdpSocket,
     target: SocketAddr,
     frame: Box<Frame>,
-    proportions: ProportionEstimator,
-    head: Option<Quat>,
+    avatar: Avatar,
     t0_ns: Option<i64>,
     paced: Option<Instant>,
     pace: bool,
@@ -75,8 +72,7 @@ impl VmcSink {
             socket,
             target: addr,
             frame: Box::default(),
-            proportions: ProportionEstimator::new(),
-            head: None,
+            avatar: Avatar::default(),
             t0_ns: None,
             paced: None,
             pace,
@@ -127,18 +123,8 @@ impl PoseSink for VmcSink {
     /// Sends `pose`'s frame; failures are counted, never returned (module doc).
     fn send(&mut self, pose: &PoseRecord) -> Result<(), Self::Error> {
         self.wait_for(pose.t_ns);
-        if pose.status == TrackStatus::Tracked
-            && self
-                .proportions
-                .update(&pose.joints_world, &pose.confidence)
-        {
-            self.stats.rescales = self.proportions.changes();
-        }
-        if let Some(c) = pose.camera {
-            self.head = Some(Quat::from_array(c.q_world_cam).normalize());
-        }
-        let body = BodyPose::from_joints(&pose.joints_world, self.head);
-        let offsets = rest_offsets(self.proportions.proportions());
+        let (body, offsets) = self.avatar.pose(pose);
+        self.stats.rescales = self.avatar.proportions().changes();
         let time_s = (pose.t_ns - self.t0_ns.unwrap_or(pose.t_ns)) as f32 * 1e-9;
         let tracking = !matches!(pose.status, TrackStatus::Invalid(_));
         self.frame.encode(&body, &offsets, time_s, tracking);
