@@ -15,7 +15,7 @@ pub fn tmp(name: &str) -> PathBuf {
 pub struct Ch(pub &'static str, pub u32, pub &'static str);
 
 /// The common layout: gyro then accelerometer as little-endian s16, then the s64 timestamp
-/// (16 bytes of samples, padded to the timestamp's 8-byte alignment).
+/// (12 bytes of samples, the timestamp aligned to 16: 24 bytes a scan).
 pub const SIX_AXIS_LE16: [Ch; 7] = [
     Ch("anglvel_x", 0, "le:s16/16>>0"),
     Ch("anglvel_y", 1, "le:s16/16>>0"),
