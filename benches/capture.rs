@@ -9,7 +9,8 @@
 //!   that runs on the loop (a V4L2 frame is lent from its mmap buffer without a copy; the
 //!   dequeue itself needs a device and is not measured here).
 //!
-//! - **The VMC output stage**: one record's avatar frame encoded and sent (median, p99).
+//! - **The avatar outputs**: one record through the VMC sender, the JSON-lines writer and the
+//!   BVH writer, each (median, p99).
 //!
 //! A plain harness: the questions are counts and a distribution, not a mean.
 
@@ -194,53 +195,85 @@ fn loop_share() {
     );
 }
 
-/// The VMC output stage per record: bone rotations, proportions, two OSC bundles encoded and
-/// sent to a socket on 127.0.0.1 (median, p99 over 5,000 records; target 0.2 ms).
-fn vmc_output() {
-    use egopose::device::vmc::VmcSink;
-    use egopose::hal::{CameraPose, PoseRecord, PoseSink, TrackStatus};
-    let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let mut sink = VmcSink::new(&rx.local_addr().unwrap().to_string(), false).unwrap();
+/// A walking record `k` (the camera above the body, looking down).
+fn record(k: i64) -> egopose::hal::PoseRecord {
+    use egopose::hal::{CameraPose, PoseRecord, TrackStatus};
     let mut joints = egopose::skeleton::MEAN3D_CAM;
     for p in &mut joints {
         p[2] = 1.6 - p[2];
     }
+    // A little motion, so the rotations are not the same every record.
+    joints[3][0] += 0.05 * (k as f32 * 0.1).sin();
+    PoseRecord {
+        seq: k as u64,
+        t_ns: k * 40_000_000,
+        status: TrackStatus::Tracked,
+        joints_world: joints,
+        confidence: [0.9; 15],
+        camera: Some(CameraPose {
+            p_world_cam: [0.0, 0.0, 1.7],
+            q_world_cam: [1.0, 0.0, 0.0, 0.0],
+        }),
+    }
+}
+
+/// One output stage's time per record (median, p99 over 5,000 records), us; `between` runs
+/// untimed after every 64th record.
+fn per_record<S: egopose::hal::PoseSink>(sink: &mut S, mut between: impl FnMut()) -> (f64, f64) {
     let mut t = Vec::with_capacity(5000);
     for k in 0..5000i64 {
-        let rec = PoseRecord {
-            seq: k as u64,
-            t_ns: k * 40_000_000,
-            status: TrackStatus::Tracked,
-            joints_world: joints,
-            confidence: [0.9; 15],
-            camera: Some(CameraPose {
-                p_world_cam: [0.0, 0.0, 1.7],
-                q_world_cam: [1.0, 0.0, 0.0, 0.0],
-            }),
-        };
+        let rec = record(k);
         let t0 = Instant::now();
         let _ = sink.send(&rec);
         t.push(t0.elapsed().as_secs_f64() * 1e6);
         if k % 64 == 0 {
-            // Keep the receiver's buffer from filling (a full one still takes the send).
-            let mut buf = [0u8; 2048];
-            rx.set_nonblocking(true).unwrap();
-            while rx.recv(&mut buf).is_ok() {}
+            between();
         }
     }
+    (pct(&mut t, 0.5), pct(&mut t, 0.99))
+}
+
+/// The avatar feed's output stages per record (target 0.2 ms each): VMC (bone rotations,
+/// proportions, two OSC bundles encoded and sent to a socket on 127.0.0.1), JSON lines (one
+/// object formatted and written to a file) and BVH (one motion line written to a file).
+fn avatar_outputs() {
+    use egopose::device::bvh::BvhSink;
+    use egopose::device::jsonl::JsonlSink;
+    use egopose::device::vmc::VmcSink;
+    let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    rx.set_nonblocking(true).unwrap();
+    let mut vmc = VmcSink::new(&rx.local_addr().unwrap().to_string(), false).unwrap();
+    let (m, p) = per_record(&mut vmc, || {
+        // Keep the receiver's buffer from filling (a full one still takes the send).
+        let mut buf = [0u8; 2048];
+        while rx.recv(&mut buf).is_ok() {}
+    });
     println!(
-        "VMC output per record (rotations, bundles, 2 UDP sends): median {:.1} us, p99 {:.1} us; {}",
-        pct(&mut t, 0.5),
-        pct(&mut t, 0.99),
-        sink.summary()
+        "VMC output per record (rotations, bundles, 2 UDP sends): median {m:.1} us, p99 {p:.1} us; {}",
+        vmc.summary()
     );
+    let dir = std::env::temp_dir().join(format!("egopose-bench-out-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut jsonl = JsonlSink::new(dir.join("poses.jsonl").to_str().unwrap()).unwrap();
+    let (m, p) = per_record(&mut jsonl, || ());
+    jsonl.finish().unwrap();
+    println!(
+        "JSON lines per record (rotations, one object to a file): median {m:.1} us, p99 {p:.1} us"
+    );
+    let mut bvh = BvhSink::new(&dir.join("walk.bvh"), 40_000_000).unwrap();
+    let (m, p) = per_record(&mut bvh, || ());
+    bvh.finish().unwrap();
+    println!(
+        "BVH per record (rotations, Euler angles, one motion line to a file): median {m:.1} us, p99 {p:.1} us"
+    );
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let secs = if quick { 2 } else { 5 };
     loop_share();
-    vmc_output();
+    avatar_outputs();
     iio_at_1khz(secs);
     udp_at_100hz(secs);
 }

@@ -1,10 +1,12 @@
-//! The VMC output checked from outside: `egopose replay --vmc` on a simulated session, received
-//! on 127.0.0.1 by `scripts/vmc_check.py` with python-osc's parser, which checks every frame's
-//! messages, type tags and quaternions and runs forward kinematics of the bones against the
-//! replay's pose CSV (limb directions within 1 degree, hip centre within 1 cm).
+//! The avatar outputs checked from outside: `egopose replay --vmc --jsonl --bvh` on a simulated
+//! session. The VMC frames are received on 127.0.0.1 by `scripts/vmc_check.py` with
+//! python-osc's parser, which checks every frame's messages, type tags and quaternions and runs
+//! forward kinematics of the bones against the replay's pose CSV (limb directions within 1
+//! degree, hip centre within 1 cm); the BVH file is read by `scripts/bvh_check.py` with bvhio,
+//! whose forward kinematics is held to the same bounds; the JSON lines are parsed here.
 //!
-//! python-osc is pinned and installed by `.ci/run`; where it is missing outside CI the test
-//! says so and passes without checking (under CI, `CI` set, it fails instead).
+//! python-osc and bvhio are pinned and installed by `.ci/run`; where one is missing outside CI
+//! the test says so and passes without checking (under CI, `CI` set, it fails instead).
 #![cfg(feature = "tools")] // the session comes from the simulator
 
 use std::io::{BufRead, BufReader};
@@ -16,16 +18,20 @@ use cli_support::ok;
 
 #[test]
 fn python_osc_receives_one_checked_frame_per_record() {
-    let has_osc = Command::new("python3")
-        .args(["-c", "import pythonosc"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if !has_osc {
+    let has = |module: &str| {
+        Command::new("python3")
+            .args(["-c", &format!("import {module}")])
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    if !(has("pythonosc") && has("bvhio")) {
         assert!(
             std::env::var_os("CI").is_none(),
-            "python-osc is missing (pip install python-osc==1.10.2, as .ci/run does)"
+            "python-osc or bvhio is missing (pip install python-osc==1.10.2 bvhio==1.5.4, as .ci/run does)"
         );
-        eprintln!("SKIPPED: python-osc is not installed (pip install python-osc==1.10.2)");
+        eprintln!(
+            "SKIPPED: python-osc or bvhio is not installed (pip install python-osc==1.10.2 bvhio==1.5.4)"
+        );
         return;
     }
     let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("avatar_vmc");
@@ -34,6 +40,7 @@ fn python_osc_receives_one_checked_frame_per_record() {
     ok(&["sim", "--duration", "3", "--out", rec.to_str().unwrap()]);
     let csv = d.join("poses.csv");
     let jsonl = d.join("poses.jsonl");
+    let bvh = d.join("walk.bvh");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/vmc_check.py");
     let mut check = Command::new("python3")
         .arg(&script)
@@ -56,6 +63,8 @@ fn python_osc_receives_one_checked_frame_per_record() {
         &format!("127.0.0.1:{port}"),
         "--jsonl",
         jsonl.to_str().unwrap(),
+        "--bvh",
+        bvh.to_str().unwrap(),
         "--no-progress",
     ]);
     let mut rest = String::new();
@@ -81,4 +90,24 @@ fn python_osc_receives_one_checked_frame_per_record() {
         }
     }
     eprintln!("{rest}");
+    // The BVH of the same replay, through bvhio.
+    let out = Command::new("python3")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/bvh_check.py"))
+        .args([
+            "--bvh",
+            bvh.to_str().unwrap(),
+            "--csv",
+            csv.to_str().unwrap(),
+        ])
+        .args(["--frame-time", "0.04"])
+        .output()
+        .expect("python3 runs scripts/bvh_check.py");
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(said.contains("bvh_check: OK: 76 frames"), "{said}");
+    eprintln!("{said}");
 }

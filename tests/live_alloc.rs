@@ -2,7 +2,7 @@
 //! the live source types (a recording played as camera, IMU and VO on the device's clock, as
 //! `egopose run --camera mcap:F` does; the same `Camera`/`Imu`/`Vo` enums the board builds) with
 //! the noisy detector, the ESKF, the pose CSV sink, the VMC sender (bone rotations, OSC
-//! bundles, UDP sends to 127.0.0.1) and the JSON-lines writer, counted over the frames after
+//! bundles, UDP sends to 127.0.0.1), the JSON-lines writer and the BVH writer, counted over the frames after
 //! the first 50. The recording tee is counted apart: the MCAP writer buffers a chunk in memory
 //! and its allocations are reported, not asserted (the tee is off unless `--record` asks).
 #![cfg(feature = "tools")] // the session and the detector are the simulator's
@@ -11,6 +11,7 @@ mod alloc_support;
 
 use alloc_support::allocated;
 use egopose::camera::Calibration;
+use egopose::device::bvh::BvhSink;
 use egopose::device::clock::MonotonicClock;
 use egopose::device::jsonl::JsonlSink;
 use egopose::device::live::{Camera, Imu, PacedFrames, PacedSamples, Tee, Vo, offset_of};
@@ -69,10 +70,12 @@ fn replay_live(rec: &Recording, tee: bool) -> (u64, usize) {
     let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let mut vmc = VmcSink::new(&rx.local_addr().unwrap().to_string(), false).unwrap();
     let mut jsonl = JsonlSink::new("/dev/null").unwrap();
+    let mut bvh = BvhSink::new(std::path::Path::new("/dev/null"), 40_000_000).unwrap();
     let mut sinks = SinkSet::new();
     sinks.add("pose CSV", &mut csv);
     sinks.add("VMC", &mut vmc);
     sinks.add("JSON lines", &mut jsonl);
+    sinks.add("BVH", &mut bvh);
     let mut w = Window {
         warm: 50,
         at_warm: None,

@@ -87,6 +87,7 @@ fn capture(mut p: lexopt::Parser) -> anyhow::Result<()> {
         health: false,
         vmc: None,
         jsonl: None,
+        bvh: None,
     };
     let stop = stop_flag()?;
     let s = egopose::device::board::capture(&o, &out, &stop)?;

@@ -17,6 +17,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use egopose::camera::Calibration;
+use egopose::device::bvh::BvhSink;
 use egopose::device::clock::MonotonicClock;
 use egopose::device::csv::{PoseRow, write_pose_csv};
 use egopose::device::jsonl::JsonlSink;
@@ -46,6 +47,7 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --vmc HOST:PORT      also send each record's avatar frame over VMC (OSC over UDP; VMC's
                        port is 39539), at the recording's pace (docs/output.md)
   --jsonl TARGET       also write each record as a JSON line: a FILE, or udp:HOST:PORT
+  --bvh FILE           also write the avatar as a BVH motion file, one frame per record
   --variant V          raw | smooth | no-local | no-global | full (default full)
   --detector D         model (default): the shipped local CNN in tract on the recorded frames
                        (evaluation mode a); noisy: synthesised from the ground truth (mode b)
@@ -70,6 +72,7 @@ struct Opts {
     gt_traj: Option<PathBuf>,
     vmc: Option<String>,
     jsonl: Option<String>,
+    bvh: Option<PathBuf>,
     variant: Variant,
     detector: String,
     precision: Precision,
@@ -96,6 +99,7 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         gt_traj: None,
         vmc: None,
         jsonl: None,
+        bvh: None,
         variant: Variant::Full,
         detector: "model".into(),
         precision: Precision::F32,
@@ -119,6 +123,7 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
             Long("gt-traj") => o.gt_traj = Some(p.value()?.into()),
             Long("vmc") => o.vmc = Some(p.value()?.string()?),
             Long("jsonl") => o.jsonl = Some(p.value()?.string()?),
+            Long("bvh") => o.bvh = Some(p.value()?.into()),
             Long("variant") => {
                 let v: String = p.value()?.parse()?;
                 o.variant = Variant::parse(&v).with_context(|| {
@@ -346,6 +351,11 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
         .map(|a| VmcSink::new(a, true))
         .transpose()?;
     let mut jsonl = o.jsonl.as_deref().map(JsonlSink::new).transpose()?;
+    let mut bvh = o
+        .bvh
+        .as_deref()
+        .map(|p| BvhSink::new(p, cfg.frame_period_ns))
+        .transpose()?;
     let started = Instant::now();
     let mut progress = Progress {
         step_ns: Vec::with_capacity(rec.frame_count()),
@@ -366,6 +376,9 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
         }
         if let Some(j) = jsonl.as_mut() {
             sinks.add("JSON lines", j);
+        }
+        if let Some(b) = bvh.as_mut() {
+            sinks.add("BVH", b);
         }
         let outcome = run_loop(
             &mut dev,
@@ -389,6 +402,9 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
             eprintln!("  JSON lines: {} datagrams failed to send", j.failed_sends);
         }
         j.finish()?;
+    }
+    if let Some(b) = bvh {
+        b.finish()?;
     }
     csv.finish()
         .with_context(|| format!("writing {}", o.out.display()))?;

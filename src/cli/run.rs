@@ -12,7 +12,7 @@ use egopose::device::config::Config;
 const USAGE: &str = "\
 usage: egopose run [--config FILE] [--camera SRC] [--imu SRC] [--imu-dev PATH] [--vo SRC]
                    [--out poses.csv] [--record FILE] [--vmc HOST:PORT] [--jsonl TARGET]
-                   [--duration S] [--no-health]
+                   [--bvh FILE] [--duration S] [--no-health]
 
   --config FILE   the board's TOML configuration (docs/deploy/egopose.toml); flags override it
   --camera SRC    v4l:/dev/videoN | mcap:FILE (a recording played at its own pace)
@@ -25,6 +25,7 @@ usage: egopose run [--config FILE] [--camera SRC] [--imu SRC] [--imu-dev PATH] [
   --vmc HOST:PORT send each record's avatar frame over VMC (OSC over UDP; VMC's port is
                   39539; docs/output.md)
   --jsonl TARGET  write each record as a JSON line: a FILE, or udp:HOST:PORT
+  --bvh FILE      write the avatar as a BVH motion file, one frame per record
   --duration S    stop after S seconds (default: until SIGINT / SIGTERM or the frames end)
   --no-health     no health line each second";
 
@@ -94,7 +95,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     let mut src = SourceArgs::default();
     let mut out = PathBuf::from("poses.csv");
     let (mut record, mut duration, mut health) = (None, None, true);
-    let (mut vmc, mut jsonl) = (None, None);
+    let (mut vmc, mut jsonl, mut bvh) = (None, None, None);
     while let Some(arg) = p.next()? {
         match arg {
             Long(n) if SourceArgs::NAMES.contains(&n) => {
@@ -113,6 +114,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             Long("no-health") => health = false,
             Long("vmc") => vmc = Some(p.value()?.string()?),
             Long("jsonl") => jsonl = Some(p.value()?.string()?),
+            Long("bvh") => bvh = Some(PathBuf::from(p.value()?)),
             Long("help") | Short('h') => {
                 println!("{USAGE}");
                 return Ok(());
@@ -131,6 +133,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         health,
         vmc,
         jsonl,
+        bvh,
     };
     let s = board::run(&o, &stop)?;
     let c = &s.outcome;

@@ -19,6 +19,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use heapless::spsc::Queue;
 
+use super::bvh::BvhSink;
 use super::clock::MonotonicClock;
 use super::config::{Config, Source};
 use super::jsonl::JsonlSink;
@@ -61,6 +62,8 @@ pub struct RunOptions {
     pub vmc: Option<String>,
     /// Write each record as a JSON line to this file or `udp:HOST:PORT` ([`super::jsonl`]).
     pub jsonl: Option<String>,
+    /// Write the avatar as a BVH motion file here ([`super::bvh`]).
+    pub bvh: Option<PathBuf>,
 }
 
 /// How a run went.
@@ -414,6 +417,11 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
         .map(|a| VmcSink::new(a, false))
         .transpose()?;
     let mut jsonl = o.jsonl.as_deref().map(JsonlSink::new).transpose()?;
+    let mut bvh = o
+        .bvh
+        .as_deref()
+        .map(|p| BvhSink::new(p, cfg.frame_period_ns()))
+        .transpose()?;
     let mut csv = match &o.out {
         Some(p) => {
             if let Some(d) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -487,6 +495,9 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
             if let Some(j) = jsonl.as_mut() {
                 sinks.add("JSON lines", j);
             }
+            if let Some(b) = bvh.as_mut() {
+                sinks.add("BVH", b);
+            }
             let (outcome, tee_failed) = match writer.as_mut() {
                 Some(w) => {
                     let mut tee = Tee::new(w);
@@ -526,6 +537,9 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
     }
     if let Some(j) = jsonl {
         j.finish()?;
+    }
+    if let Some(b) = bvh {
+        b.finish()?;
     }
     if let Some(w) = writer {
         w.finish().context("finishing the recording")?;
