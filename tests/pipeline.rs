@@ -200,6 +200,66 @@ fn records_come_out_within_the_documented_latency() {
 }
 
 #[test]
+fn with_prepad_no_frame_waits_for_the_ring_to_fill() {
+    let gt = long_truth(120);
+    // A gap longer than max_filled_gap resets the ring: prepad starts it again there.
+    let fate = |s: u64| {
+        if (60..70).contains(&s) {
+            Fate::Dropped
+        } else {
+            Fate::Good
+        }
+    };
+    for hop in [1, 5] {
+        let cfg = Config {
+            hop,
+            prepad: true,
+            ..Config::DEFAULT
+        };
+        let out = drive(&cfg, &gt, ScriptedCamera::plain(&gt), 1, fate);
+        assert_eq!(
+            out.len(),
+            gt.len(),
+            "hop {hop}: one record per frame or gap"
+        );
+        // The frame fed at each tick (the dropped ones are never fed).
+        let fed = |tick: usize| if tick < 60 { tick } else { tick + 10 };
+        for (tick, o) in &out {
+            let (seq, tail) = (o.seq as usize, *tick == gt.len() - 10);
+            if seq >= 60 - hop && seq < 70 || tail {
+                // The gap's records, and the frames that waited when it reset the ring, come
+                // out with the frame after it; the tail at finish.
+                continue;
+            }
+            // The first frame of each run of the ring is solved at its own tick; every later
+            // frame waits at most hop - 1.
+            let waited = fed(*tick) - seq;
+            assert!(waited < hop, "hop {hop}: seq {seq} waited {waited} ticks");
+            if hop == 1 {
+                assert_eq!(waited, 0, "seq {seq}");
+            }
+            if seq == 0 || seq == 70 {
+                assert_eq!(waited, 0, "hop {hop}: the ring's first frame, seq {seq}");
+            }
+        }
+        // Prepadded segments are solved like any other: the records are the truth's walk.
+        let pa = {
+            let valid: Vec<_> = out
+                .iter()
+                .filter(|(_, o)| o.status == TrackStatus::Tracked)
+                .collect();
+            let pred: Vec<_> = valid.iter().map(|(_, o)| o.joints_world).collect();
+            let truth: Vec<_> = valid
+                .iter()
+                .map(|(_, o)| gt[o.seq as usize].joints_world)
+                .collect();
+            metrics::pa_mpjpe(&pred, &truth).unwrap() * 1e3
+        };
+        assert!(pa < 150.0, "hop {hop}: PA-MPJPE {pa:.1} mm");
+    }
+}
+
+#[test]
 fn same_inputs_same_bits_and_another_seed_differs() {
     let gt = long_truth(150);
     let fate = |s: u64| if s == 40 { Fate::Dropped } else { Fate::Good };

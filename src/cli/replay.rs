@@ -10,9 +10,11 @@
 //! gaps), throughput, the per-frame `step` time distribution and the peak RSS. A damaged
 //! recording (a file cut by a power loss) is replayed up to the damage: its records are
 //! written, then the command says where the damage starts and exits with an error.
+use std::cell::Cell;
 use std::ffi::OsString;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
@@ -22,15 +24,15 @@ use egopose::device::clock::MonotonicClock;
 use egopose::device::csv::{PoseRow, write_pose_csv};
 use egopose::device::jsonl::JsonlSink;
 use egopose::device::run::{Device, Observer, Outcome, run as run_loop};
-use egopose::device::session::fusion_config;
+use egopose::device::session::{fusion_config, pipeline_settings};
 use egopose::device::settings::Settings;
 use egopose::device::sink::{CsvSink, SinkSet, TumSink};
 use egopose::device::tract::{Precision, TractModel};
 use egopose::device::tum::write_pose;
 use egopose::device::vmc::VmcSink;
 use egopose::fusion::Fusion;
-use egopose::hal::TrackStatus;
 use egopose::hal::recording::Recording;
+use egopose::hal::{Frame, PoseRecord, PoseSink, TrackStatus};
 use egopose::local::LocalModel;
 use egopose::pipeline::{CameraTracker, Config, Counters, Pipeline, Variant, heatmap_ring};
 #[cfg(feature = "tools")]
@@ -54,7 +56,12 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --precision P        the model's precision: f32 (default) or int8
   --camera C           fused (default): the ESKF over the recording's IMU and VO, as on the
                        device; truth: the recording's true camera poses (an oracle)
-  --hop N              frames between segment solves, 1..10 (default 5)
+  --hop N              frames between segment solves, 1..10 (default: the recording's
+                       pipeline_hop, as the live run that recorded it used; else 5)
+  --prepad, --no-prepad
+                       start the segment ring with copies of its first frame, so that no
+                       frame waits for the ring to fill (README, Latency; default: the
+                       recording's pipeline_prepad, else off)
   --seed N             the noisy detector's seed (default 1)
   --noise-scale X      multiply the noisy detector's noise levels (default 1)
   --calib FILE         the calibration (default: the recording's, if it is the shipped one)
@@ -77,7 +84,10 @@ struct Opts {
     detector: String,
     precision: Precision,
     camera: String,
-    hop: usize,
+    /// `--hop`, else the recording's `pipeline_hop`, else the default.
+    hop: Option<usize>,
+    /// `--prepad` / `--no-prepad`, else the recording's `pipeline_prepad`, else the default.
+    prepad: Option<bool>,
     seed: u64,
     noise_scale: f32,
     calib: Option<PathBuf>,
@@ -85,6 +95,21 @@ struct Opts {
     anchor: bool,
     global_w: egopose::solve::Weights,
     local_w: egopose::solve::Weights,
+}
+
+/// The recording's frame period: the median spacing of its first 101 frames' times (the
+/// pipeline's nominal period when it has fewer than two frames).
+fn frame_period_ns(rec: &Recording) -> i64 {
+    let t: Vec<i64> = rec.frames().take(101).map(|f| f.t_ns()).collect();
+    let mut dt: Vec<i64> = t
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|d| *d > 0)
+        .collect();
+    dt.sort_unstable();
+    dt.get(dt.len() / 2)
+        .copied()
+        .unwrap_or(Config::DEFAULT.frame_period_ns)
 }
 
 fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
@@ -104,7 +129,8 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         detector: "model".into(),
         precision: Precision::F32,
         camera: "fused".into(),
-        hop: 5,
+        hop: None,
+        prepad: None,
         seed: 1,
         noise_scale: 1.0,
         calib: None,
@@ -139,7 +165,9 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
                 }
             }
             Long("camera") => o.camera = p.value()?.parse()?,
-            Long("hop") => o.hop = p.value()?.parse()?,
+            Long("hop") => o.hop = Some(p.value()?.parse()?),
+            Long("prepad") => o.prepad = Some(true),
+            Long("no-prepad") => o.prepad = Some(false),
             Long("seed") => o.seed = p.value()?.parse()?,
             Long("noise-scale") => o.noise_scale = p.value()?.parse()?,
             Long("calib") => o.calib = Some(p.value()?.into()),
@@ -156,8 +184,8 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
     }
     o.rec = rec.with_context(|| format!("no recording given\n{USAGE}"))?;
     o.out = out.with_context(|| format!("--out FILE is required\n{USAGE}"))?;
-    if !(1..=egopose::pipeline::B).contains(&o.hop) {
-        bail!("--hop {}: must be 1..={}", o.hop, egopose::pipeline::B);
+    if let Some(h) = o.hop.filter(|h| !(1..=egopose::pipeline::B).contains(h)) {
+        bail!("--hop {h}: must be 1..={}", egopose::pipeline::B);
     }
     if o.detector != "noisy" && o.detector != "model" {
         bail!("--detector {:?}: expected model or noisy", o.detector);
@@ -179,7 +207,7 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
 
 /// Runs `egopose replay`.
 pub fn run(args: Vec<OsString>) -> Result<()> {
-    let Some(o) = parse(args)? else {
+    let Some(mut o) = parse(args)? else {
         return Ok(());
     };
     let rec = Recording::open(&o.rec).with_context(|| format!("opening {}", o.rec.display()))?;
@@ -190,12 +218,19 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             o.rec.display()
         );
     }
-    let fusion = fusion_config(rec.session().unwrap_or(&Default::default()))
-        .map_err(|e| anyhow::anyhow!("{}: {e}", o.rec.display()))?;
+    let session = rec.session().cloned().unwrap_or_default();
+    let fusion =
+        fusion_config(&session).map_err(|e| anyhow::anyhow!("{}: {e}", o.rec.display()))?;
+    let (hop, prepad) =
+        pipeline_settings(&session).map_err(|e| anyhow::anyhow!("{}: {e}", o.rec.display()))?;
+    o.hop = o.hop.or(hop);
+    o.prepad = o.prepad.or(prepad);
     let cfg = Config {
         variant: o.variant,
-        hop: o.hop,
+        hop: o.hop.unwrap_or(Config::DEFAULT.hop),
+        prepad: o.prepad.unwrap_or(Config::DEFAULT.prepad),
         anchor_emitted: o.anchor,
+        frame_period_ns: frame_period_ns(&rec),
         local: egopose::solve::Config {
             weights: o.local_w,
             ..Config::DEFAULT.local
@@ -293,12 +328,31 @@ struct Replayed {
     counters: Counters,
     /// Compute time of each frame's tick, ns.
     step_ns: Vec<i64>,
+    /// Each record's wait from its frame's time to the tick that emitted it (replay clock), ns.
+    wait_ns: Vec<i64>,
     wall_s: f64,
+}
+
+/// Times each record against the `now` of the tick that emitted it (the replay clock's, which
+/// [`Progress`] notes as each frame goes in): the wait for its segment, without compute.
+struct Waits {
+    now: Rc<Cell<i64>>,
+    wait_ns: Vec<i64>,
+}
+
+impl PoseSink for Waits {
+    type Error = core::convert::Infallible;
+    fn send(&mut self, r: &PoseRecord) -> Result<(), Self::Error> {
+        self.wait_ns.push(self.now.get() - r.t_ns);
+        Ok(())
+    }
 }
 
 /// The replay's observer: each tick's time, and a progress line on stderr every 2 s.
 struct Progress {
     step_ns: Vec<i64>,
+    /// The `now` of the tick under way.
+    now: Rc<Cell<i64>>,
     total: usize,
     show: bool,
     started: Instant,
@@ -306,6 +360,9 @@ struct Progress {
 }
 
 impl Observer for Progress {
+    fn frame_in(&mut self, _frame: &Frame<'_>, now_ns: i64) {
+        self.now.set(now_ns);
+    }
     fn frame_done(&mut self, frames: u64, step_ns: i64) {
         self.step_ns.push(step_ns);
         if self.show && self.last_shown.elapsed().as_secs_f64() >= 2.0 {
@@ -357,7 +414,13 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
         .map(|p| BvhSink::new(p, cfg.frame_period_ns))
         .transpose()?;
     let started = Instant::now();
+    let now = Rc::new(Cell::new(0));
+    let mut waits = Waits {
+        now: Rc::clone(&now),
+        wait_ns: Vec::with_capacity(rec.frame_count() + 64),
+    };
     let mut progress = Progress {
+        now,
         step_ns: Vec::with_capacity(rec.frame_count()),
         total: rec.frame_count(),
         show: o.progress,
@@ -380,6 +443,7 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
         if let Some(b) = bvh.as_mut() {
             sinks.add("BVH", b);
         }
+        sinks.add("waits", &mut waits);
         let outcome = run_loop(
             &mut dev,
             &mut pipe,
@@ -416,6 +480,7 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
         outcome,
         counters: *pipe.counters(),
         step_ns: progress.step_ns,
+        wait_ns: waits.wait_ns,
         wall_s,
     })
 }
@@ -460,7 +525,7 @@ fn summary(o: &Opts, res: &Replayed) -> String {
     let mut t = res.step_ns.clone();
     t.sort_unstable();
     let mut s = format!(
-        "{}: {} frames -> {} records ({}, variant {}, detector {}, camera {}, hop {})\n",
+        "{}: {} frames -> {} records ({}, variant {}, detector {}, camera {}, hop {}{})\n",
         o.rec.display(),
         res.outcome.frames,
         res.outcome.records,
@@ -468,7 +533,12 @@ fn summary(o: &Opts, res: &Replayed) -> String {
         o.variant.name(),
         o.detector,
         o.camera,
-        o.hop
+        o.hop.unwrap_or(Config::DEFAULT.hop),
+        if o.prepad.unwrap_or(Config::DEFAULT.prepad) {
+            ", prepad"
+        } else {
+            ""
+        }
     );
     s += &format!(
         "  ledger: frames {} + gap frames {} = {}; records {} (tracked {}, coasting {}, invalid {}: bad frames {}, model failures {})\n",
@@ -482,14 +552,18 @@ fn summary(o: &Opts, res: &Replayed) -> String {
         c.bad_frames,
         c.model_failures
     );
+    let mut w = res.wait_ns.clone();
+    w.sort_unstable();
     s += &format!(
-        "  segments {}, flagged local {} / global {}, global skipped (implausible camera) {}, flushes {}; emit latency mean {:.1} ms, max {:.1} ms (frame time to emission, replay clock)\n",
+        "  segments {}, flagged local {} / global {}, global skipped (implausible camera) {}, flushes {}; emit wait mean {:.1} ms, median {:.1} ms, p99 {:.1} ms, max {:.1} ms (frame time to the tick that emits it, replay clock; add the step time for the latency)\n",
         c.segments,
         c.local_flagged,
         c.global_flagged,
         c.global_skipped,
         c.flushes,
         c.latency_sum_ns as f64 / c.latency_count.max(1) as f64 * 1e-6,
+        percentile(&w, 0.5) * 1e-6,
+        percentile(&w, 0.99) * 1e-6,
         c.max_latency_ns as f64 * 1e-6
     );
     s += &format!(

@@ -160,6 +160,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         c.frame_errors,
         if c.stopped { "; stopped" } else { "" }
     );
+    println!("  {}", s.latency);
     if let Some(v) = &s.vmc {
         println!("  {v}");
     }

@@ -23,6 +23,7 @@ use super::bvh::BvhSink;
 use super::clock::MonotonicClock;
 use super::config::{Config, Source};
 use super::jsonl::JsonlSink;
+use super::latency::LatencySink;
 use super::live::{
     Both, Camera, CaptureStats, IMU_QUEUE, Imu, NoSamples, PacedFrames, PacedSamples, Queued, Tee,
     VO_QUEUE, Vo, offset_of, spawn_imu, spawn_vo,
@@ -41,7 +42,7 @@ use crate::hal::{
     Clock, Frame, FrameSource, ImuSample, ImuSource, OdometrySource, Polled, PoseRecord, PoseSink,
     TrackStatus, VoPose,
 };
-use crate::pipeline::{Config as PipelineConfig, Pipeline, heatmap_ring};
+use crate::pipeline::{Pipeline, heatmap_ring};
 
 /// What to run.
 #[derive(Clone, Debug)]
@@ -81,6 +82,8 @@ pub struct RunSummary {
     pub wall_s: f64,
     /// The VMC sender's closing line, when there was one.
     pub vmc: Option<String>,
+    /// Capture-to-send latency: median, p99, max ([`super::latency`]).
+    pub latency: String,
 }
 
 /// The recordings the `mcap:` sources play, loaded once (one offset per file).
@@ -222,6 +225,8 @@ fn session_info(cfg: &Config, f: &crate::fusion::FusionConfig, source: &str) -> 
         ),
         ("imu_rate_hz", f.imu_rate_hz.to_string()),
         ("frame_fps", cfg.camera.fps.to_string()),
+        ("pipeline_hop", cfg.pipeline.hop.to_string()),
+        ("pipeline_prepad", cfg.pipeline.prepad.to_string()),
         ("camera", cfg.camera.source.clone()),
         ("imu", cfg.imu.source.clone()),
         ("vo", cfg.vo.source.clone()),
@@ -442,8 +447,8 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
         None => None,
     };
     let statuses = Statuses::default();
-    let mut pipe_cfg = PipelineConfig::DEFAULT;
-    pipe_cfg.frame_period_ns = cfg.frame_period_ns();
+    let pipe_cfg = cfg.pipeline();
+    let mut latency = LatencySink::new(MonotonicClock);
     let (outcome, tee_failed) = std::thread::scope(|scope| -> Result<(Outcome, Option<String>)> {
         let result = (|| {
             let (imu, vo) = sample_sources(
@@ -498,6 +503,8 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
             if let Some(b) = bvh.as_mut() {
                 sinks.add("BVH", b);
             }
+            // Last, so that it times every other sink's send too.
+            sinks.add("latency", &mut latency);
             let (outcome, tee_failed) = match writer.as_mut() {
                 Some(w) => {
                     let mut tee = Tee::new(w);
@@ -554,6 +561,7 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
         vo: tally(&vo_stats),
         wall_s: started.elapsed().as_secs_f64(),
         vmc: vmc.map(|v| v.summary()),
+        latency: latency.summary(),
     })
 }
 

@@ -21,6 +21,10 @@
 //!
 //! [vo]
 //! source = "udp:127.0.0.1:5600"               # or "mcap:FILE", "none"
+//!
+//! [pipeline]
+//! hop = 1                                     # frames between segment solves, 1..10
+//! prepad = true                               # no wait for the first segment to fill
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -187,6 +191,28 @@ impl Default for VoConfig {
     }
 }
 
+/// `[pipeline]`: when records are emitted (`egopose::pipeline::Config`'s `hop` and `prepad`;
+/// the README's Latency section). The defaults are [`crate::pipeline::Config::LIVE`]'s: every
+/// frame emitted at its own tick.
+#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PipelineConfig {
+    /// Frames between segment solves, 1..=10.
+    pub hop: usize,
+    /// Start the segment ring with copies of its first frame.
+    pub prepad: bool,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        let d = crate::pipeline::Config::LIVE;
+        PipelineConfig {
+            hop: d.hop,
+            prepad: d.prepad,
+        }
+    }
+}
+
 /// The whole file.
 #[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -199,6 +225,8 @@ pub struct Config {
     pub imu: ImuConfig,
     /// The visual odometry.
     pub vo: VoConfig,
+    /// The pipeline's emission settings.
+    pub pipeline: PipelineConfig,
 }
 
 impl Config {
@@ -232,6 +260,13 @@ impl Config {
         let c = &self.camera;
         if c.width == 0 || c.height == 0 {
             return Err("camera.width and camera.height must be positive".into());
+        }
+        if !(1..=crate::pipeline::B).contains(&self.pipeline.hop) {
+            return Err(format!(
+                "pipeline.hop {}: must be 1..={}",
+                self.pipeline.hop,
+                crate::pipeline::B
+            ));
         }
         if !(c.fps.is_finite() && c.fps > 0.0) {
             return Err(format!("camera.fps {}: must be positive", c.fps));
@@ -273,6 +308,16 @@ impl Config {
     /// The nominal frame period, ns.
     pub fn frame_period_ns(&self) -> i64 {
         (1e9 / self.camera.fps).round() as i64
+    }
+
+    /// The pipeline's settings: its defaults with this file's frame period, hop and prepad.
+    pub fn pipeline(&self) -> crate::pipeline::Config {
+        crate::pipeline::Config {
+            hop: self.pipeline.hop,
+            prepad: self.pipeline.prepad,
+            frame_period_ns: self.frame_period_ns(),
+            ..crate::pipeline::Config::LIVE
+        }
     }
 }
 
@@ -344,6 +389,15 @@ mod tests {
             "e.toml: vo source \"tcp:x:1\": expected v4l:, iio:, udp:, mcap: or none"
         );
         assert!(e("[imu]\nmount = [0, 0, 0, 2]\n").contains("imu.mount is not a unit quaternion"));
+        // The pipeline's emission settings, checked.
+        let p = Config::parse("[pipeline]\nhop = 1\nprepad = true\n", "e.toml")
+            .unwrap()
+            .pipeline();
+        assert_eq!((p.hop, p.prepad, p.frame_period_ns), (1, true, 40_000_000));
+        assert_eq!(
+            e("[pipeline]\nhop = 11\n"),
+            "e.toml: pipeline.hop 11: must be 1..=10"
+        );
         // The shipped example parses.
         let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/deploy/egopose.toml");
         Config::read(&p).unwrap();

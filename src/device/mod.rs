@@ -16,6 +16,7 @@
 //! - [`session`]: the fusion settings a recording's metadata carries (extrinsic, IMU rate).
 //! - [`settings`]: settings by name (`NAME=VALUE`) for the solver and the fusion.
 //! - [`heap`]: the C heap policy the binary sets at start-up.
+//! - [`latency`]: capture-to-send latency of the live run, a fixed histogram.
 //!
 //! A device build (`--no-default-features --features device`) links this module and the core,
 //! and none of [`crate::tools`].
@@ -27,6 +28,7 @@ pub mod config;
 pub mod csv;
 pub mod heap;
 pub mod jsonl;
+pub mod latency;
 pub mod live;
 pub mod run;
 pub mod session;

@@ -1,4 +1,7 @@
-//! What a recording's session metadata tells the device: the fusion's extrinsic and IMU rate.
+//! What a recording's session metadata tells the device: the fusion's extrinsic and IMU rate,
+//! and the pipeline's emission settings of the run that recorded it (`pipeline_hop`,
+//! `pipeline_prepad`, written by the live loop's tee), which a replay takes as its defaults so
+//! that it gives the live run's records.
 //!
 //! `egopose sim` (and the live loop's recording tee) store `t_cam_imu` as `qx qy qz qw px py pz`
 //! (the IMU in the camera frame, metres; shortest round-trip decimals) and `imu_rate_hz`; a
@@ -54,6 +57,30 @@ pub fn fusion_config(session: &BTreeMap<String, String>) -> Result<FusionConfig,
     Ok(cfg)
 }
 
+/// The pipeline's `hop` and `prepad` that the session metadata names, where it does; a value
+/// that does not parse is an error naming the key.
+pub fn pipeline_settings(
+    session: &BTreeMap<String, String>,
+) -> Result<(Option<usize>, Option<bool>), String> {
+    let hop = session
+        .get("pipeline_hop")
+        .map(|h| {
+            h.parse()
+                .ok()
+                .filter(|h| (1..=crate::pipeline::B).contains(h))
+                .ok_or_else(|| format!("metadata pipeline_hop {h:?} is not a hop in 1..=10"))
+        })
+        .transpose()?;
+    let prepad = session
+        .get("pipeline_prepad")
+        .map(|p| {
+            p.parse()
+                .map_err(|_| format!("metadata pipeline_prepad {p:?} is not true or false"))
+        })
+        .transpose()?;
+    Ok((hop, prepad))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -79,5 +106,27 @@ mod tests {
         m.remove("t_cam_imu");
         m.insert("imu_rate_hz".into(), "fast".into());
         assert!(fusion_config(&m).unwrap_err().contains("imu_rate_hz"));
+    }
+
+    #[test]
+    fn the_recording_runs_pipeline_settings_are_read_and_checked() {
+        let mut m = BTreeMap::new();
+        assert_eq!(pipeline_settings(&m), Ok((None, None)));
+        m.insert("pipeline_hop".into(), "1".into());
+        m.insert("pipeline_prepad".into(), "true".into());
+        assert_eq!(pipeline_settings(&m), Ok((Some(1), Some(true))));
+        m.insert("pipeline_hop".into(), "0".into());
+        assert!(
+            pipeline_settings(&m)
+                .unwrap_err()
+                .contains("pipeline_hop \"0\"")
+        );
+        m.insert("pipeline_hop".into(), "2".into());
+        m.insert("pipeline_prepad".into(), "yes".into());
+        assert!(
+            pipeline_settings(&m)
+                .unwrap_err()
+                .contains("pipeline_prepad")
+        );
     }
 }

@@ -43,6 +43,12 @@
 //! segment. [`Pipeline::finish`] flushes the frames still waiting at the end of a stream
 //! (padding the segment with copies of its last frame).
 //!
+//! With [`Config::prepad`] a new run of the ring (start-up, or after a reset) begins with
+//! `B − 1` copies of its first frame (a body held still before it, never emitted), so the first
+//! segment is solved at the first frame's own tick: no frame then waits more than `hop − 1`
+//! periods, and with `hop` = 1 every frame is emitted at its own tick (compute only). The
+//! README's "Latency" section measures each setting's cost in accuracy and CPU.
+//!
 //! # The ledger: one record per captured frame or missing frame
 //! - A sequence jump of `n ≤ max_filled_gap` frames puts `n` placeholder slots into the ring
 //!   (zero heatmaps, detections carried from the neighbours, so the prior keeps its 25 fps
@@ -197,6 +203,11 @@ pub struct Config {
     pub global: solve::Config,
     /// Nominal frame period, ns (for padding and gap times before two frames were seen).
     pub frame_period_ns: i64,
+    /// Start every run of the ring (at start-up and after a reset) with `B − 1` copies of its
+    /// first frame (a body held still before it), so that the first frame is solved and
+    /// emitted at its own tick instead of waiting `B − 1` periods for its segment to fill.
+    /// With `hop` = 1 every frame is then emitted at its own tick (module doc, Latency).
+    pub prepad: bool,
     /// Width of the +Smooth row's Gaussian, frames ([`Variant::Smooth`] only).
     pub smooth_sigma_frames: f32,
 }
@@ -213,6 +224,7 @@ impl Config {
         local: solve::Config::DEFAULT,
         global: Config::GLOBAL_SOLVE,
         frame_period_ns: 40_000_000,
+        prepad: false,
         smooth_sigma_frames: 1.0,
     };
 }
@@ -233,6 +245,19 @@ impl Config {
             ..solve::Weights::TUNED
         },
         ..solve::Config::DEFAULT
+    };
+}
+
+impl Config {
+    /// The live avatar feed's settings (`egopose run`'s defaults): [`Config::DEFAULT`] with a
+    /// solve every frame and the ring prepadded, so every frame is emitted at its own tick.
+    /// Measured on held-out clips no tuning looked at (README, "Latency"; shipped CNN, fused
+    /// camera, 3 seeds): capture-to-send p99 15.9 ms against 248.6 ms at hop 5 on one core,
+    /// for 2.3 ± 0.8 mm more PA-MPJPE and 0.6 ms more compute per frame.
+    pub const LIVE: Config = Config {
+        hop: 1,
+        prepad: true,
+        ..Config::DEFAULT
     };
 }
 
@@ -711,6 +736,26 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
     /// Appends `slot` (with this tick's heatmaps when `heatmaps`, else zeros); solves and
     /// slides when the ring is full.
     fn push_slot(&mut self, now_ns: i64, slot: Slot, heatmaps: bool, out: &mut PoseOutput) {
+        if self.fill == 0 && self.cfg.prepad {
+            // A new run of the ring: the first frame held still before itself (never emitted;
+            // at its own time, so every pad has the frame's camera).
+            let pad = Slot {
+                kind: SlotKind::Pad,
+                emitted: true,
+                emitted_world: None,
+                ..slot
+            };
+            for i in 0..B - 1 {
+                let dst = &mut self.ring[i * HEATMAP_LEN..(i + 1) * HEATMAP_LEN];
+                if heatmaps {
+                    dst.copy_from_slice(&self.scratch.heatmaps);
+                } else {
+                    dst.fill(0.0);
+                }
+                self.slots[i] = pad;
+            }
+            self.fill = B - 1;
+        }
         let i = self.fill;
         let dst = &mut self.ring[i * HEATMAP_LEN..(i + 1) * HEATMAP_LEN];
         if heatmaps {
