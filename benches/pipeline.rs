@@ -30,7 +30,7 @@ fn main() {
     let n = 1000;
     let gt = long_truth(n);
     let calib = Calibration::default_egowholemocap();
-    let px = vec![0u8; INPUT_SIDE * INPUT_SIDE];
+    let px = pipeline_support::scene_pixels();
     let s = INPUT_SIDE as u32;
     println!("pipeline step, noisy detector, {n} frames of the bundled walk, hop 5");
     println!("| variant | median ms | p99 ms | max ms | detector ms (median) | frames/s |");

@@ -671,3 +671,23 @@ fn each_int8_layer_matches_onnxruntime_within_one_step() {
     }
     println!("all 15 layers: {differ} of {cells} cells differ by one step, none by more");
 }
+
+#[test]
+fn rendered_frames_show_something_and_a_covered_lens_does_not() {
+    use egopose::local::exposure::{MIN_SPREAD, shows_nothing, spread};
+    let input = npy(&data("golden_input.npy"));
+    for k in 0..input.shape[0] {
+        let img = &input.data[k * S * S..(k + 1) * S * S];
+        let f = frame(S as u32, S as u32, S as u32, PixelFormat::Grey8, img);
+        let s = spread(&f).unwrap();
+        assert!(s >= 10 * MIN_SPREAD, "golden frame {k} spans {s} levels");
+        // The same frame under a hand over the lens: dark, a few levels of noise.
+        let covered: Vec<u8> = img.iter().map(|p| 4 + p / 64).collect();
+        let f = frame(S as u32, S as u32, S as u32, PixelFormat::Grey8, &covered);
+        assert!(
+            shows_nothing(&f),
+            "covered frame {k} spans {:?}",
+            spread(&f)
+        );
+    }
+}

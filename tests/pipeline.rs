@@ -137,7 +137,7 @@ fn a_duplicate_frame_is_answered_at_once_as_a_bad_frame() {
         ScriptedCamera::plain(&gt),
         &mut ring,
     ));
-    let px = vec![0u8; INPUT_SIDE * INPUT_SIDE];
+    let px = pipeline_support::scene_pixels();
     let s = INPUT_SIDE as u32;
     for (n, seq) in [0u64, 1, 2, 2, 1, 3].into_iter().enumerate() {
         let g = &gt[seq as usize];
@@ -197,6 +197,46 @@ fn records_come_out_within_the_documented_latency() {
             );
         }
     }
+}
+
+#[test]
+fn frames_that_show_nothing_are_never_tracked_and_the_rest_is_unharmed() {
+    let gt = long_truth(150);
+    let covered = |s: u64| (50..70).contains(&s);
+    let fate = |s: u64| if covered(s) { Fate::Black } else { Fate::Good };
+    let out = drive(&Config::DEFAULT, &gt, ScriptedCamera::plain(&gt), 1, fate);
+    assert_eq!(out.len(), gt.len());
+    for (_, o) in &out {
+        if covered(o.seq) {
+            assert_eq!(
+                o.status,
+                TrackStatus::Invalid(InvalidReason::NoImage),
+                "seq {}",
+                o.seq
+            );
+            assert_eq!(o.confidence, [0.0; 15]);
+        } else {
+            assert_eq!(o.status, TrackStatus::Tracked, "seq {}", o.seq);
+        }
+    }
+    // The frames around the covered ones keep the clean run's accuracy (within 10 %).
+    let clean = drive(&Config::DEFAULT, &gt, ScriptedCamera::plain(&gt), 1, |_| {
+        Fate::Good
+    });
+    let pa = |v: &[(usize, PoseRecord)]| {
+        let kept: Vec<_> = v.iter().filter(|(_, o)| !covered(o.seq)).collect();
+        let pred: Vec<_> = kept.iter().map(|(_, o)| o.joints_world).collect();
+        let truth: Vec<_> = kept
+            .iter()
+            .map(|(_, o)| gt[o.seq as usize].joints_world)
+            .collect();
+        metrics::pa_mpjpe(&pred, &truth).unwrap() * 1e3
+    };
+    let (with, without) = (pa(&out), pa(&clean));
+    assert!(
+        with < without * 1.1,
+        "PA-MPJPE {with:.1} mm against {without:.1} clean"
+    );
 }
 
 #[test]

@@ -42,7 +42,7 @@ fn step_allocates_nothing_over_a_1000_frame_stream() {
             ScriptedCamera::plain(&gt),
             &mut ring,
         ));
-        let px = vec![0u8; INPUT_SIDE * INPUT_SIDE];
+        let px = pipeline_support::scene_pixels();
         let s = INPUT_SIDE as u32;
         let mut records = 0usize;
         let mut allocs = 0usize;

@@ -346,17 +346,21 @@ pub enum InvalidReason {
     WarmingUp,
     /// The solver's result failed its checks.
     SolverRejected,
+    /// The frame shows nothing: nearly one brightness over the image (a covered lens, a black
+    /// or blown-out frame); the model is not run on it.
+    NoImage,
 }
 
 impl InvalidReason {
     /// Every reason, in declaration order.
-    pub const ALL: [InvalidReason; 6] = [
+    pub const ALL: [InvalidReason; 7] = [
         InvalidReason::SequenceGap,
         InvalidReason::BadFrame,
         InvalidReason::ModelFailure,
         InvalidReason::NoCameraPose,
         InvalidReason::WarmingUp,
         InvalidReason::SolverRejected,
+        InvalidReason::NoImage,
     ];
 
     /// The lowercase name used in CSV and logs (`invalid:<name>`).
@@ -368,6 +372,7 @@ impl InvalidReason {
             InvalidReason::NoCameraPose => "no_camera_pose",
             InvalidReason::WarmingUp => "warming_up",
             InvalidReason::SolverRejected => "solver_rejected",
+            InvalidReason::NoImage => "no_image",
         }
     }
 

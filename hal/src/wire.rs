@@ -521,6 +521,7 @@ pub const fn status_codes(s: TrackStatus) -> (u8, u8) {
                 InvalidReason::NoCameraPose => 4,
                 InvalidReason::WarmingUp => 5,
                 InvalidReason::SolverRejected => 6,
+                InvalidReason::NoImage => 7,
             },
         ),
     }
@@ -535,6 +536,7 @@ pub const fn status_from_codes(status: u8, reason: u8) -> Option<TrackStatus> {
         4 => InvalidReason::NoCameraPose,
         5 => InvalidReason::WarmingUp,
         6 => InvalidReason::SolverRejected,
+        7 => InvalidReason::NoImage,
         _ => {
             return match (status, reason) {
                 (0, 0) => Some(TrackStatus::Tracked),

@@ -541,7 +541,7 @@ fn summary(o: &Opts, res: &Replayed) -> String {
         }
     );
     s += &format!(
-        "  ledger: frames {} + gap frames {} = {}; records {} (tracked {}, coasting {}, invalid {}: bad frames {}, model failures {})\n",
+        "  ledger: frames {} + gap frames {} = {}; records {} (tracked {}, coasting {}, invalid {}: bad frames {}, no image {}, model failures {})\n",
         c.frames,
         c.gap_frames,
         c.frames + c.gap_frames,
@@ -550,6 +550,7 @@ fn summary(o: &Opts, res: &Replayed) -> String {
         c.coasting,
         c.invalid,
         c.bad_frames,
+        c.no_image,
         c.model_failures
     );
     let mut w = res.wait_ns.clone();

@@ -20,6 +20,8 @@
 //! - `tract` (std): `TractModel`, the embedded or manifest-checked ONNX model optimised once, with
 //!   its preprocessing; it implements [`LocalModel`]. Load errors (corrupt, truncated, wrong
 //!   shapes or names, wrong size or hash) are `ModelError`s naming the file and the problem.
+//! - [`exposure`] (core, no heap): whether a frame shows anything at all (a covered lens, a
+//!   black or blown-out frame does not; the pipeline then skips the model).
 //! - [`decode`] (core, no heap): heatmap arg-max with a log-parabola subpixel refinement (exact
 //!   for the Gaussian training targets), confidence = the peak's height clamped to `[0, 1]`
 //!   (targets are unit-peak Gaussians), lift `p_cam = unproject(pixel) · depth` ([`LocalPose`]).
@@ -43,6 +45,7 @@
 use crate::hal::Frame;
 
 pub mod decode;
+pub mod exposure;
 pub mod preprocess;
 
 pub use decode::{Decoder, LocalPose};

@@ -55,6 +55,8 @@
 //!   timing); each is emitted as `invalid:sequence_gap`. A longer jump flushes the ring and
 //!   emits the `n` gap records at once (a lazily expanded run, [`GapRun`], so any length fits
 //!   in fixed memory), then starts a new segment.
+//! - A frame that shows nothing, nearly one brightness everywhere (a covered lens, a black or
+//!   blown-out frame; [`crate::local::exposure`]): `invalid:no_image`, without running the model.
 //! - A frame its driver flagged corrupt (`Frame::is_corrupt`), or that the model refuses as a bad frame:
 //!   `invalid:bad_frame`; a model runtime failure, non-finite output or nothing decodable:
 //!   `invalid:model_failure`; a sequence number not above the last one (duplicate or
@@ -98,7 +100,9 @@ pub mod smooth;
 
 use crate::camera::Calibration;
 use crate::hal::{CameraPose, Frame, ImuSample, InvalidReason, PoseRecord, TrackStatus, VoPose};
-use crate::local::{Decoder, HEATMAP_LEN, J, LocalError, LocalModel, LocalOutput, LocalPose};
+use crate::local::{
+    Decoder, HEATMAP_LEN, J, LocalError, LocalModel, LocalOutput, LocalPose, exposure,
+};
 use crate::prior::net::SeqVae;
 use crate::prior::{self, T};
 use crate::solve::{self, Solver};
@@ -442,6 +446,8 @@ pub struct Counters {
     pub invalid: u64,
     /// Frames refused as bad (geometry, format, or a sequence number not above the last).
     pub bad_frames: u64,
+    /// Frames that showed nothing (`invalid:no_image`: covered lens, black or blown out).
+    pub no_image: u64,
     /// Frames the model failed on.
     pub model_failures: u64,
     /// Segments solved.
@@ -476,6 +482,8 @@ enum SlotKind {
     BadFrame,
     /// A frame the model failed on.
     ModelFailure,
+    /// A frame that shows nothing ([`crate::local::exposure`]).
+    NoImage,
     /// A copy of the last slot that fills a segment at a flush (never emitted).
     Pad,
 }
@@ -694,6 +702,13 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
                 height: frame.height(),
                 format: frame.format().code(),
             })
+        } else if exposure::shows_nothing(frame) {
+            // Nothing to see (a covered lens, a black or white frame): no model output on it
+            // would mean anything, so the model is not asked.
+            self.counters.no_image += 1;
+            slot.kind = SlotKind::NoImage;
+            self.push_slot(now_ns, slot, false, out);
+            return;
         } else {
             self.model.infer(frame, &mut self.scratch)
         };

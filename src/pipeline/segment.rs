@@ -233,6 +233,7 @@ impl<M: LocalModel, C: CameraTracker> Pipeline<'_, M, C> {
                 SlotKind::Gap => Some(InvalidReason::SequenceGap),
                 SlotKind::BadFrame => Some(InvalidReason::BadFrame),
                 SlotKind::ModelFailure => Some(InvalidReason::ModelFailure),
+                SlotKind::NoImage => Some(InvalidReason::NoImage),
                 SlotKind::Pad => continue,
                 SlotKind::Frame if own_cam[t].is_none() => Some(InvalidReason::NoCameraPose),
                 SlotKind::Frame if flagged => Some(InvalidReason::SolverRejected),

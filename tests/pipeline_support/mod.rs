@@ -121,6 +121,8 @@ pub enum Fate {
     Bad,
     /// Captured, but the detector gets no truth for it (a model failure).
     NoTruth,
+    /// Captured through a covered lens: every pixel black.
+    Black,
 }
 
 /// Runs the pipeline over `gt` with `fate(seq)`, returning `(tick, output)` per record (the
@@ -136,7 +138,8 @@ pub fn drive<C: CameraTracker>(
     let det = noisy_detector(gt, seed, |s| fate(s) != Fate::NoTruth);
     let mut ring = heatmap_ring();
     let mut pipe = Box::new(Pipeline::new(cfg, &calib, det, tracker, &mut ring));
-    let px = vec![0u8; INPUT_SIDE * INPUT_SIDE];
+    let px = scene_pixels();
+    let black = vec![0u8; INPUT_SIDE * INPUT_SIDE];
     let s = INPUT_SIDE as u32;
     let mut out = vec![];
     let mut tick = 0;
@@ -147,6 +150,8 @@ pub fn drive<C: CameraTracker>(
         }
         let frame = if f == Fate::Bad {
             Frame::new_checked(g.seq, g.t_ns, 8, 8, 8, PixelFormat::Grey8, &px[..64]).unwrap()
+        } else if f == Fate::Black {
+            Frame::new_checked(g.seq, g.t_ns, s, s, s, PixelFormat::Grey8, &black).unwrap()
         } else {
             Frame::new_checked(g.seq, g.t_ns, s, s, s, PixelFormat::Grey8, &px).unwrap()
         };
@@ -166,4 +171,12 @@ pub fn drive<C: CameraTracker>(
     assert_eq!(c.overflowed, 0);
     assert_eq!(c.records as usize, out.len());
     out
+}
+
+/// Pixels of a frame that shows something (a gradient: the pipeline answers a frame of one
+/// brightness `invalid:no_image` without asking the detector).
+pub fn scene_pixels() -> Vec<u8> {
+    (0..INPUT_SIDE * INPUT_SIDE)
+        .map(|i| (i % INPUT_SIDE) as u8)
+        .collect()
 }
