@@ -673,7 +673,7 @@ mod tests {
             let (a, b) = status_codes(s);
             assert_eq!(status_from_codes(a, b), Some(s));
         }
-        for (a, b) in [(0, 1), (1, 6), (2, 0), (2, 7), (3, 0)] {
+        for (a, b) in [(0, 1), (1, 6), (2, 0), (2, 8), (3, 0)] {
             assert_eq!(status_from_codes(a, b), None, "({a}, {b})");
         }
     }
