@@ -1,7 +1,7 @@
 //! `egopose replay` end to end: a short simulated session (`egopose sim` on the bundled walk),
 //! a damaged copy of it (frames dropped, bad frames), replayed through the CLI: one CSV row
 //! per captured frame or missing frame, the ground truth and TUM files, bit-identical output
-//! on a second run, and clear errors for bad arguments.
+//! on a second run, camera faults injected with `--faults`, and clear errors for bad arguments.
 
 use egopose::device::csv::read_pose_csv;
 use egopose::hal::recording::{Recording, RecordingWriter, SessionInfo};
@@ -172,6 +172,48 @@ fn replay_writes_one_row_per_frame_or_gap_and_repeats_bit_for_bit() {
         rows.iter().map(|r| r.frame).collect::<Vec<_>>()
     );
     assert!(fused.iter().any(|r| r.status == TrackStatus::Tracked));
+
+    // Camera faults injected on the clean session (`--faults`): one record per frame handed
+    // out, duplicates answered at once as bad frames (a CSV that still reads), covered frames
+    // `invalid:no_image`.
+    let mut g = args("faults.csv");
+    g[1] = rec.to_str().unwrap().into();
+    g.extend([
+        "--faults".into(),
+        "dup@20,black@40+5,white@80+5,drop@120+3".into(),
+    ]);
+    let stdout = ok(&g.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(
+        stdout.contains("dropped 3, duplicated 1, black 5, white 5, wrong size 0"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains(&format!("records {}", n_frames + 1)),
+        "{stdout}"
+    );
+    let faulty = read_pose_csv(&d.join("faults.csv")).unwrap();
+    assert_eq!(
+        faulty.len() as u64,
+        n_frames,
+        "the duplicate's answer is not a frame"
+    );
+    for r in &faulty {
+        let want = match r.frame {
+            40..45 | 80..85 => TrackStatus::Invalid(InvalidReason::NoImage),
+            120..123 => TrackStatus::Invalid(InvalidReason::SequenceGap),
+            _ => TrackStatus::Tracked,
+        };
+        assert_eq!(r.status, want, "frame {}", r.frame);
+    }
+    let e = egopose(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--out",
+        &csv("x.csv"),
+        "--faults",
+        "smoke@3",
+    ]);
+    assert!(String::from_utf8_lossy(&e.stderr).contains("unknown kind \"smoke\""));
 
     // Bad arguments name what is wrong.
     let e = egopose(&[

@@ -6,7 +6,8 @@
 //! default). Real drivers and test devices live side by side behind the same traits, as
 //! smoltcp's `phy` does: the recorded-file replay ([`recording`], feature `recording`) is a
 //! [`FrameSource`], [`ImuSource`] and [`OdometrySource`] at once, so the pipeline can replay a
-//! file as if it were the device.
+//! file as if it were the device. [`faults`] (feature `std`) wraps a frame source to inject a
+//! camera's faults (drops, duplicates, black, white and wrong-size frames) on a seeded plan.
 //!
 //! ## Conventions
 //! - Time: `t_ns`, integer nanoseconds on the device's monotonic clock ([`Clock`]). Samples carry
@@ -26,6 +27,8 @@
 pub mod clock;
 #[cfg(feature = "json")]
 pub mod datagram;
+#[cfg(feature = "std")]
+pub mod faults;
 #[cfg(feature = "iio")]
 pub mod iio;
 #[cfg(feature = "recording")]

@@ -31,6 +31,7 @@ use egopose::device::tract::{Precision, TractModel};
 use egopose::device::tum::write_pose;
 use egopose::device::vmc::VmcSink;
 use egopose::fusion::Fusion;
+use egopose::hal::faults::{FaultCounts, FaultyFrames};
 use egopose::hal::recording::Recording;
 use egopose::hal::{Frame, PoseRecord, PoseSink, TrackStatus};
 use egopose::local::LocalModel;
@@ -69,6 +70,10 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --global-w NAME=X    a weight of the global solve (pose, accel, bone, latent; units in
                        egopose::solve), e.g. --global-w pose=4; repeatable
   --local-w NAME=X     the same for the local solve (also heatmap)
+  --faults SPEC        inject camera faults: KIND@FRAME[+COUNT] runs (KIND: drop, dup,
+                       black, white, size) and drop~P, comma-separated, e.g.
+                       black@100+10,drop@200+30,drop~0.01 (egopose_hal::faults)
+  --fault-seed N       seed of the random faults (default 1)
   --no-progress        no progress bar";
 
 struct Opts {
@@ -92,6 +97,9 @@ struct Opts {
     noise_scale: f32,
     calib: Option<PathBuf>,
     progress: bool,
+    faults: egopose::hal::faults::FaultPlan,
+    fault_spec: String,
+    fault_seed: u64,
     anchor: bool,
     global_w: egopose::solve::Weights,
     local_w: egopose::solve::Weights,
@@ -135,6 +143,9 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         noise_scale: 1.0,
         calib: None,
         progress: true,
+        faults: Default::default(),
+        fault_spec: String::new(),
+        fault_seed: 1,
         anchor: false,
         global_w: Config::DEFAULT.global.weights,
         local_w: Config::DEFAULT.local.weights,
@@ -168,6 +179,8 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
             Long("hop") => o.hop = Some(p.value()?.parse()?),
             Long("prepad") => o.prepad = Some(true),
             Long("no-prepad") => o.prepad = Some(false),
+            Long("faults") => o.fault_spec = p.value()?.string()?,
+            Long("fault-seed") => o.fault_seed = p.value()?.parse()?,
             Long("seed") => o.seed = p.value()?.parse()?,
             Long("noise-scale") => o.noise_scale = p.value()?.parse()?,
             Long("calib") => o.calib = Some(p.value()?.into()),
@@ -183,6 +196,8 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         }
     }
     o.rec = rec.with_context(|| format!("no recording given\n{USAGE}"))?;
+    o.faults = egopose::hal::faults::FaultPlan::parse(&o.fault_spec, o.fault_seed)
+        .map_err(|e| anyhow::anyhow!("--faults: {e}"))?;
     o.out = out.with_context(|| format!("--out FILE is required\n{USAGE}"))?;
     if let Some(h) = o.hop.filter(|h| !(1..=egopose::pipeline::B).contains(h)) {
         bail!("--hop {h}: must be 1..={}", egopose::pipeline::B);
@@ -328,6 +343,8 @@ struct Replayed {
     counters: Counters,
     /// Compute time of each frame's tick, ns.
     step_ns: Vec<i64>,
+    /// The camera faults injected (`--faults`).
+    faults: FaultCounts,
     /// Each record's wait from its frame's time to the tick that emitted it (replay clock), ns.
     wait_ns: Vec<i64>,
     wall_s: f64,
@@ -427,7 +444,13 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
         started,
         last_shown: started,
     };
-    let mut dev = Device::from(rec.replay());
+    let r = rec.replay();
+    let mut dev = Device {
+        frames: FaultyFrames::new(r.frames, o.faults.clone()),
+        imu: r.imu,
+        vo: r.vo,
+        clock: r.clock,
+    };
     let outcome = {
         let mut sinks = SinkSet::new();
         sinks.add("pose CSV", &mut csv);
@@ -477,6 +500,7 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
             .with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(Replayed {
+        faults: dev.frames.counts(),
         outcome,
         counters: *pipe.counters(),
         step_ns: progress.step_ns,
@@ -553,6 +577,13 @@ fn summary(o: &Opts, res: &Replayed) -> String {
         c.no_image,
         c.model_failures
     );
+    if !o.fault_spec.is_empty() {
+        let f = &res.faults;
+        s += &format!(
+            "  faults injected ({}, seed {}): dropped {}, duplicated {}, black {}, white {}, wrong size {}\n",
+            o.fault_spec, o.fault_seed, f.dropped, f.duplicated, f.black, f.white, f.wrong_size
+        );
+    }
     let mut w = res.wait_ns.clone();
     w.sort_unstable();
     s += &format!(

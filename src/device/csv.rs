@@ -9,7 +9,11 @@
 //!
 //! One row per captured frame, world frame, metres; `status` is `tracked`, `coasting` or
 //! `invalid:<reason>` with the reason names of [`InvalidReason::as_str`]. Rows are in strictly
-//! increasing `frame` order (so a frame appears once). Joints must be finite.
+//! increasing `frame` order (so a frame appears once), with one exception the pipeline's ledger
+//! makes: a frame that arrives twice (a duplicate) or after its place (reordered) is answered
+//! at once with an extra `invalid:bad_frame` row under its number, wherever the stream is. The
+//! reader drops such a row when another row has the same frame number (the frame's own record,
+//! or its gap record), then requires the rest to increase. Joints must be finite.
 //!
 //! The parser is hand-written rather than the `csv` crate: the format is fixed (no quoting, no
 //! embedded commas, 48 columns), and a direct parser gives errors that name the file, line,
@@ -192,6 +196,7 @@ pub fn parse_pose_csv(text: &str, file: &str) -> Result<Vec<PoseRow>, CsvError> 
         None => unreachable!("split yields at least one item"),
     }
     let mut rows: Vec<PoseRow> = Vec::new();
+    let mut lines_of: Vec<usize> = Vec::new();
     let mut lines = lines.peekable();
     while let Some((ln, line)) = lines.next() {
         if line.is_empty() {
@@ -229,26 +234,42 @@ pub fn parse_pose_csv(text: &str, file: &str) -> Result<Vec<PoseRow>, CsvError> 
             }
             joints_world[k / 3][k % 3] = x;
         }
-        if let Some(prev) = rows.last()
-            && frame <= prev.frame
-        {
-            return Err(err(
-                ln,
-                1,
-                format!(
-                    "frame {frame} follows frame {}; frames must strictly increase",
-                    prev.frame
-                ),
-            ));
-        }
         rows.push(PoseRow {
             frame,
             t_ns,
             status,
             joints_world,
         });
+        lines_of.push(ln);
     }
-    Ok(rows)
+    // A duplicate's or a reordered frame's answer, where its frame has another row (module doc).
+    let mut seen: std::collections::HashMap<u64, u32> = std::collections::HashMap::new();
+    for r in &rows {
+        *seen.entry(r.frame).or_default() += 1;
+    }
+    let answer = TrackStatus::Invalid(InvalidReason::BadFrame);
+    let mut kept: Vec<PoseRow> = Vec::with_capacity(rows.len());
+    for (r, ln) in rows.into_iter().zip(lines_of) {
+        let n = seen.get_mut(&r.frame).expect("counted above");
+        if *n > 1 && r.status == answer {
+            *n -= 1;
+            continue;
+        }
+        if let Some(prev) = kept.last()
+            && r.frame <= prev.frame
+        {
+            return Err(err(
+                ln,
+                1,
+                format!(
+                    "frame {} follows frame {}; frames must strictly increase",
+                    r.frame, prev.frame
+                ),
+            ));
+        }
+        kept.push(r);
+    }
+    Ok(kept)
 }
 
 /// Formats one row (without a line end).
@@ -400,6 +421,31 @@ mod tests {
             e.starts_with("p.csv:3: column 1 (frame):") && e.contains("strictly"),
             "{e}"
         );
+
+        // A duplicate's answer (bad_frame, under a frame that has its own row) is dropped,
+        // wherever it stands; two rows of one frame otherwise are an error.
+        let bad = TrackStatus::Invalid(InvalidReason::BadFrame);
+        let dup = [
+            (45, TrackStatus::Tracked),
+            (50, bad),
+            (46, TrackStatus::Tracked),
+        ]
+        .into_iter()
+        .chain((47..=50).map(|f| (f, TrackStatus::Tracked)))
+        .fold(format!("{}\n", header()), |t, (f, s)| {
+            t + &format_row(&row(f, s, 0.0)) + "\n"
+        });
+        let rows = parse_pose_csv(&dup, "p.csv").unwrap();
+        let frames: Vec<u64> = rows.iter().map(|r| r.frame).collect();
+        assert_eq!(frames, [45, 46, 47, 48, 49, 50]);
+        assert_eq!(rows[5].status, TrackStatus::Tracked);
+        let lone_bad = format!(
+            "{}\n{}\n{}\n",
+            header(),
+            format_row(&row(5, TrackStatus::Tracked, 0.0)),
+            format_row(&row(4, bad, 0.0))
+        );
+        assert!(err_of(&lone_bad).contains("frame 4 follows frame 5"));
 
         let blank = format!(
             "{}\n\n{}\n",
