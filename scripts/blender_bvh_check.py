@@ -17,7 +17,10 @@ import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bvh_check import LINES, angle_deg, fail, norm, read_csv, sub  # noqa: E402
+from avatar_checks import check_bones, fail, read_csv  # noqa: E402
+from bvh_check import LINES  # noqa: E402
+
+TOOL = "blender_bvh_check"
 
 
 def main():
@@ -35,34 +38,25 @@ def main():
                                   frame_start=1, use_fps_scale=False, update_scene_fps=True,
                                   update_scene_duration=True, rotate_mode="NATIVE")
     if res != {"FINISHED"}:
-        fail(f"Blender's importer said {res}")
+        fail(TOOL, f"Blender's importer said {res}")
     arm = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
     scene = bpy.context.scene
     rows = read_csv(a.csv)
     first, last = arm.animation_data.action.frame_range
     frames = int(round(last - first)) + 1
     if frames != len(rows):
-        fail(f"Blender has {frames} frames for {len(rows)} CSV records")
+        fail(TOOL, f"Blender has {frames} frames for {len(rows)} CSV records")
     fps = scene.render.fps / scene.render.fps_base
     if abs(fps - a.fps) > 1e-3:
-        fail(f"Blender's scene runs at {fps} fps, expected {a.fps}")
+        fail(TOOL, f"Blender's scene runs at {fps} fps, expected {a.fps}")
     worst_deg, worst_m, valid = 0.0, 0.0, 0
     for k, (status, pts) in enumerate(rows):
         if status.startswith("invalid"):
             continue
         scene.frame_set(int(first) + k)
         pos = {b.name: tuple(arm.matrix_world @ b.head) for b in arm.pose.bones}
-        hips = tuple((p + q) / 2 for p, q in zip(pts[7], pts[11]))
-        for b0, b1, j0, j1 in LINES:
-            start = hips if j0 is None else pts[j0]
-            d = angle_deg(sub(pos[b1], pos[b0]), sub(pts[j1], start))
-            worst_deg = max(worst_deg, d)
-            if d > a.max_deg:
-                fail(f"frame {k}: Blender's {b0} points {d:.3f} deg off the CSV's bone")
-        e = norm(sub(pos["Hips"], hips))
-        worst_m = max(worst_m, e)
-        if e > a.max_m:
-            fail(f"frame {k}: Blender's Hips head {e:.4f} m off the CSV's hip centre")
+        d, e = check_bones(TOOL, k, pos, pts, LINES, a.max_deg, a.max_m, "Blender's Hips head")
+        worst_deg, worst_m = max(worst_deg, d), max(worst_m, e)
         valid += 1
     print(f"blender_bvh_check: OK: Blender {bpy.app.version_string} imported {frames} frames at "
           f"{fps:g} fps, {len(arm.pose.bones)} bones; {valid} valid frames: worst bone direction "

@@ -14,53 +14,15 @@ Usage: python3 scripts/bvh_check.py --bvh walk.bvh --csv poses.csv [--frame-time
 (needs bvhio: pip install bvhio==1.5.4)
 """
 import argparse
-import math
+import os
 import sys
 
-BONES = ["Hips", "Spine", "Chest", "Neck", "Head",
-         "LeftUpperLeg", "LeftLowerLeg", "LeftFoot", "LeftToes",
-         "RightUpperLeg", "RightLowerLeg", "RightFoot", "RightToes",
-         "LeftUpperArm", "LeftLowerArm", "LeftHand",
-         "RightUpperArm", "RightLowerArm", "RightHand"]
-# Mo2Cap2 joint indices: neck 0, r shoulder 1, r elbow 2, r wrist 3, l shoulder 4, l elbow 5,
-# l wrist 6, r hip 7, r knee 8, r ankle 9, r toe 10, l hip 11, l knee 12, l ankle 13, l toe 14.
-# Each checked line: (bone at its start, bone at its end, joint at its start, joint at its end);
-# joint None is the hip centre.
-LINES = [("LeftUpperArm", "LeftLowerArm", 4, 5), ("LeftLowerArm", "LeftHand", 5, 6),
-         ("RightUpperArm", "RightLowerArm", 1, 2), ("RightLowerArm", "RightHand", 2, 3),
-         ("LeftUpperLeg", "LeftLowerLeg", 11, 12), ("LeftLowerLeg", "LeftFoot", 12, 13),
-         ("LeftFoot", "LeftToes", 13, 14), ("RightUpperLeg", "RightLowerLeg", 7, 8),
-         ("RightLowerLeg", "RightFoot", 8, 9), ("RightFoot", "RightToes", 9, 10),
-         ("Hips", "Neck", None, 0)]
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from avatar_checks import BONES, LIMBS, check_bones, fail, norm, read_csv, sub  # noqa: E402
 
-
-def fail(msg):
-    print(f"bvh_check: FAIL: {msg}", flush=True)
-    sys.exit(1)
-
-
-def sub(a, b):
-    return tuple(x - y for x, y in zip(a, b))
-
-
-def norm(a):
-    return math.sqrt(sum(x * x for x in a))
-
-
-def angle_deg(a, b):
-    c = sum(x * y for x, y in zip(a, b)) / max(norm(a) * norm(b), 1e-12)
-    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
-
-
-def read_csv(path):
-    rows = []
-    with open(path) as f:
-        next(f)
-        for line in f:
-            c = line.strip().split(",")
-            v = [float(x) for x in c[3:48]]
-            rows.append((c[2], [tuple(v[3 * j:3 * j + 3]) for j in range(15)]))
-    return rows
+# The lines checked: the limbs, and the hips-to-neck line (joint None: the hip centre).
+LINES = LIMBS + [("Hips", "Neck", None, 0)]
+TOOL = "bvh_check"
 
 
 def main():
@@ -75,16 +37,16 @@ def main():
 
     container = bvhio.readAsBvh(a.bvh)
     if abs(container.FrameTime - a.frame_time) > 1e-9:
-        fail(f"Frame Time {container.FrameTime}, expected {a.frame_time}")
+        fail(TOOL, f"Frame Time {container.FrameTime}, expected {a.frame_time}")
     if container.Root.Name != "Hips" or len(container.Root.Channels) != 6:
-        fail(f"root {container.Root.Name} with channels {container.Root.Channels}")
+        fail(TOOL, f"root {container.Root.Name} with channels {container.Root.Channels}")
     root = bvhio.readAsHierarchy(a.bvh)
     joints = {j.Name: j for j, _, _ in root.layout()}
     if sorted(joints) != sorted(BONES):
-        fail(f"joints {sorted(joints)}")
+        fail(TOOL, f"joints {sorted(joints)}")
     rows = read_csv(a.csv)
     if container.FrameCount != len(rows):
-        fail(f"{container.FrameCount} BVH frames for {len(rows)} CSV records")
+        fail(TOOL, f"{container.FrameCount} BVH frames for {len(rows)} CSV records")
     worst_deg, worst_m, valid, held, last = 0.0, 0.0, 0, 0, None
     for k, (status, pts) in enumerate(rows):
         root.loadPose(k)
@@ -93,22 +55,13 @@ def main():
             if last is not None:
                 e = max(norm(sub(pos[n], last[n])) for n in BONES)
                 if e > 1e-4:
-                    fail(f"frame {k}: an invalid record moved the avatar {e:.5f} m")
+                    fail(TOOL, f"frame {k}: an invalid record moved the avatar {e:.5f} m")
                 held += 1
             continue
         last = pos
         bvh = [(x, z, -y) for (x, y, z) in pts]
-        hips = tuple((p + q) / 2 for p, q in zip(bvh[7], bvh[11]))
-        for b0, b1, j0, j1 in LINES:
-            start = hips if j0 is None else bvh[j0]
-            d = angle_deg(sub(pos[b1], pos[b0]), sub(bvh[j1], start))
-            worst_deg = max(worst_deg, d)
-            if d > a.max_deg:
-                fail(f"frame {k}: {b0} points {d:.3f} deg off the CSV's bone")
-        e = norm(sub(pos["Hips"], hips))
-        worst_m = max(worst_m, e)
-        if e > a.max_m:
-            fail(f"frame {k}: hips {e:.4f} m off the CSV's hip centre")
+        d, e = check_bones(TOOL, k, pos, bvh, LINES, a.max_deg, a.max_m)
+        worst_deg, worst_m = max(worst_deg, d), max(worst_m, e)
         valid += 1
     print(f"bvh_check: OK: {len(rows)} frames; {valid} valid by bvhio's forward kinematics: worst "
           f"bone direction {worst_deg:.4f} deg, worst hip centre {worst_m * 1000:.3f} mm; "

@@ -15,7 +15,7 @@ Usage: python3 scripts/vmc_check.py --csv poses.csv [--frames N] [--idle 3]
 (needs python-osc: pip install python-osc==1.10.2)
 """
 import argparse
-import math
+import os
 import socket
 import sys
 
@@ -23,30 +23,16 @@ from pythonosc.osc_bundle import OscBundle
 from pythonosc.osc_message import OscMessage
 from pythonosc.parsing import osc_types
 
-BONES = ["Hips", "Spine", "Chest", "Neck", "Head",
-         "LeftUpperLeg", "LeftLowerLeg", "LeftFoot", "LeftToes",
-         "RightUpperLeg", "RightLowerLeg", "RightFoot", "RightToes",
-         "LeftUpperArm", "LeftLowerArm", "LeftHand",
-         "RightUpperArm", "RightLowerArm", "RightHand"]
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from avatar_checks import BONES, LIMBS, check_bones, fail, norm, read_csv  # noqa: E402
+
 PARENT = {"Hips": None, "Spine": "Hips", "Chest": "Spine", "Neck": "Chest", "Head": "Neck",
           "LeftUpperLeg": "Hips", "LeftLowerLeg": "LeftUpperLeg", "LeftFoot": "LeftLowerLeg",
           "LeftToes": "LeftFoot", "RightUpperLeg": "Hips", "RightLowerLeg": "RightUpperLeg",
           "RightFoot": "RightLowerLeg", "RightToes": "RightFoot", "LeftUpperArm": "Chest",
           "LeftLowerArm": "LeftUpperArm", "LeftHand": "LeftLowerArm", "RightUpperArm": "Chest",
           "RightLowerArm": "RightUpperArm", "RightHand": "RightLowerArm"}
-# Mo2Cap2 joint indices: neck 0, r shoulder 1, r elbow 2, r wrist 3, l shoulder 4, l elbow 5,
-# l wrist 6, r hip 7, r knee 8, r ankle 9, r toe 10, l hip 11, l knee 12, l ankle 13, l toe 14.
-# Each limb bone: (bone, child bone, joint at its start, joint at its end).
-LIMBS = [("LeftUpperArm", "LeftLowerArm", 4, 5), ("LeftLowerArm", "LeftHand", 5, 6),
-         ("RightUpperArm", "RightLowerArm", 1, 2), ("RightLowerArm", "RightHand", 2, 3),
-         ("LeftUpperLeg", "LeftLowerLeg", 11, 12), ("LeftLowerLeg", "LeftFoot", 12, 13),
-         ("LeftFoot", "LeftToes", 13, 14), ("RightUpperLeg", "RightLowerLeg", 7, 8),
-         ("RightLowerLeg", "RightFoot", 8, 9), ("RightFoot", "RightToes", 9, 10)]
-
-
-def fail(msg):
-    print(f"vmc_check: FAIL: {msg}", flush=True)
-    sys.exit(1)
+TOOL = "vmc_check"
 
 
 def qmul(a, b):
@@ -63,27 +49,14 @@ def qrot(q, v):
     return (x, y, z)
 
 
-def sub(a, b):
-    return tuple(x - y for x, y in zip(a, b))
-
-
-def norm(a):
-    return math.sqrt(sum(x * x for x in a))
-
-
-def angle_deg(a, b):
-    c = sum(x * y for x, y in zip(a, b)) / max(norm(a) * norm(b), 1e-12)
-    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
-
-
 def messages(dgram):
     """(address, type tags, params) of each message of a bundle."""
     if not OscBundle.dgram_is_bundle(dgram):
-        fail("a datagram that is not an OSC bundle")
+        fail(TOOL, "a datagram that is not an OSC bundle")
     out = []
     for m in OscBundle(dgram):
         if not isinstance(m, OscMessage):
-            fail("a nested bundle")
+            fail(TOOL, "a nested bundle")
         addr, i = osc_types.get_string(m.dgram, 0)
         tags, _ = osc_types.get_string(m.dgram, i)
         out.append((addr, tags, m.params))
@@ -110,19 +83,8 @@ def receive(idle):
                 frames.append(current)
                 current = []
     if current:
-        fail(f"{len(current)} messages after the last /VMC/Ext/OK")
+        fail(TOOL, f"{len(current)} messages after the last /VMC/Ext/OK")
     return frames, sizes
-
-
-def read_csv(path):
-    rows = []
-    with open(path) as f:
-        next(f)
-        for line in f:
-            c = line.strip().split(",")
-            v = [float(x) for x in c[3:48]]
-            rows.append((c[2], [tuple(v[3 * j:3 * j + 3]) for j in range(15)]))
-    return rows
 
 
 def main():
@@ -135,35 +97,35 @@ def main():
     frames, sizes = receive(a.idle)
     rows = read_csv(a.csv)
     if len(frames) != len(rows):
-        fail(f"{len(frames)} VMC frames for {len(rows)} CSV records")
+        fail(TOOL, f"{len(frames)} VMC frames for {len(rows)} CSV records")
     if max(sizes) >= 1400:
-        fail(f"a bundle of {max(sizes)} bytes (limit 1400)")
+        fail(TOOL, f"a bundle of {max(sizes)} bytes (limit 1400)")
     worst_deg, worst_m, checked = 0.0, 0.0, 0
     for k, (frame, (status, joints)) in enumerate(zip(frames, rows)):
         addrs = [m[0] for m in frame]
         want = ["/VMC/Ext/Root/Pos"] + ["/VMC/Ext/Bone/Pos"] * len(BONES) + ["/VMC/Ext/T", "/VMC/Ext/OK"]
         if addrs != want:
-            fail(f"frame {k}: messages {addrs}")
+            fail(TOOL, f"frame {k}: messages {addrs}")
         bones = {}
         for addr, tags, params in frame:
             if addr in ("/VMC/Ext/Root/Pos", "/VMC/Ext/Bone/Pos"):
                 if tags != ",sfffffff" or len(params) != 8:
-                    fail(f"frame {k}: {addr} with tags {tags} and {len(params)} arguments")
+                    fail(TOOL, f"frame {k}: {addr} with tags {tags} and {len(params)} arguments")
                 q = params[4:8]
                 if abs(norm(q) - 1.0) > 1e-4:
-                    fail(f"frame {k}: {params[0]}: quaternion of length {norm(q)}")
+                    fail(TOOL, f"frame {k}: {params[0]}: quaternion of length {norm(q)}")
                 bones[params[0]] = (tuple(params[1:4]), tuple(q))
             elif addr == "/VMC/Ext/T":
                 if tags != ",f":
-                    fail(f"frame {k}: /VMC/Ext/T tags {tags}")
+                    fail(TOOL, f"frame {k}: /VMC/Ext/T tags {tags}")
             elif addr == "/VMC/Ext/OK":
                 if tags != ",iiii" or params[:3] != [1, 3, 0]:
-                    fail(f"frame {k}: /VMC/Ext/OK {tags} {params}")
+                    fail(TOOL, f"frame {k}: /VMC/Ext/OK {tags} {params}")
                 want_ok = 0 if status.startswith("invalid") else 1
                 if params[3] != want_ok:
-                    fail(f"frame {k}: tracking {params[3]} for a {status} record")
+                    fail(TOOL, f"frame {k}: tracking {params[3]} for a {status} record")
         if list(bones) != ["root"] + BONES:
-            fail(f"frame {k}: bones {list(bones)}")
+            fail(TOOL, f"frame {k}: bones {list(bones)}")
         if status != "tracked":
             continue
         # Forward kinematics in Unity's axes; the root is the identity at the origin.
@@ -177,16 +139,8 @@ def main():
                 pos[b] = tuple(x + y for x, y in zip(pos[par], qrot(rot[par], p)))
                 rot[b] = qmul(rot[par], q)
         unity = [(x, z, y) for (x, y, z) in joints]
-        for bone, child, j0, j1 in LIMBS:
-            d = angle_deg(sub(pos[child], pos[bone]), sub(unity[j1], unity[j0]))
-            worst_deg = max(worst_deg, d)
-            if d > a.max_deg:
-                fail(f"frame {k}: {bone} points {d:.3f} deg off the CSV's bone")
-        hips = tuple((x + y) / 2 for x, y in zip(unity[7], unity[11]))
-        e = norm(sub(pos["Hips"], hips))
-        worst_m = max(worst_m, e)
-        if e > a.max_m:
-            fail(f"frame {k}: hips {e:.4f} m off the CSV's hip centre")
+        d, e = check_bones(TOOL, k, pos, unity, LIMBS, a.max_deg, a.max_m)
+        worst_deg, worst_m = max(worst_deg, d), max(worst_m, e)
         checked += 1
     print(f"vmc_check: OK: {len(frames)} frames, {len(sizes)} bundles (largest {max(sizes)} B), "
           f"{checked} tracked frames by forward kinematics: worst limb direction "

@@ -133,6 +133,34 @@ pub struct FaultCounts {
     pub wrong_size: u64,
 }
 
+/// A frame's header: sequence number, time, width, height, stride, format.
+type Header = (u64, i64, u32, u32, u32, PixelFormat);
+
+fn header(fr: &Frame<'_>) -> Header {
+    (
+        fr.seq(),
+        fr.t_ns(),
+        fr.width(),
+        fr.height(),
+        fr.stride(),
+        fr.format(),
+    )
+}
+
+/// `h`'s frame over `buf`, which holds its pixels.
+fn frame_of(h: Header, buf: &[u8]) -> Frame<'_> {
+    let (seq, t, w, ht, stride, fmt) = h;
+    Frame::new_checked(seq, t, w, ht, stride, fmt, buf)
+        .expect("a header and a buffer made to match")
+}
+
+/// `h`'s frame over `len` bytes of `v`, in `buf`.
+fn filled(buf: &mut Vec<u8>, len: usize, v: u8, h: Header) -> Frame<'_> {
+    buf.clear();
+    buf.resize(len, v);
+    frame_of(h, buf)
+}
+
 /// The fault-injecting frame source (module doc).
 #[derive(Debug)]
 pub struct FaultyFrames<F> {
@@ -141,8 +169,8 @@ pub struct FaultyFrames<F> {
     next: u64,
     rng: u64,
     buf: Vec<u8>,
-    /// A duplicate to hand out next: its header (seq, t, width, height, stride, format).
-    dup: Option<(u64, i64, u32, u32, u32, PixelFormat)>,
+    /// A duplicate to hand out next: its header (its pixels are in `buf`).
+    dup: Option<Header>,
     counts: FaultCounts,
 }
 
@@ -182,10 +210,8 @@ impl<F: FrameSource> FrameSource for FaultyFrames<F> {
     type Error = F::Error;
 
     fn next_frame<R>(&mut self, f: impl FnOnce(&Frame<'_>) -> R) -> Result<Option<R>, F::Error> {
-        if let Some((seq, t, w, h, stride, fmt)) = self.dup.take() {
-            let fr = Frame::new_checked(seq, t, w, h, stride, fmt, &self.buf)
-                .expect("a copy of a consistent frame is consistent");
-            return Ok(Some(f(&fr)));
+        if let Some(h) = self.dup.take() {
+            return Ok(Some(f(&frame_of(h, &self.buf))));
         }
         let mut f = Some(f);
         loop {
@@ -211,14 +237,7 @@ impl<F: FrameSource> FrameSource for FaultyFrames<F> {
                         counts.duplicated += 1;
                         buf.clear();
                         buf.extend_from_slice(fr.data());
-                        *dup = Some((
-                            fr.seq(),
-                            fr.t_ns(),
-                            fr.width(),
-                            fr.height(),
-                            fr.stride(),
-                            fr.format(),
-                        ));
+                        *dup = Some(header(fr));
                         hand(fr)
                     }
                     Some(FrameFault::Black | FrameFault::White) => {
@@ -229,35 +248,12 @@ impl<F: FrameSource> FrameSource for FaultyFrames<F> {
                             counts.white += 1;
                             255
                         };
-                        buf.clear();
-                        buf.resize(fr.data().len(), v);
-                        let g = Frame::new_checked(
-                            fr.seq(),
-                            fr.t_ns(),
-                            fr.width(),
-                            fr.height(),
-                            fr.stride(),
-                            fr.format(),
-                            buf,
-                        )
-                        .expect("the same geometry over a buffer of the same size");
-                        hand(&g)
+                        hand(&filled(buf, fr.data().len(), v, header(fr)))
                     }
                     Some(FrameFault::WrongSize) => {
                         counts.wrong_size += 1;
-                        buf.clear();
-                        buf.resize(64, 128);
-                        let g = Frame::new_checked(
-                            fr.seq(),
-                            fr.t_ns(),
-                            8,
-                            8,
-                            8,
-                            PixelFormat::Grey8,
-                            buf,
-                        )
-                        .expect("8 x 8 GREY8 over 64 bytes");
-                        hand(&g)
+                        let h = (fr.seq(), fr.t_ns(), 8, 8, 8, PixelFormat::Grey8);
+                        hand(&filled(buf, 64, 128, h))
                     }
                 }
             })?;
