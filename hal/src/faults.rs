@@ -1,8 +1,16 @@
-//! A seeded fault injector for frame sources: a [`FrameSource`] wrapper that drops, duplicates,
-//! blacks out, blows out or shrinks the frames of the source it wraps, on a plan
-//! ([`FaultPlan`], parsed from a spec such as `black@50+20,drop@120+30,dup@200,drop~0.02`).
-//! It is how the tests and `egopose replay --faults SPEC` put a camera's faults into a clean
-//! recording (issue 16; the IMU and VO faults are not built yet).
+//! A seeded fault injector for the three sources: wrappers that put faults into the stream of
+//! the source they wrap, on a plan ([`FaultPlan`], parsed from one spec such as
+//! `black@50+20,drop@120+30,dup@200,drop~0.02,imu-gap@6+1,vo-lost@10+2`). It is how the tests
+//! and `egopose replay --faults SPEC` put a device's faults into a clean recording (issue 16).
+//!
+//! - [`FaultyFrames`]: the camera's faults, by frame (`KIND@FRAME[+COUNT]`).
+//! - [`FaultyImu`]: the IMU's, by time (`KIND@SECONDS+SECONDS` from the first sample): a gap
+//!   (`imu-gap`), saturation at ±16 g and ±2000 °/s (`imu-sat`), NaN from the driver
+//!   (`imu-nan`), and a gyro bias step from a time on (`gyro-bias@SECONDS:RAD_PER_S`, on every
+//!   axis).
+//! - [`FaultyVo`]: the VO's, by time from the first pose: lost (`vo-lost`, no poses), a reset
+//!   (`vo-reset@SECONDS`: from then on a new map, its origin at the camera, turned 90° in yaw
+//!   and at twice the scale), and none at all (`vo-none`).
 //!
 //! Frame `k` of the plan is the `k`-th frame the wrapped source hands out (0-based), whatever
 //! its sequence number. A dropped frame is read and never handed on: the consumer sees a
@@ -15,7 +23,9 @@
 //! grows on first use.
 use std::vec::Vec;
 
-use crate::{Frame, FrameSource, PixelFormat};
+use crate::{
+    Frame, FrameSource, ImuSample, ImuSource, OdometrySource, PixelFormat, Polled, VoPose,
+};
 
 /// What happens to one frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -53,9 +63,33 @@ impl FrameFault {
     ];
 }
 
+/// A fault of the IMU or the VO, over a span of time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SampleFault {
+    /// No IMU samples.
+    ImuGap,
+    /// Every IMU value at its rail (±16 g, ±2000 °/s), with its sign.
+    ImuSaturated,
+    /// Every IMU value NaN.
+    ImuNan,
+    /// The gyro reads this much more on every axis, rad/s, from the start on (no end).
+    GyroBias(f32),
+    /// No VO poses.
+    VoLost,
+    /// From the start on, a new map: origin at the camera, 90° of yaw, twice the scale.
+    VoReset,
+}
+
+/// ±16 g, m/s².
+pub const ACCEL_RAIL_M_S2: f32 = 16.0 * 9.806_65;
+/// ±2000 °/s, rad/s.
+pub const GYRO_RAIL_RAD_S: f32 = 2000.0 * core::f32::consts::PI / 180.0;
+
 /// Which frames get which fault.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct FaultPlan {
+    /// `(start s, duration s, fault)` of the IMU and VO, times from each stream's first sample.
+    pub timed: Vec<(f64, f64, SampleFault)>,
     /// `(first frame, count, fault)` runs, in the spec's order (the first that covers a frame
     /// wins).
     pub runs: Vec<(u64, u64, FrameFault)>,
@@ -75,6 +109,10 @@ impl FaultPlan {
             ..FaultPlan::default()
         };
         for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+            if let Some(t) = timed(item)? {
+                plan.timed.push(t);
+                continue;
+            }
             if let Some(p) = item.strip_prefix("drop~") {
                 let p: f64 = p
                     .parse()
@@ -110,11 +148,185 @@ impl FaultPlan {
         Ok(plan)
     }
 
+    /// The IMU or VO fault at `t_s` from the stream's start; `imu` picks the stream.
+    fn timed_at(&self, t_s: f64, imu: bool) -> Option<SampleFault> {
+        self.timed
+            .iter()
+            .find(|(a, d, f)| {
+                let on_imu = !matches!(f, SampleFault::VoLost | SampleFault::VoReset);
+                on_imu == imu && t_s >= *a && t_s < a + d
+            })
+            .map(|r| r.2)
+    }
+
     fn scheduled(&self, k: u64) -> Option<FrameFault> {
         self.runs
             .iter()
             .find(|(a, n, _)| (*a..a + n).contains(&k))
             .map(|r| r.2)
+    }
+}
+
+/// Parses one IMU or VO item (`None`: not one of theirs).
+fn timed(item: &str) -> Result<Option<(f64, f64, SampleFault)>, String> {
+    let Some((kind, at)) = item.split_once('@') else {
+        return Ok(match item {
+            "vo-none" => Some((0.0, f64::INFINITY, SampleFault::VoLost)),
+            _ => None,
+        });
+    };
+    let secs = |s: &str| {
+        s.parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite() && *x >= 0.0)
+            .ok_or_else(|| format!("fault {item:?}: {s:?} is not a time in seconds"))
+    };
+    let span = |f: SampleFault| -> Result<Option<(f64, f64, SampleFault)>, String> {
+        let (a, d) = at
+            .split_once('+')
+            .ok_or_else(|| format!("fault {item:?}: expected {kind}@SECONDS+SECONDS"))?;
+        Ok(Some((secs(a)?, secs(d)?, f)))
+    };
+    match kind {
+        "imu-gap" => span(SampleFault::ImuGap),
+        "imu-sat" => span(SampleFault::ImuSaturated),
+        "imu-nan" => span(SampleFault::ImuNan),
+        "vo-lost" => span(SampleFault::VoLost),
+        "vo-reset" => Ok(Some((secs(at)?, f64::INFINITY, SampleFault::VoReset))),
+        "gyro-bias" => {
+            let (a, b) = at
+                .split_once(':')
+                .ok_or_else(|| format!("fault {item:?}: expected gyro-bias@SECONDS:RAD_PER_S"))?;
+            let b: f32 = b
+                .parse()
+                .ok()
+                .filter(|b: &f32| b.is_finite())
+                .ok_or_else(|| format!("fault {item:?}: {b:?} is not a rate in rad/s"))?;
+            Ok(Some((secs(a)?, f64::INFINITY, SampleFault::GyroBias(b))))
+        }
+        _ => Ok(None),
+    }
+}
+
+/// The IMU's faults over any [`ImuSource`] (module doc).
+#[derive(Debug)]
+pub struct FaultyImu<I> {
+    inner: I,
+    plan: FaultPlan,
+    t0: Option<i64>,
+    /// Samples dropped, and changed.
+    pub counts: (u64, u64),
+}
+
+impl<I: ImuSource> FaultyImu<I> {
+    /// `inner`'s samples under `plan`'s IMU faults.
+    pub fn new(inner: I, plan: FaultPlan) -> Self {
+        FaultyImu {
+            inner,
+            plan,
+            t0: None,
+            counts: (0, 0),
+        }
+    }
+}
+
+impl<I: ImuSource> ImuSource for FaultyImu<I> {
+    type Error = I::Error;
+
+    fn poll_imu(&mut self, until_ns: i64) -> Result<Polled<ImuSample>, I::Error> {
+        loop {
+            let mut s = match self.inner.poll_imu(until_ns)? {
+                Polled::Ready(s) => s,
+                other => return Ok(other),
+            };
+            let t0 = *self.t0.get_or_insert(s.t_ns);
+            let t = (s.t_ns - t0) as f64 * 1e-9;
+            let rail = |v: f32, r: f32| if v < 0.0 { -r } else { r };
+            match self.plan.timed_at(t, true) {
+                None => return Ok(Polled::Ready(s)),
+                Some(SampleFault::ImuGap) => {
+                    self.counts.0 += 1;
+                    continue;
+                }
+                Some(SampleFault::ImuSaturated) => {
+                    s.accel_m_s2 = s.accel_m_s2.map(|v| rail(v, ACCEL_RAIL_M_S2));
+                    s.gyro_rad_s = s.gyro_rad_s.map(|v| rail(v, GYRO_RAIL_RAD_S));
+                }
+                Some(SampleFault::ImuNan) => {
+                    s.accel_m_s2 = [f32::NAN; 3];
+                    s.gyro_rad_s = [f32::NAN; 3];
+                }
+                Some(SampleFault::GyroBias(b)) => s.gyro_rad_s = s.gyro_rad_s.map(|v| v + b),
+                Some(SampleFault::VoLost | SampleFault::VoReset) => {
+                    unreachable!("VO faults are not IMU faults")
+                }
+            }
+            self.counts.1 += 1;
+            return Ok(Polled::Ready(s));
+        }
+    }
+}
+
+/// The VO's faults over any [`OdometrySource`] (module doc).
+#[derive(Debug)]
+pub struct FaultyVo<V> {
+    inner: V,
+    plan: FaultPlan,
+    t0: Option<i64>,
+    /// The camera's map position when the reset came, map units.
+    reset_at: Option<[f32; 3]>,
+    /// Poses dropped, and moved into a reset map.
+    pub counts: (u64, u64),
+}
+
+impl<V: OdometrySource> FaultyVo<V> {
+    /// `inner`'s poses under `plan`'s VO faults.
+    pub fn new(inner: V, plan: FaultPlan) -> Self {
+        FaultyVo {
+            inner,
+            plan,
+            t0: None,
+            reset_at: None,
+            counts: (0, 0),
+        }
+    }
+}
+
+impl<V: OdometrySource> OdometrySource for FaultyVo<V> {
+    type Error = V::Error;
+
+    fn poll_vo(&mut self, until_ns: i64) -> Result<Polled<VoPose>, V::Error> {
+        loop {
+            let mut v = match self.inner.poll_vo(until_ns)? {
+                Polled::Ready(v) => v,
+                other => return Ok(other),
+            };
+            let t0 = *self.t0.get_or_insert(v.t_ns);
+            match self.plan.timed_at((v.t_ns - t0) as f64 * 1e-9, false) {
+                None => return Ok(Polled::Ready(v)),
+                Some(SampleFault::VoLost) => {
+                    self.counts.0 += 1;
+                    continue;
+                }
+                Some(_) => {
+                    // The new map: origin at the camera then, +90° of yaw, twice the scale.
+                    let o = *self.reset_at.get_or_insert(v.p_map_cam);
+                    let d = [
+                        v.p_map_cam[0] - o[0],
+                        v.p_map_cam[1] - o[1],
+                        v.p_map_cam[2] - o[2],
+                    ];
+                    v.p_map_cam = [-2.0 * d[1], 2.0 * d[0], 2.0 * d[2]];
+                    // q' = q_z(90°) · q, q_z = (0, 0, s, s) with s = √½.
+                    let s = core::f32::consts::FRAC_1_SQRT_2;
+                    let [x, y, z, w] = v.q_map_cam;
+                    v.q_map_cam = [s * (x - y), s * (y + x), s * (z + w), s * (w - z)];
+                    v.map_id = v.map_id.wrapping_add(1);
+                    self.counts.1 += 1;
+                    return Ok(Polled::Ready(v));
+                }
+            }
+        }
     }
 }
 
@@ -351,6 +563,89 @@ mod tests {
         assert_eq!(a.len() as u64 + ca.dropped, 5000);
     }
 
+    /// 400 Hz IMU samples for 2 s, at rest.
+    struct Imu(i64);
+    impl ImuSource for Imu {
+        type Error = core::convert::Infallible;
+        fn poll_imu(&mut self, until_ns: i64) -> Result<Polled<ImuSample>, Self::Error> {
+            if self.0 >= 800 {
+                return Ok(Polled::Ended);
+            }
+            let t_ns = self.0 * 2_500_000;
+            if t_ns > until_ns {
+                return Ok(Polled::NotYet);
+            }
+            self.0 += 1;
+            Ok(Polled::Ready(ImuSample {
+                t_ns,
+                gyro_rad_s: [0.01, -0.02, 0.0],
+                accel_m_s2: [0.0, 0.0, 9.81],
+            }))
+        }
+    }
+
+    #[test]
+    fn imu_faults_by_time_from_the_first_sample() {
+        let plan = FaultPlan::parse("imu-gap@0.5+0.25,imu-sat@1+0.1,gyro-bias@1.5:0.05", 0);
+        let mut imu = FaultyImu::new(Imu(0), plan.unwrap());
+        let mut got = Vec::new();
+        while let Polled::Ready(s) = imu.poll_imu(i64::MAX).unwrap() {
+            got.push(s);
+        }
+        assert_eq!(got.len(), 800 - 100, "0.25 s at 400 Hz missing");
+        assert!(
+            !got.iter()
+                .any(|s| (500_000_000..750_000_000).contains(&s.t_ns))
+        );
+        let at = |t: i64| got.iter().find(|s| s.t_ns == t).unwrap();
+        assert_eq!(at(1_000_000_000).accel_m_s2, [ACCEL_RAIL_M_S2; 3]);
+        assert_eq!(at(1_000_000_000).gyro_rad_s[1], -GYRO_RAIL_RAD_S);
+        assert_eq!(at(1_200_000_000).accel_m_s2, [0.0, 0.0, 9.81]);
+        assert!((at(1_600_000_000).gyro_rad_s[0] - 0.06).abs() < 1e-6);
+        assert_eq!(imu.counts, (100, 40 + 200));
+    }
+
+    /// VO at 20 Hz for 2 s, walking along +x at 1 map unit per second.
+    struct Vo(i64);
+    impl OdometrySource for Vo {
+        type Error = core::convert::Infallible;
+        fn poll_vo(&mut self, _: i64) -> Result<Polled<VoPose>, Self::Error> {
+            if self.0 >= 40 {
+                return Ok(Polled::Ended);
+            }
+            let k = self.0;
+            self.0 += 1;
+            Ok(Polled::Ready(VoPose {
+                t_ns: k * 50_000_000,
+                p_map_cam: [k as f32 * 0.05, 0.0, 1.0],
+                q_map_cam: [0.0, 0.0, 0.0, 1.0],
+                map_id: 0,
+                state: crate::VoState::Tracking,
+            }))
+        }
+    }
+
+    #[test]
+    fn vo_faults_lose_and_reset_the_map() {
+        let plan = FaultPlan::parse("vo-lost@0.5+0.5,vo-reset@1.5", 0).unwrap();
+        let mut vo = FaultyVo::new(Vo(0), plan);
+        let mut got = Vec::new();
+        while let Polled::Ready(v) = vo.poll_vo(i64::MAX).unwrap() {
+            got.push(v);
+        }
+        assert_eq!(got.len(), 30, "0.5 s at 20 Hz lost");
+        let after: Vec<&VoPose> = got.iter().filter(|v| v.t_ns >= 1_500_000_000).collect();
+        assert!(after.iter().all(|v| v.map_id == 1));
+        // The new map starts at the camera, turned +90° in yaw, twice the scale: walking +x
+        // becomes walking +y at 2 units per second.
+        assert_eq!(after[0].p_map_cam, [0.0, 0.0, 0.0]);
+        assert!((after[2].p_map_cam[1] - 0.2).abs() < 1e-6, "{:?}", after[2]);
+        let q = after[0].q_map_cam;
+        assert!((q[2] - core::f32::consts::FRAC_1_SQRT_2).abs() < 1e-6);
+        let mut none = FaultyVo::new(Vo(0), FaultPlan::parse("vo-none", 0).unwrap());
+        assert_eq!(none.poll_vo(i64::MAX).unwrap(), Polled::Ended);
+    }
+
     #[test]
     fn bad_specs_are_named() {
         let e = |s: &str| FaultPlan::parse(s, 0).unwrap_err();
@@ -359,6 +654,9 @@ mod tests {
         assert!(e("drop@x").contains("\"x\" is not a frame count"));
         assert!(e("drop~2").contains("P in [0, 1]"));
         assert!(e("black@4+0").contains("a run of 0 frames"));
+        assert!(e("imu-gap@1").contains("expected imu-gap@SECONDS+SECONDS"));
+        assert!(e("imu-sat@x+1").contains("\"x\" is not a time"));
+        assert!(e("gyro-bias@1").contains("gyro-bias@SECONDS:RAD_PER_S"));
         assert_eq!(FaultPlan::parse("", 0).unwrap(), FaultPlan::default());
     }
 }

@@ -31,7 +31,7 @@ use egopose::device::tract::{Precision, TractModel};
 use egopose::device::tum::write_pose;
 use egopose::device::vmc::VmcSink;
 use egopose::fusion::Fusion;
-use egopose::hal::faults::{FaultCounts, FaultyFrames};
+use egopose::hal::faults::{FaultCounts, FaultyFrames, FaultyImu, FaultyVo};
 use egopose::hal::recording::Recording;
 use egopose::hal::{Frame, PoseRecord, PoseSink, TrackStatus};
 use egopose::local::LocalModel;
@@ -70,9 +70,11 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --global-w NAME=X    a weight of the global solve (pose, accel, bone, latent; units in
                        egopose::solve), e.g. --global-w pose=4; repeatable
   --local-w NAME=X     the same for the local solve (also heatmap)
-  --faults SPEC        inject camera faults: KIND@FRAME[+COUNT] runs (KIND: drop, dup,
-                       black, white, size) and drop~P, comma-separated, e.g.
-                       black@100+10,drop@200+30,drop~0.01 (egopose_hal::faults)
+  --faults SPEC        inject faults, comma-separated: camera KIND@FRAME[+COUNT] (drop, dup,
+                       black, white, size) and drop~P; IMU imu-gap|imu-sat|imu-nan@S+S and
+                       gyro-bias@S:RAD_PER_S; VO vo-lost@S+S, vo-reset@S, vo-none (seconds
+                       from the stream's start), e.g. black@100+10,imu-gap@6+1
+                       (docs/reliability.md)
   --fault-seed N       seed of the random faults (default 1)
   --no-progress        no progress bar";
 
@@ -345,6 +347,8 @@ struct Replayed {
     step_ns: Vec<i64>,
     /// The camera faults injected (`--faults`).
     faults: FaultCounts,
+    /// IMU samples dropped and changed, VO poses dropped and moved (`--faults`).
+    sample_faults: ((u64, u64), (u64, u64)),
     /// Each record's wait from its frame's time to the tick that emitted it (replay clock), ns.
     wait_ns: Vec<i64>,
     wall_s: f64,
@@ -447,8 +451,8 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
     let r = rec.replay();
     let mut dev = Device {
         frames: FaultyFrames::new(r.frames, o.faults.clone()),
-        imu: r.imu,
-        vo: r.vo,
+        imu: FaultyImu::new(r.imu, o.faults.clone()),
+        vo: FaultyVo::new(r.vo, o.faults.clone()),
         clock: r.clock,
     };
     let outcome = {
@@ -501,6 +505,7 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
     }
     Ok(Replayed {
         faults: dev.frames.counts(),
+        sample_faults: (dev.imu.counts, dev.vo.counts),
         outcome,
         counters: *pipe.counters(),
         step_ns: progress.step_ns,
@@ -580,8 +585,18 @@ fn summary(o: &Opts, res: &Replayed) -> String {
     if !o.fault_spec.is_empty() {
         let f = &res.faults;
         s += &format!(
-            "  faults injected ({}, seed {}): dropped {}, duplicated {}, black {}, white {}, wrong size {}\n",
-            o.fault_spec, o.fault_seed, f.dropped, f.duplicated, f.black, f.white, f.wrong_size
+            "  faults injected ({}, seed {}): dropped {}, duplicated {}, black {}, white {}, wrong size {}; IMU samples dropped {}, changed {}; VO poses dropped {}, in a reset map {}\n",
+            o.fault_spec,
+            o.fault_seed,
+            f.dropped,
+            f.duplicated,
+            f.black,
+            f.white,
+            f.wrong_size,
+            res.sample_faults.0.0,
+            res.sample_faults.0.1,
+            res.sample_faults.1.0,
+            res.sample_faults.1.1
         );
     }
     let mut w = res.wait_ns.clone();

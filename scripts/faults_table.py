@@ -1,17 +1,19 @@
 #!/usr/bin/env python3
-"""The camera rows of docs/reliability.md's fault table: a held-out session replayed with each
-camera fault injected (`egopose replay --faults SPEC --fault-seed SEED`), the shipped CNN and
-the fused camera, 3 seeds (the simulation's and the faults' seed alike).
+"""docs/reliability.md's fault table: a held-out session replayed with each fault injected
+(`egopose replay --faults SPEC --fault-seed SEED`), the shipped CNN and the fused camera, 3
+seeds (the simulation's and the faults' seed alike).
 
 Per fault: the replay's exit code, the ledger (frames + gap frames = records), the statuses,
-and Global / PA-MPJPE over the scored (tracked or coasting) frames beside the clean session's.
+Global / PA-MPJPE over the scored (tracked or coasting) frames and Global MPJPE over the
+`tracked` frames alone, beside the clean session's; for the IMU and VO faults, how long after
+the fault ends the first `tracked` record comes and how many status changes follow.
 Frames the stream never saw (a random drop of the first or the last frame) are left out of the
 truth, as the ledger leaves them out of the records.
 
 Deterministic from the seeds; finished replays are kept in --work and reused (delete it to
 start over). Progress on stderr.
 
-Usage: python3 scripts/camera_faults.py [--clip cmu_daz/60_05.bvh] [--work out/faults]
+Usage: python3 scripts/faults_table.py [--clip cmu_daz/60_05.bvh] [--work out/faults]
 (needs a release build: cargo build --release; the clip from ../shared/data)
 """
 import argparse
@@ -33,7 +35,23 @@ FAULTS = [("clean", ""),
           ("5 frames of the wrong size", "size@120+5"),
           ("10 black + 10 white frames", "black@100+10,white@200+10"),
           ("all of these at once",
-           "drop~0.05,drop@100+30,dup@50,dup@150,size@220+5,black@260+10,white@300+10")]
+           "drop~0.05,drop@100+30,dup@50,dup@150,size@220+5,black@260+10,white@300+10"),
+          ("1 s IMU gap", "imu-gap@6+1"),
+          ("IMU saturated (±16 g, ±2000 °/s) for 0.5 s", "imu-sat@6+0.5"),
+          ("IMU NaN for 0.1 s", "imu-nan@6+0.1"),
+          ("gyro bias step of 0.05 rad/s", "gyro-bias@6:0.05"),
+          ("VO lost for 2 s", "vo-lost@6+2"),
+          ("VO reset (new origin, yaw and scale)", "vo-reset@6"),
+          ("no VO at all", "vo-none")]
+
+
+def fault_end_s(spec):
+    """When a timed IMU or VO fault ends (s from the start), or None."""
+    m = re.match(r"(imu-gap|imu-sat|imu-nan|vo-lost)@([\d.]+)\+([\d.]+)$", spec)
+    if m:
+        return float(m[2]) + float(m[3])
+    m = re.match(r"(gyro-bias|vo-reset)@([\d.]+)", spec)
+    return float(m[2]) if m else None
 
 
 def run(cmd):
@@ -52,10 +70,12 @@ def main():
     print(f"{a.clip} (a held-out clip no tuning looked at), shipped CNN, fused camera, hop 5; "
           f"seeds {a.seeds}; Global / PA-MPJPE mean over the seeds")
     print()
-    print("| fault | exit codes | ledger (seed 1) | statuses (seed 1) | Global mm | PA mm |")
-    print("|---|---|---|---|---|---|")
+    print("| fault | exit codes | ledger (seed 1) | statuses (seed 1) | Global mm | PA mm | "
+          "Global, tracked only, mm | first tracked after the fault, s | status changes after |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for title, spec in FAULTS:
         codes, glob_mm, pa_mm, ledger, statuses = [], [], [], None, None
+        tracked_mm, back_s, changes = [], [], []
         for s in a.seeds:
             rec = os.path.join(a.work, f"{clip}_s{s}.mcap")
             gt = os.path.join(a.work, f"{clip}_s{s}_gt.csv")
@@ -97,8 +117,29 @@ def main():
             d = json.loads(out)
             glob_mm.append(d["global_mpjpe"])
             pa_mm.append(d["pa_mpjpe"])
+            # Global MPJPE over the tracked frames alone: coasting rows marked invalid.
+            rows = [l.split(",") for l in open(pred).read().splitlines()[1:]]
+            only = pred + ".tracked.csv"
+            with open(only, "w") as f:
+                f.write(open(pred).read().splitlines()[0] + "\n")
+                for r in rows:
+                    if r[2] == "coasting":
+                        r = r[:2] + ["invalid:no_camera_pose"] + r[3:]
+                    f.write(",".join(r) + "\n")
+            rc, out = run([EXE, "eval", only, cut, "--json"])
+            tracked_mm.append(json.loads(out)["global_mpjpe"] if rc == 0 else float("nan"))
+            end = fault_end_s(spec)
+            if end is not None:
+                t0 = int(rows[0][1])
+                after = [(int(r[1]) - t0, r[2]) for r in rows if int(r[1]) - t0 >= end * 1e9]
+                first = next((t for t, st in after if st == "tracked"), None)
+                back_s.append(float("nan") if first is None else first * 1e-9 - end)
+                changes.append(sum(1 for x, y in zip(after, after[1:]) if x[1] != y[1]))
+        back = "-" if not back_s else ", ".join(f"{b:.2f}" for b in back_s)
+        chg = "-" if not changes else ", ".join(str(c) for c in changes)
         print(f"| {title} (`{spec or '-'}`) | {codes} | {ledger} | {statuses} | "
-              f"{statistics.fmean(glob_mm):.1f} | {statistics.fmean(pa_mm):.1f} |")
+              f"{statistics.fmean(glob_mm):.1f} | {statistics.fmean(pa_mm):.1f} | "
+              f"{statistics.fmean(tracked_mm):.1f} | {back} | {chg} |")
 
 
 if __name__ == "__main__":
