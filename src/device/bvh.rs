@@ -6,10 +6,11 @@
 //!   `HumanBodyBones`), in depth-first order ([`DFS`]); `Hips` is the root with six channels
 //!   (position, then rotation), every other joint three. Leaves (`Head`, the hands, the toes)
 //!   end in an `End Site` of nominal length ([`end_site`]): nothing measures past them.
-//! - **Offsets**: the wearer's proportions as the [`ProportionEstimator`] has them at the end
-//!   of the run (one skeleton per file; the VMC feed rescales online instead). The header is
-//!   written at start-up with `mean3D`'s and rewritten in place at [`BvhSink::finish`]: every
-//!   number in it has a fixed width, so the motion that follows does not move.
+//! - **Offsets**: the wearer's proportions as the [`crate::avatar::ProportionEstimator`] has
+//!   them at the end of the run (one skeleton per file; the VMC feed rescales online instead).
+//!   The header is written at start-up with `mean3D`'s and rewritten in place at
+//!   [`BvhSink::finish`]: every number in it has a fixed width, so the motion that follows does
+//!   not move.
 //! - **Axes and units**: metres; BVH's usual Y up, the avatar facing −Z, +X its right
 //!   (right-handed): egopose's world `(x, y, z)` (z up) is BVH's `(x, z, −y)`, the rotation
 //!   `C` = −90° about x. Rotations are `C q C⁻¹` of the rig's local ones, written as
