@@ -19,17 +19,15 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use egopose::camera::Calibration;
-use egopose::device::bvh::BvhSink;
+use egopose::device::avatar_out::AvatarOutputs;
 use egopose::device::clock::MonotonicClock;
 use egopose::device::csv::{PoseRow, write_pose_csv};
-use egopose::device::jsonl::JsonlSink;
 use egopose::device::run::{Device, Observer, Outcome, run as run_loop};
 use egopose::device::session::{fusion_config, pipeline_settings};
 use egopose::device::settings::Settings;
 use egopose::device::sink::{CsvSink, SinkSet, TumSink};
 use egopose::device::tract::{Precision, TractModel};
 use egopose::device::tum::write_pose;
-use egopose::device::vmc::VmcSink;
 use egopose::fusion::Fusion;
 use egopose::hal::faults::{FaultCounts, FaultyFrames, FaultyImu, FaultyVo};
 use egopose::hal::recording::Recording;
@@ -423,17 +421,13 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
         Some(p) => Some(TumSink::new(create(p)?)),
         None => None,
     };
-    let mut vmc = o
-        .vmc
-        .as_deref()
-        .map(|a| VmcSink::new(a, true))
-        .transpose()?;
-    let mut jsonl = o.jsonl.as_deref().map(JsonlSink::new).transpose()?;
-    let mut bvh = o
-        .bvh
-        .as_deref()
-        .map(|p| BvhSink::new(p, cfg.frame_period_ns))
-        .transpose()?;
+    let mut avatar = AvatarOutputs::open(
+        o.vmc.as_deref(),
+        true,
+        o.jsonl.as_deref(),
+        o.bvh.as_deref(),
+        cfg.frame_period_ns,
+    )?;
     let started = Instant::now();
     let now = Rc::new(Cell::new(0));
     let mut waits = Waits {
@@ -461,15 +455,7 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
         if let Some(t) = tum.as_mut() {
             sinks.add("camera TUM", t);
         }
-        if let Some(v) = vmc.as_mut() {
-            sinks.add("VMC", v);
-        }
-        if let Some(j) = jsonl.as_mut() {
-            sinks.add("JSON lines", j);
-        }
-        if let Some(b) = bvh.as_mut() {
-            sinks.add("BVH", b);
-        }
+        avatar.add_to(&mut sinks);
         sinks.add("waits", &mut waits);
         let outcome = run_loop(
             &mut dev,
@@ -485,17 +471,15 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
     };
     let wall_s = started.elapsed().as_secs_f64();
     progress.finish();
-    if let Some(v) = &vmc {
-        eprintln!("  {}", v.summary());
+    let sent = avatar.finish()?;
+    if let Some(v) = &sent.vmc {
+        eprintln!("  {v}");
     }
-    if let Some(j) = jsonl {
-        if j.failed_sends > 0 {
-            eprintln!("  JSON lines: {} datagrams failed to send", j.failed_sends);
-        }
-        j.finish()?;
-    }
-    if let Some(b) = bvh {
-        b.finish()?;
+    if sent.jsonl_failed_sends > 0 {
+        eprintln!(
+            "  JSON lines: {} datagrams failed to send",
+            sent.jsonl_failed_sends
+        );
     }
     csv.finish()
         .with_context(|| format!("writing {}", o.out.display()))?;

@@ -19,10 +19,9 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use heapless::spsc::Queue;
 
-use super::bvh::BvhSink;
+use super::avatar_out::AvatarOutputs;
 use super::clock::MonotonicClock;
 use super::config::{Config, Source};
-use super::jsonl::JsonlSink;
 use super::latency::LatencySink;
 use super::live::{
     Both, Camera, CaptureStats, IMU_QUEUE, Imu, NoSamples, PacedFrames, PacedSamples, Queued, Tee,
@@ -31,7 +30,6 @@ use super::live::{
 use super::run::{Device, Fault, Observer, Outcome, run as run_loop};
 use super::sink::{CsvSink, SinkSet};
 use super::tract::{Precision, TractModel};
-use super::vmc::VmcSink;
 use crate::camera::Calibration;
 use crate::fusion::Fusion;
 use crate::hal::iio::{IioConfig, IioDevice, IioImu};
@@ -416,17 +414,13 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
     let mut vo_q: Box<Queue<VoPose, VO_QUEUE>> = Box::new(Queue::new());
     let (imu_stats, vo_stats) = (CaptureStats::default(), CaptureStats::default());
     let threads_stop = AtomicBool::new(false);
-    let mut vmc = o
-        .vmc
-        .as_deref()
-        .map(|a| VmcSink::new(a, false))
-        .transpose()?;
-    let mut jsonl = o.jsonl.as_deref().map(JsonlSink::new).transpose()?;
-    let mut bvh = o
-        .bvh
-        .as_deref()
-        .map(|p| BvhSink::new(p, cfg.frame_period_ns()))
-        .transpose()?;
+    let mut avatar = AvatarOutputs::open(
+        o.vmc.as_deref(),
+        false,
+        o.jsonl.as_deref(),
+        o.bvh.as_deref(),
+        cfg.frame_period_ns(),
+    )?;
     let mut csv = match &o.out {
         Some(p) => {
             if let Some(d) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -494,15 +488,7 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
             if let Some(c) = csv.as_mut() {
                 sinks.add("pose CSV", c);
             }
-            if let Some(v) = vmc.as_mut() {
-                sinks.add("VMC", v);
-            }
-            if let Some(j) = jsonl.as_mut() {
-                sinks.add("JSON lines", j);
-            }
-            if let Some(b) = bvh.as_mut() {
-                sinks.add("BVH", b);
-            }
+            avatar.add_to(&mut sinks);
             // Last, so that it times every other sink's send too.
             sinks.add("latency", &mut latency);
             let (outcome, tee_failed) = match writer.as_mut() {
@@ -542,12 +528,7 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
     if let Some(c) = csv {
         c.finish()?;
     }
-    if let Some(j) = jsonl {
-        j.finish()?;
-    }
-    if let Some(b) = bvh {
-        b.finish()?;
-    }
+    let sent = avatar.finish()?;
     if let Some(w) = writer {
         w.finish().context("finishing the recording")?;
     }
@@ -560,7 +541,7 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
         imu: tally(&imu_stats),
         vo: tally(&vo_stats),
         wall_s: started.elapsed().as_secs_f64(),
-        vmc: vmc.map(|v| v.summary()),
+        vmc: sent.vmc,
         latency: latency.summary(),
     })
 }

@@ -4,7 +4,7 @@
 //!   sources and clock; the live loop (`egopose run`) uses the same function with device sources.
 //! - [`sink`]: the [`crate::hal::PoseSink`]s the loop feeds: the pose CSV and TUM files (the
 //!   MCAP recording writer of the hal is one too); the avatar feed's [`vmc`] sender,
-//!   [`jsonl`] stream and [`bvh`] motion file.
+//!   [`jsonl`] stream and [`bvh`] motion file, opened and finished together by [`avatar_out`].
 //! - [`clock`]: the device's monotonic clock.
 //! - [`board`]: the board's composition (`egopose run`, `egopose record capture`).
 //! - [`live`]: the live sources (V4L2 camera, IIO and UDP capture threads and their bounded
@@ -20,6 +20,7 @@
 //!
 //! A device build (`--no-default-features --features device`) links this module and the core,
 //! and none of [`crate::tools`].
+pub mod avatar_out;
 pub mod board;
 pub mod bvh;
 pub mod calib;
