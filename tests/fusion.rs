@@ -409,6 +409,10 @@ fn a_karate_start_keeps_the_vo() {
         init_samples: 40,
         init_tilt_sigma_rad: 0.1,
         align_min_poses: 0,
+        // And its answer to a run of rejections: always re-anchor the map at the IMU's state
+        // (now the navigation states are reset from the VO when its motion disagrees).
+        jump_rot_tol_rad: f64::INFINITY,
+        jump_pos_tol_m: f64::INFINITY,
         ..FusionConfig::default()
     });
     println!(
@@ -467,4 +471,131 @@ fn a_start_that_loses_the_scale_is_realigned() {
         scale_off < -0.5,
         "the clip no longer exercises the failure (scale {scale_off:+.3} without alignment)"
     );
+}
+
+/// Issue 16's IMU faults mid-walk: a 1 s gap, 0.5 s at the rails (±16 g, ±2000 °/s, the
+/// hal's fault injector's figures) and a gyro bias step of 0.05 rad/s. The filter must not call
+/// a wrong estimate `Tracking`: every frame it calls so is within 5 cm of the clean run's
+/// estimate (the same gauge: the faults come after the start-up). After the fault it resets
+/// the navigation states from the VO, earns `Tracking` back within 2 s and, with hysteresis,
+/// changes between tracking and not at most twice.
+#[test]
+fn imu_faults_are_reset_and_never_tracked_while_wrong() {
+    use egopose::fusion::FusionHealth;
+    let c = walk();
+    let sim = SensorSim::new(&c, &no_loss(), 2).unwrap();
+    let clean_imu = sim.imu.samples.clone();
+    let vo = vo_stream(&sim);
+    let cfg = FusionConfig::default();
+    let clean = run_with(
+        SensorSim::new(&c, &no_loss(), 2).unwrap(),
+        &clean_imu,
+        &vo,
+        &cfg,
+    );
+    let t0 = sim.frames[0].t_ns;
+    let secs = |t: i64| (t - t0) as f64 * 1e-9;
+    let rail = |v: f32, r: f32| if v < 0.0 { -r } else { r };
+    let faults: [(&str, f64, f64); 3] = [("gap", 4.0, 5.0), ("sat", 4.0, 4.5), ("bias", 4.0, 4.0)];
+    for (name, start, end) in faults {
+        let mut imu = Vec::new();
+        for s in &clean_imu {
+            let t = secs(s.t_ns);
+            let mut s = *s;
+            match name {
+                "gap" if (start..end).contains(&t) => continue,
+                "sat" if (start..end).contains(&t) => {
+                    s.accel_m_s2 = s.accel_m_s2.map(|v| rail(v, 16.0 * 9.80665));
+                    s.gyro_rad_s = s.gyro_rad_s.map(|v| rail(v, 2000f32.to_radians()));
+                }
+                "bias" if t >= start => s.gyro_rad_s = s.gyro_rad_s.map(|v| v + 0.05),
+                _ => {}
+            }
+            imu.push(s);
+        }
+        let r = run_with(SensorSim::new(&c, &no_loss(), 2).unwrap(), &imu, &vo, &cfg);
+        let tracked =
+            |e: &Option<CameraEstimate>| e.is_some_and(|e| e.health == FusionHealth::Tracking);
+        let mut worst = 0.0f32;
+        for (e, ce) in r.est.iter().zip(&clean.est) {
+            if let (Some(e), Some(ce)) = (e, ce)
+                && e.health == FusionHealth::Tracking
+            {
+                let d = (0..3)
+                    .map(|k| (e.p_world_cam[k] - ce.p_world_cam[k]).powi(2))
+                    .sum::<f32>()
+                    .sqrt();
+                worst = worst.max(d);
+            }
+        }
+        let after: Vec<(f64, bool)> = r
+            .est
+            .iter()
+            .zip(&r.sim.frames)
+            .map(|(e, f)| (secs(f.t_ns), tracked(e)))
+            .filter(|(t, _)| *t >= end)
+            .collect();
+        let back = after.iter().find(|(_, tr)| *tr).map(|(t, _)| t - end);
+        let changes = after.windows(2).filter(|w| w[0].1 != w[1].1).count();
+        println!(
+            "{name}: worst tracked deviation from the clean run {worst:.3} m, tracked again {back:?} s after, {changes} changes; {:?}",
+            r.counters
+        );
+        assert!(worst < 0.05, "{name}: tracked while {worst} m off");
+        assert!(
+            back.is_some_and(|b| b <= 2.0),
+            "{name}: tracked again {back:?} s after"
+        );
+        assert!(
+            changes <= 2,
+            "{name}: {changes} status changes after the fault"
+        );
+        assert!(
+            r.counters.nav_resets + r.counters.nis_alarms >= 1,
+            "{name}: {:?}",
+            r.counters
+        );
+    }
+}
+
+/// The other answer to a run of rejections: the VO jumped (a relocalisation it did not
+/// announce: every pose from 5 s on 0.5 m off in its map, same map id). Its motion over the
+/// rejected run agrees with the IMU's, so the map is re-anchored (the camera estimate does not
+/// jump with the VO) rather than the navigation states reset.
+#[test]
+fn an_unannounced_vo_jump_reanchors_the_map() {
+    let c = walk();
+    let sim = SensorSim::new(&c, &no_loss(), 4).unwrap();
+    let imu = sim.imu.samples.clone();
+    let mut vo = vo_stream(&sim);
+    let k = frame_index(&sim, 5.0);
+    let units_per_m = sim.vo[k].map_from_world.unwrap().scale as f32;
+    let t_jump = sim.frames[k].t_ns;
+    for (_, p) in vo.iter_mut().filter(|(_, p)| p.t_ns >= t_jump) {
+        p.p_map_cam[1] += 0.5 * units_per_m;
+    }
+    let clean = run_with(
+        SensorSim::new(&c, &no_loss(), 4).unwrap(),
+        &imu,
+        &vo_stream(&sim),
+        &FusionConfig::default(),
+    );
+    let r = run_with(sim, &imu, &vo, &FusionConfig::default());
+    let largest_step = |r: &Run| {
+        r.est
+            .windows(2)
+            .filter_map(|w| {
+                let (a, b) = (w[0]?.p_world_cam, w[1]?.p_world_cam);
+                Some((0..3).map(|j| (a[j] - b[j]).powi(2)).sum::<f32>().sqrt())
+            })
+            .fold(0.0f32, f32::max)
+    };
+    let (step, base) = (largest_step(&r), largest_step(&clean));
+    println!(
+        "VO jump: largest frame-to-frame step {step:.3} m (clean run {base:.3} m); {:?}",
+        r.counters
+    );
+    assert_eq!(r.counters.vo_reanchors, 1);
+    assert_eq!(r.counters.nav_resets, 0);
+    assert!(step < base + 0.05, "the estimate jumped {step} m");
 }

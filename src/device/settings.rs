@@ -235,6 +235,14 @@ settings!(FusionConfig, "fusion setting", {
     align_rel_sigma: NonNegative,
     align_velocity_sigma_m_s: NonNegative,
     max_extrapolation_s: NonNegative,
+    accel_full_scale_m_s2: NonNegative,
+    gyro_full_scale_rad_s: NonNegative,
+    saturation_fraction: NonNegative,
+    imu_reset_gap_s: NonNegative,
+    nis_alarm_mean: NonNegative,
+    recover_poses: Count,
+    jump_rot_tol_rad: NonNegative,
+    jump_pos_tol_m: NonNegative,
 });
 
 #[cfg(test)]

@@ -46,11 +46,15 @@
 //! Joseph-form covariance update, all f64.
 //!
 //! ## Gating, resets, faults
-//! - **Gating**: a pose whose squared Mahalanobis distance exceeds [`FusionConfig::gate_chi2`]
-//!   is rejected and counted (`vo_rejected`). After [`FusionConfig::reanchor_after_rejections`]
-//!   consecutive rejections in one map the VO has jumped (a relocalisation the VO did not
-//!   announce): the map is re-anchored at the current state, keeping its scale estimate
-//!   (`vo_reanchors`).
+//! - **Gating**: a pose whose squared Mahalanobis distance (its NIS) exceeds
+//!   [`FusionConfig::gate_chi2`] is rejected and counted (`vo_rejected`).
+//! - **A run of rejections** ([`FusionConfig::reanchor_after_rejections`] in a row in one map)
+//!   means that the VO or the IMU went wrong, and the filter asks which: if the VO's own
+//!   motion from the run's first pose to now agrees with the filter's (within
+//!   [`FusionConfig::jump_rot_tol_rad`] and [`FusionConfig::jump_pos_tol_m`]), the VO jumped
+//!   (a relocalisation it did not announce) and the map is re-anchored at the current state,
+//!   keeping its scale (`vo_reanchors`); otherwise the IMU's integration is wrong and the
+//!   navigation states are reset from the VO (below).
 //! - **VO resets**: a new `map_id` is a new map: its pose, yaw and scale are unrelated to the
 //!   old one. The map states are re-anchored from the current IMU state (state augmentation
 //!   with the proper cross-covariance: the new map is as uncertain as the camera pose it is
@@ -61,10 +65,29 @@
 //! - **IMU faults**: a non-finite sample (`imu_non_finite`), an implausible one (beyond
 //!   +-32 g or +-40 rad/s, `imu_out_of_range`) and one not later than the previous accepted
 //!   one (`imu_out_of_order`) are dropped; a step longer than
-//!   [`FusionConfig::imu_gap_periods`] nominal periods is counted (`imu_gaps`) and bridged
-//!   (the covariance grows with the step, so the next VO poses pull the state back).
+//!   [`FusionConfig::imu_gap_periods`] nominal periods is counted (`imu_gaps`) and bridged.
+//!   A reading at the rail of the sensor's range ([`FusionConfig::accel_full_scale_m_s2`],
+//!   [`FusionConfig::gyro_full_scale_rad_s`]) is counted (`imu_saturated`) and used: nothing
+//!   better is known, but the true motion was larger.
 //!   A non-finite filter state (never seen; a guard) restarts the filter (`filter_resets`).
-//!
+//! - **Unmeasured motion → navigation reset.** A step longer than
+//!   [`FusionConfig::imu_reset_gap_s`] or a saturated reading marks the interval ending at that
+//!   sample as unmeasured; a state propagated over it carries the mark. The next VO pose of
+//!   the current map then resets the navigation states from the VO instead of updating them
+//!   (`nav_resets`): attitude and position from the pose through the map (which stays: the VO
+//!   did not fail), velocity from the map's previous pose when it is at most 0.25 s old (else
+//!   zero with the start-up prior), fresh covariances uncorrelated with the map, the biases'
+//!   covariance back to its turn-on value. Updating instead would have linearised about a
+//!   state metres and tens of degrees off: the gate rejected the VO, the map was re-anchored
+//!   at the wrong state, and the records said `tracked` while 0.2-1.1 m off (issue 16).
+//! - **Consistency** (PX4 EKF2's innovation test ratios, over a window): once the map's scale
+//!   is known, the mean NIS of the last [`NIS_WINDOW`] poses used above
+//!   [`FusionConfig::nis_alarm_mean`] is an inconsistency (`nis_alarms`): a bias that jumped
+//!   shows as innovations each small enough for the gate but too large together. The biases'
+//!   covariance goes back to its turn-on value, so the filter re-learns them, and `Tracking`
+//!   must be earned again. The clean filter's mean NIS is about 1.6 (the VO's noise is
+//!   inflated, see [`FusionConfig::default`]; `egopose replay` prints it).
+
 //! ## Aligning a new map (start-up)
 //! At start-up the filter knows neither the wearer's velocity (prior 0 +- 1 m/s; a session may
 //! start mid-stride) nor the map's scale (prior 1 +- 70 %), and its first VO updates linearise
@@ -132,14 +155,25 @@
 //! (never scale).
 //!
 //! ## Health
-//! [`FusionHealth::Initialising`] until a VO map is anchored and its scale's standard deviation
-//! is below [`FusionConfig::scale_converged_rel_sigma`]; then [`FusionHealth::Tracking`] while a
-//! VO pose was used within [`FusionConfig::coast_after_s`], [`FusionHealth::ImuOnly`] (coasting)
-//! after that, and [`FusionHealth::Lost`] after [`FusionConfig::lost_after_s`] without VO.
+//! In the manner of ORB-SLAM3's OK / RECENTLY_LOST / LOST, with hysteresis:
+//! - [`FusionHealth::Initialising`] until a VO map is anchored and its scale's standard
+//!   deviation is below [`FusionConfig::scale_converged_rel_sigma`];
+//! - [`FusionHealth::ImuOnly`] (coasting) when no VO pose was used within
+//!   [`FusionConfig::coast_after_s`], or the IMU's motion is unmeasured since the last one (a
+//!   long gap, saturation: the reset is pending);
+//! - [`FusionHealth::Lost`] after [`FusionConfig::lost_after_s`] without VO;
+//! - [`FusionHealth::Recovering`] after a navigation reset, a consistency alarm, a run of
+//!   rejections or a coast, until [`FusionConfig::recover_poses`] VO poses in a row have been
+//!   used: `Tracking` is earned, so the status does not flap between `tracked` and
+//!   `coasting` while the filter re-converges;
+//! - [`FusionHealth::Tracking`] otherwise.
 //!
+//! [`Fusion::camera_at`] between two estimates takes the worse of their healths: a time inside
+//! an IMU gap is an interpolation of nothing measured.
+
 //! ## Memory and determinism
-//! [`Fusion`] is a fixed-size value (154,168 bytes, printed by `cargo test --test fusion_alloc
-//! -- --nocapture`: the IMU ring, the output ring, three filter states with their 22x22 f64
+//! [`Fusion`] is a fixed-size value (155,880 bytes, printed by `cargo test --test fusion_alloc
+//! -- --nocapture`: the IMU ring and its unmeasured flags, the output ring, three filter states with their 22x22 f64
 //! covariances, the alignment window); nothing allocates, the alignment included. Plain f64 arithmetic in a fixed order: the same inputs
 //! give bit-identical outputs.
 //!
@@ -149,7 +183,7 @@
 
 mod eskf;
 
-pub use eskf::{ALIGN_MAX, IMU_HISTORY, VO_PENDING};
+pub use eskf::{ALIGN_MAX, IMU_HISTORY, NIS_WINDOW, VO_PENDING};
 
 use crate::hal::{ImuSample, VoPose};
 use eskf::Core;
@@ -240,6 +274,30 @@ pub struct FusionConfig {
     pub align_velocity_sigma_m_s: f64,
     /// [`Fusion::camera_at`] extrapolates at most this far beyond the newest IMU sample, s.
     pub max_extrapolation_s: f64,
+    /// The accelerometer's full scale, m/s^2 (a reading at its rail is saturated).
+    pub accel_full_scale_m_s2: f64,
+    /// The gyro's full scale, rad/s.
+    pub gyro_full_scale_rad_s: f64,
+    /// A reading whose magnitude on any axis is at least this fraction of the full scale is
+    /// saturated: the true value may be anywhere beyond it.
+    pub saturation_fraction: f64,
+    /// An IMU step longer than this, s, makes the navigation states (position, velocity,
+    /// attitude) untrustworthy: the next VO pose resets them (module doc, "Health").
+    pub imu_reset_gap_s: f64,
+    /// The consistency check: a mean NIS over the last [`NIS_WINDOW`] VO poses above this
+    /// (6 is a consistent filter's) is an inconsistency: the biases' covariance is inflated
+    /// back to its turn-on value and `Tracking` must be earned again.
+    pub nis_alarm_mean: f64,
+    /// VO poses used in a row after a reset, a coast or an inconsistency before the health is
+    /// `Tracking` again (hysteresis: 10 is 0.4 s at 25 Hz).
+    pub recover_poses: u32,
+    /// After [`FusionConfig::reanchor_after_rejections`] rejections, the VO's motion over the
+    /// rejected run agrees with the filter's to within this rotation, rad, and
+    /// [`FusionConfig::jump_pos_tol_m`]: the VO jumped (the map is re-anchored); otherwise
+    /// the IMU is wrong (the navigation states are reset from the VO).
+    pub jump_rot_tol_rad: f64,
+    /// The position tolerance of that test, m (plus 5 % of the distance moved).
+    pub jump_pos_tol_m: f64,
 }
 
 /// ICM-42688-P gyroscope noise density, 2.8 mdps/sqrt(Hz) (the simulator's figure).
@@ -295,11 +353,28 @@ impl Default for FusionConfig {
             imu_gap_periods: 2.5,
             coast_after_s: 0.3,
             lost_after_s: 3.0,
-            scale_converged_rel_sigma: 0.03,
+            // 12 %: tracked from 1.04-1.52 s after the start instead of 1.56-2.28 s (3 %) on 8
+            // tune runs (walk 131_02, dance 94_04 and 60_01, karate 135_03, punch 002_05,
+            // playground 001_14), Global MPJPE over the tracked frames -0.9 to +1.6 mm;
+            // 20 % cost up to 2.7 mm (`egopose replay --fusion-set`, docs/reliability.md).
+            scale_converged_rel_sigma: 0.12,
             align_min_poses: 8,
             align_rel_sigma: 0.05,
             align_velocity_sigma_m_s: 0.2,
             max_extrapolation_s: 0.05,
+            // ICM-42688-P at its widest ranges.
+            accel_full_scale_m_s2: 16.0 * STANDARD_GRAVITY,
+            gyro_full_scale_rad_s: 2000.0 * core::f64::consts::PI / 180.0,
+            saturation_fraction: 0.98,
+            // 20 periods: a 50 ms hold of the last reading mid-stride is a velocity error of
+            // up to ~0.25 m/s, more than the filter's covariance step models.
+            imu_reset_gap_s: 0.05,
+            nis_alarm_mean: 6.0,
+            recover_poses: 10,
+            // 4 sigma of two VO poses' relative rotation (0.1 deg each) and a few of their
+            // relative position (2 mm each) plus the filter's drift over 0.4 s.
+            jump_rot_tol_rad: 0.01,
+            jump_pos_tol_m: 0.03,
         }
     }
 }
@@ -317,6 +392,9 @@ pub enum FusionHealth {
     ImuOnly,
     /// No VO for long: the position is unreliable.
     Lost,
+    /// VO is used again after a fault (a reset, a coast, an inconsistency), but tracking is not
+    /// yet earned ([`FusionConfig::recover_poses`] poses in a row).
+    Recovering,
 }
 
 /// The fused camera pose at one time.
@@ -378,6 +456,17 @@ pub struct FusionCounters {
     pub vo_alignments: u64,
     /// Filter restarts after a non-finite state.
     pub filter_resets: u64,
+    /// IMU samples at the rail of their range (used, but the navigation states are reset
+    /// from the next VO pose).
+    pub imu_saturated: u64,
+    /// Navigation states reset from a VO pose (after a long IMU gap, a saturated reading, or
+    /// a run of rejections the VO's own motion does not explain).
+    pub nav_resets: u64,
+    /// Consistency alarms: the mean NIS over a window above [`FusionConfig::nis_alarm_mean`].
+    pub nis_alarms: u64,
+    /// Sum of the NIS of the VO poses used, times 1000 (their mean: a consistent filter's is
+    /// 6).
+    pub nis_milli_sum: u64,
 }
 
 /// The fusion filter: feed IMU samples and VO poses in arrival order, ask for the camera pose

@@ -193,7 +193,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             "worst |scale error| 10 s or more into a map: n/a (no map that old)"
         )?,
     }
-    let mut health = [0usize; 5];
+    let mut health = [0usize; 6];
     for e in &est {
         let k = match e.map(|e| e.health) {
             None => 0,
@@ -201,14 +201,22 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             Some(FusionHealth::Tracking) => 2,
             Some(FusionHealth::ImuOnly) => 3,
             Some(FusionHealth::Lost) => 4,
+            Some(FusionHealth::Recovering) => 5,
         };
         health[k] += 1;
     }
     writeln!(
         text,
-        "health per frame: none {}, initialising {}, tracking {}, imu-only {}, lost {}",
-        health[0], health[1], health[2], health[3], health[4]
+        "health per frame: none {}, initialising {}, tracking {}, recovering {}, imu-only {}, lost {}",
+        health[0], health[1], health[2], health[5], health[3], health[4]
     )?;
+    if counters.vo_used > 0 {
+        writeln!(
+            text,
+            "mean NIS of the VO poses used: {:.2} (6 for a consistent filter)",
+            counters.nis_milli_sum as f64 * 1e-3 / counters.vo_used as f64
+        )?;
+    }
     writeln!(text, "counters: {counters:?}")?;
     print!("{text}");
 

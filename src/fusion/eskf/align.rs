@@ -120,11 +120,12 @@ impl Core {
         st.q.renormalize();
         st.v += f.dv;
         let first = poses.first()?;
-        self.anchor(&mut st, first, false, f.s);
+        self.anchor(&mut st, first, false, f.s, self.cfg.scale_prior_rel_sigma);
         for vo in poses.iter().skip(1) {
             self.advance(&mut st, vo.t_ns);
-            if self.update(&mut st, vo) {
+            if self.update(&mut st, vo).0 {
                 st.last_vo_ns = Some(vo.t_ns);
+                st.earned = st.earned.saturating_add(1);
             }
         }
         st.finite().then_some(st)

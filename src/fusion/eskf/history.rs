@@ -12,12 +12,14 @@ impl Core {
         let since_s = (st.t_ns - last) as f64 * 1e-9;
         if since_s > self.cfg.lost_after_s {
             FusionHealth::Lost
-        } else if since_s > self.cfg.coast_after_s {
+        } else if since_s > self.cfg.coast_after_s || st.imu_fault {
             FusionHealth::ImuOnly
         } else if st.map.is_none_or(|m| {
             libm::sqrt(st.cov[(IMS, IMS)]) > self.cfg.scale_converged_rel_sigma * m.s
         }) {
             FusionHealth::Initialising
+        } else if st.earned < self.cfg.recover_poses {
+            FusionHealth::Recovering
         } else {
             FusionHealth::Tracking
         }
@@ -118,11 +120,26 @@ impl Core {
         q.iter_mut().for_each(|x| *x /= n);
         let near = if f < 0.5 { ea } else { eb };
         let mut est = estimate(t_ns, near, p, q);
+        // Between two estimates the worse health holds: across an IMU gap the pose is an
+        // interpolation of nothing measured.
+        est.health = worse(ea.health, eb.health);
         est.cov_p_m2 = core::array::from_fn(|k| ea.cov_p[k] + (eb.cov_p[k] - ea.cov_p[k]) * f);
         est.cov_theta_rad2 =
             core::array::from_fn(|k| ea.cov_th[k] + (eb.cov_th[k] - ea.cov_th[k]) * f);
         Some(est)
     }
+}
+
+/// The less trustworthy of two healths.
+fn worse(a: FusionHealth, b: FusionHealth) -> FusionHealth {
+    let rank = |h: FusionHealth| match h {
+        FusionHealth::Tracking => 0,
+        FusionHealth::Recovering => 1,
+        FusionHealth::Initialising => 2,
+        FusionHealth::ImuOnly => 3,
+        FusionHealth::Lost => 4,
+    };
+    if rank(a) >= rank(b) { a } else { b }
 }
 
 fn estimate(t_ns: i64, e: &Entry, p: [f32; 3], q: [f32; 4]) -> CameraEstimate {

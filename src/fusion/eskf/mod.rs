@@ -20,6 +20,10 @@ pub const VO_PENDING: usize = 4;
 /// VO poses of a new map kept for its visual-inertial alignment (1.28 s at 25 Hz).
 pub const ALIGN_MAX: usize = 32;
 
+/// VO poses whose normalised innovation squares (NIS) are averaged for the consistency check
+/// (0.4 s at 25 Hz).
+pub const NIS_WINDOW: usize = 10;
+
 /// Error-state dimension.
 const N: usize = 22;
 const IP: usize = 0;
@@ -69,6 +73,38 @@ struct Map {
     /// Metres per map unit (linear: the position residual is then linear in it).
     s: f64,
     rejections: u32,
+    /// The first pose of the current run of rejections, and the filter's camera pose then.
+    streak: Option<(VoPose, V3, Uq)>,
+    /// The last pose received in this map (used or not).
+    prev: Option<VoPose>,
+}
+
+/// The normalised innovation squares of the last [`NIS_WINDOW`] poses (used or rejected).
+#[derive(Clone, Copy, Debug)]
+struct NisWindow {
+    vals: [f32; NIS_WINDOW],
+    len: u8,
+    next: u8,
+}
+
+impl NisWindow {
+    const EMPTY: NisWindow = NisWindow {
+        vals: [0.0; NIS_WINDOW],
+        len: 0,
+        next: 0,
+    };
+
+    fn push(&mut self, x: f64) {
+        self.vals[self.next as usize] = x as f32;
+        self.next = ((self.next as usize + 1) % NIS_WINDOW) as u8;
+        self.len = (self.len + 1).min(NIS_WINDOW as u8);
+    }
+
+    /// The mean once the window is full.
+    fn full_mean(&self) -> Option<f64> {
+        (self.len as usize == NIS_WINDOW)
+            .then(|| self.vals.iter().map(|&x| x as f64).sum::<f64>() / NIS_WINDOW as f64)
+    }
 }
 
 /// A filter state at one time: nominal, covariance, and where it is in the IMU stream.
@@ -89,6 +125,14 @@ struct State {
     next_seq: u64,
     /// Image time of the last VO pose used (or anchored).
     last_vo_ns: Option<i64>,
+    /// The IMU says the navigation states are wrong since the last VO pose: a step longer than
+    /// [`FusionConfig::imu_reset_gap_s`] or a reading at its rail. The next VO pose resets them.
+    imu_fault: bool,
+    /// VO poses used in a row since the last reset, coast or inconsistency: `Tracking` is
+    /// earned with [`FusionConfig::recover_poses`] of them (hysteresis).
+    earned: u32,
+    /// The consistency check's window.
+    nis: NisWindow,
 }
 
 impl State {
@@ -171,6 +215,9 @@ pub(super) struct Core {
     r_ic: M3,
     p_ic: V3,
     imu: [ImuSample; IMU_HISTORY],
+    /// Per ring sample: the interval ending at it was not measured (a long gap before it, or
+    /// a reading at the rail).
+    unmeasured: [bool; IMU_HISTORY],
     /// Accepted IMU samples so far (= sequence number of the next one).
     n_imu: u64,
     last_imu_ns: Option<i64>,
@@ -205,6 +252,9 @@ fn empty_state() -> State {
         a_raw: V3::zeros(),
         next_seq: 0,
         last_vo_ns: None,
+        imu_fault: false,
+        earned: 0,
+        nis: NisWindow::EMPTY,
     }
 }
 
@@ -221,6 +271,7 @@ impl Core {
             r_ic: rot(&q_ic),
             p_ic,
             imu: [IMU_ZERO; IMU_HISTORY],
+            unmeasured: [false; IMU_HISTORY],
             n_imu: 0,
             last_imu_ns: None,
             init_sum_a: V3::zeros(),

@@ -3,7 +3,7 @@
 //! the IMU ring. PX4 EKF2 keeps the same in its IMU-side files.
 use super::{
     Core, Cov, IBA, IBG, IMP, IMS, IMT, IMU_HISTORY, IP, ITH, IV, M3, MAX_ACCEL_M_S2,
-    MAX_GYRO_RAD_S, State, Uq, V3, rot, set3, skew, v3,
+    MAX_GYRO_RAD_S, NisWindow, State, Uq, V3, rot, set3, skew, v3,
 };
 use crate::hal::ImuSample;
 use nalgebra::{Rotation3, SMatrix, SVector};
@@ -21,6 +21,10 @@ impl Core {
             self.counters.imu_out_of_range += 1;
             return;
         }
+        let mut unmeasured = self.saturated(&v3(s.gyro_rad_s), &v3(s.accel_m_s2));
+        if unmeasured {
+            self.counters.imu_saturated += 1;
+        }
         if let Some(last) = self.last_imu_ns {
             if s.t_ns <= last {
                 self.counters.imu_out_of_order += 1;
@@ -30,9 +34,11 @@ impl Core {
             if dt_s * self.cfg.imu_rate_hz > self.cfg.imu_gap_periods {
                 self.counters.imu_gaps += 1;
             }
+            unmeasured |= dt_s > self.cfg.imu_reset_gap_s;
         }
         let seq = self.n_imu;
         self.imu[(seq % IMU_HISTORY as u64) as usize] = *s;
+        self.unmeasured[(seq % IMU_HISTORY as u64) as usize] = unmeasured;
         self.n_imu += 1;
         self.last_imu_ns = Some(s.t_ns);
         self.counters.imu_samples += 1;
@@ -56,8 +62,7 @@ impl Core {
         }
         // Propagate the front to this sample and record the estimate.
         let mut front = self.front;
-        self.step(&mut front, s.t_ns, v3(s.gyro_rad_s), v3(s.accel_m_s2));
-        front.next_seq = seq + 1;
+        self.step_to(&mut front, seq);
         self.front = front;
         self.record(seq);
         // Keep the core within the lag window.
@@ -149,6 +154,9 @@ impl Core {
             a_raw: v3(s.accel_m_s2),
             next_seq: seq + 1,
             last_vo_ns: None,
+            imu_fault: false,
+            earned: 0,
+            nis: NisWindow::EMPTY,
         };
         self.filt = st;
         self.front = st;
@@ -238,10 +246,10 @@ impl Core {
         while st.next_seq < self.n_imu {
             let s = *self.sample(st.next_seq);
             if s.t_ns <= target_ns {
-                self.step(st, s.t_ns, v3(s.gyro_rad_s), v3(s.accel_m_s2));
-                st.next_seq += 1;
+                self.step_to(st, st.next_seq);
             } else {
                 if target_ns > st.t_ns {
+                    self.mark_unmeasured(st, st.next_seq);
                     let f = (target_ns - st.t_ns) as f64 / (s.t_ns - st.t_ns) as f64;
                     let w = st.w_raw + (v3(s.gyro_rad_s) - st.w_raw) * f;
                     let a = st.a_raw + (v3(s.accel_m_s2) - st.a_raw) * f;
@@ -254,6 +262,31 @@ impl Core {
             let (w, a) = (st.w_raw, st.a_raw);
             self.step(st, target_ns, w, a);
         }
+    }
+
+    /// Propagates `st` through ring sample `seq` (its next one).
+    pub(super) fn step_to(&self, st: &mut State, seq: u64) {
+        let s = *self.sample(seq);
+        self.mark_unmeasured(st, seq);
+        self.step(st, s.t_ns, v3(s.gyro_rad_s), v3(s.accel_m_s2));
+        st.next_seq = seq + 1;
+    }
+
+    /// Flags `st`'s navigation states as a guess when the interval ending at sample `seq` was
+    /// not measured: a gap longer than [`crate::fusion::FusionConfig::imu_reset_gap_s`] before
+    /// it, or a reading at the rail. A VO pose resets them (`reset_nav`).
+    fn mark_unmeasured(&self, st: &mut State, seq: u64) {
+        if self.unmeasured[(seq % IMU_HISTORY as u64) as usize] {
+            st.imu_fault = true;
+        }
+    }
+
+    /// Whether a reading is at the rail of the sensor's range on any axis.
+    pub(super) fn saturated(&self, w: &V3, a: &V3) -> bool {
+        let c = &self.cfg;
+        let f = c.saturation_fraction;
+        w.iter().any(|x| x.abs() >= f * c.gyro_full_scale_rad_s)
+            || a.iter().any(|x| x.abs() >= f * c.accel_full_scale_m_s2)
     }
 
     /// The camera's world position in `st` (through `T_imu_cam`).

@@ -2,8 +2,8 @@
 //! the wait for the IMU, map changes and anchoring (state augmentation), the gated update with
 //! its re-propagation of the front.
 use super::{
-    Core, Cov, IBA, IBG, IMP, IMS, IMT, IP, ITH, IV, M3, Map, N, State, Uq, rot, set3, skew,
-    symmetrise, uq_xyzw, v3,
+    Core, Cov, IBA, IBG, IMP, IMS, IMT, IP, ITH, IV, M3, Map, N, NisWindow, State, Uq, V3, rot,
+    set3, skew, symmetrise, uq_xyzw, v3,
 };
 use crate::hal::{VoPose, VoState};
 use nalgebra::{SMatrix, SVector};
@@ -56,24 +56,18 @@ impl Core {
         self.advance(&mut filt, vo.t_ns);
         match filt.map {
             Some(m) if m.id == vo.map_id => {
-                let used = self.update(&mut filt, vo);
-                if used {
-                    self.counters.vo_used += 1;
-                    filt.last_vo_ns = Some(vo.t_ns);
+                if filt.imu_fault {
+                    // The IMU measured nothing trustworthy since the last pose: the map is
+                    // still right, the navigation states are not.
+                    self.reset_nav(&mut filt, vo);
+                    self.counters.nav_resets += 1;
+                    self.align.snap = None;
                 } else {
-                    self.counters.vo_rejected += 1;
-                    let m = filt.map.as_mut().expect("map checked above");
-                    m.rejections += 1;
+                    let (used, d2) = self.update(&mut filt, vo);
+                    self.after_update(&mut filt, vo, used, d2);
                 }
-                if self.align.snap.is_some() {
-                    // A new map's window: failures are answered by the alignment.
-                    self.try_align(&mut filt, vo, used);
-                } else if filt
-                    .map
-                    .is_some_and(|m| m.rejections >= self.cfg.reanchor_after_rejections.max(1))
-                {
-                    self.anchor(&mut filt, vo, true, self.cfg.scale_prior);
-                    self.counters.vo_reanchors += 1;
+                if let Some(m) = filt.map.as_mut() {
+                    m.prev = Some(*vo);
                 }
             }
             _ => {
@@ -90,7 +84,16 @@ impl Core {
                     .then_some(filt);
                 // Cannot fail: just cleared, and ALIGN_MAX > 0.
                 let _ = self.align.poses.push(*vo);
-                self.anchor(&mut filt, vo, false, self.cfg.scale_prior);
+                self.anchor(
+                    &mut filt,
+                    vo,
+                    false,
+                    self.cfg.scale_prior,
+                    self.cfg.scale_prior_rel_sigma,
+                );
+                if let Some(m) = filt.map.as_mut() {
+                    m.prev = Some(*vo);
+                }
                 self.counters.vo_resets += 1;
             }
         }
@@ -103,9 +106,7 @@ impl Core {
         let mut front = filt;
         let mut seq = front.next_seq;
         while seq < self.n_imu {
-            let s = *self.sample(seq);
-            self.step(&mut front, s.t_ns, v3(s.gyro_rad_s), v3(s.accel_m_s2));
-            front.next_seq = seq + 1;
+            self.step_to(&mut front, seq);
             self.front = front;
             self.record(seq);
             seq += 1;
@@ -121,8 +122,15 @@ impl Core {
 
     /// Anchors a map at `vo` from the current IMU state (state augmentation). `keep_scale`:
     /// the same map jumped (keep the scale and its covariance); otherwise a new map whose scale
-    /// is `scale_mean` with the prior's relative standard deviation.
-    pub(super) fn anchor(&self, st: &mut State, vo: &VoPose, keep_scale: bool, scale_mean: f64) {
+    /// is `scale_mean` with the relative standard deviation `rel_sigma`.
+    pub(super) fn anchor(
+        &self,
+        st: &mut State,
+        vo: &VoPose,
+        keep_scale: bool,
+        scale_mean: f64,
+        rel_sigma: f64,
+    ) {
         let c = &self.cfg;
         let r_wi = rot(&st.q);
         let p_wc = self.camera_position(st);
@@ -164,7 +172,7 @@ impl Core {
         let mut blk = cov.fixed_view_mut::<3, 3>(IMT, IMP);
         blk += k.transpose() * sr2;
         if old.is_none() {
-            let sl = c.scale_prior_rel_sigma * scale_mean;
+            let sl = rel_sigma * scale_mean;
             let sl2 = sl * sl;
             let j = -rz;
             cov[(IMS, IMS)] = sl2;
@@ -181,15 +189,165 @@ impl Core {
             p_wm,
             s,
             rejections: 0,
+            streak: None,
+            prev: None,
         });
         st.last_vo_ns = Some(vo.t_ns);
     }
 
-    /// The VO update at `st.t_ns == vo.t_ns`; false when gated out (state unchanged).
-    pub(super) fn update(&self, st: &mut State, vo: &VoPose) -> bool {
-        let c = &self.cfg;
+    /// The bookkeeping after a gated update in the current map: counters, the earned run,
+    /// the consistency check, the alignment window, and the answer to a run of rejections.
+    fn after_update(&mut self, filt: &mut State, vo: &VoPose, used: bool, d2: f64) {
+        let c = self.cfg;
+        if used {
+            self.counters.vo_used += 1;
+            self.counters.nis_milli_sum += (d2 * 1000.0) as u64;
+            // A coast breaks the run: tracking is earned again (hysteresis).
+            if filt
+                .last_vo_ns
+                .is_some_and(|t| (vo.t_ns - t) as f64 * 1e-9 > c.coast_after_s)
+            {
+                filt.earned = 0;
+            }
+            filt.earned = filt.earned.saturating_add(1);
+            filt.last_vo_ns = Some(vo.t_ns);
+        } else {
+            self.counters.vo_rejected += 1;
+        }
+        let converged = filt
+            .map
+            .is_some_and(|m| libm::sqrt(filt.cov[(IMS, IMS)]) <= c.scale_converged_rel_sigma * m.s);
+        let (p_wc, q_wc) = (self.camera_position(filt), filt.q * self.q_ic);
+        let Some(m) = filt.map.as_mut() else {
+            return;
+        };
+        if used {
+            m.rejections = 0;
+            m.streak = None;
+        } else {
+            m.rejections += 1;
+            m.streak.get_or_insert((*vo, p_wc, q_wc));
+        }
+        // The consistency check (PX4 EKF2's innovation test ratios over a window), once the
+        // map's scale is known: a bias that jumped shows as innovations that are each small
+        // enough to pass the gate but too large on average. Gated-out poses stay out of it (a
+        // single outlier is the gate's business; a run of them is answered below).
+        if converged && used {
+            filt.nis.push(d2);
+            if filt.nis.full_mean().is_some_and(|x| x > c.nis_alarm_mean) {
+                self.counters.nis_alarms += 1;
+                self.inflate_biases(filt);
+                filt.earned = 0;
+                filt.nis = NisWindow::EMPTY;
+            }
+        }
+        if self.align.snap.is_some() {
+            // A new map's window: failures are answered by the alignment.
+            self.try_align(filt, vo, used);
+        } else if filt
+            .map
+            .is_some_and(|m| m.rejections >= c.reanchor_after_rejections.max(1))
+        {
+            if self.vo_jumped(filt, vo) {
+                self.anchor(filt, vo, true, c.scale_prior, c.scale_prior_rel_sigma);
+                self.counters.vo_reanchors += 1;
+            } else {
+                self.reset_nav(filt, vo);
+                self.counters.nav_resets += 1;
+            }
+            filt.earned = 0;
+        }
+    }
+
+    /// Whether the VO's motion over the current run of rejections agrees with the filter's
+    /// (then the VO jumped: an unannounced relocalisation), or not (then the IMU is wrong).
+    fn vo_jumped(&self, st: &State, vo: &VoPose) -> bool {
         let Some(m) = st.map else {
             return false;
+        };
+        let Some((v0, p0, q0)) = m.streak else {
+            return false;
+        };
+        let d_vo = uq_xyzw(v0.q_map_cam.map(|x| x as f64)).inverse()
+            * uq_xyzw(vo.q_map_cam.map(|x| x as f64));
+        let d_f = q0.inverse() * (st.q * self.q_ic);
+        let rot_err = (d_vo.inverse() * d_f).angle();
+        let dp_vo = rot(&m.q_wm) * (v3(vo.p_map_cam) - v3(v0.p_map_cam)) * m.s;
+        let dp_f = self.camera_position(st) - p0;
+        let pos_err = (dp_vo - dp_f).norm();
+        rot_err <= self.cfg.jump_rot_tol_rad
+            && pos_err <= self.cfg.jump_pos_tol_m + 0.05 * dp_f.norm()
+    }
+
+    /// The biases' covariance back to at least its turn-on value (the estimates kept): after
+    /// an inconsistency or a reset the biases may have jumped.
+    fn inflate_biases(&self, st: &mut State) {
+        let c = &self.cfg;
+        for (i, s0) in [(IBG, c.gyro_bias_sigma0), (IBA, c.accel_bias_sigma0)] {
+            for k in 0..3 {
+                let d = st.cov[(i + k, i + k)];
+                st.cov[(i + k, i + k)] = d.max(s0 * s0);
+            }
+        }
+    }
+
+    /// The navigation states reset from `vo` through the current map (which stays: the VO is
+    /// right, the IMU's integration is not): position and attitude from the pose, velocity
+    /// from the map's previous pose when it is recent, fresh covariances uncorrelated with the
+    /// map, the biases' inflated. `Tracking` must then be earned again.
+    pub(super) fn reset_nav(&self, st: &mut State, vo: &VoPose) {
+        let c = &self.cfg;
+        let Some(mut m) = st.map else {
+            return;
+        };
+        let r_wm = rot(&m.q_wm);
+        let world = |p: [f32; 3]| r_wm * v3(p) * m.s + m.p_wm;
+        let p_wc = world(vo.p_map_cam);
+        let q_wc = m.q_wm * uq_xyzw(vo.q_map_cam.map(|x| x as f64));
+        st.q = q_wc * self.q_ic.inverse();
+        st.q.renormalize();
+        st.p = p_wc - rot(&st.q) * self.p_ic;
+        let recent = m.prev.filter(|pv| {
+            pv.map_id == vo.map_id && pv.t_ns < vo.t_ns && (vo.t_ns - pv.t_ns) as f64 * 1e-9 <= 0.25
+        });
+        let (v, sv) = match recent {
+            Some(pv) => {
+                let dt = (vo.t_ns - pv.t_ns) as f64 * 1e-9;
+                ((p_wc - world(pv.p_map_cam)) / dt, 0.3)
+            }
+            None => (V3::zeros(), c.init_velocity_sigma_m_s),
+        };
+        st.v = v;
+        for i in 0..IMT {
+            for j in 0..N {
+                st.cov[(i, j)] = 0.0;
+                st.cov[(j, i)] = 0.0;
+            }
+        }
+        let sp = c.vo_position_sigma_m + 0.01;
+        let sth = c.vo_rotation_sigma_rad + 0.02;
+        for k in 0..3 {
+            st.cov[(IP + k, IP + k)] = sp * sp;
+            st.cov[(IV + k, IV + k)] = sv * sv;
+            st.cov[(ITH + k, ITH + k)] = sth * sth;
+            st.cov[(IBG + k, IBG + k)] = c.gyro_bias_sigma0 * c.gyro_bias_sigma0;
+            st.cov[(IBA + k, IBA + k)] = c.accel_bias_sigma0 * c.accel_bias_sigma0;
+        }
+        m.rejections = 0;
+        m.streak = None;
+        st.map = Some(m);
+        st.imu_fault = false;
+        st.earned = 0;
+        st.nis = NisWindow::EMPTY;
+        st.last_vo_ns = Some(vo.t_ns);
+    }
+
+    /// The VO update at `st.t_ns == vo.t_ns`: whether it was used (false: gated out, the state
+    /// unchanged) and its normalised innovation square.
+    pub(super) fn update(&self, st: &mut State, vo: &VoPose) -> (bool, f64) {
+        let c = &self.cfg;
+        let Some(m) = st.map else {
+            return (false, f64::INFINITY);
         };
         let r_wi = rot(&st.q);
         let q_wc = st.q * self.q_ic;
@@ -233,12 +391,15 @@ impl Core {
         let pht = st.cov * h.transpose();
         let s_mat = h * pht + r;
         let Some(chol) = s_mat.cholesky() else {
-            return false;
+            return (false, f64::INFINITY);
         };
         let sinv_res = chol.solve(&res);
         let d2 = res.dot(&sinv_res);
-        if d2.is_nan() || d2 > c.gate_chi2 {
-            return false;
+        if d2.is_nan() {
+            return (false, f64::INFINITY);
+        }
+        if d2 > c.gate_chi2 {
+            return (false, d2);
         }
         let k = chol.solve(&pht.transpose()).transpose();
         let dx = k * res;
@@ -257,8 +418,7 @@ impl Core {
         m.p_wm += dx.fixed_rows::<3>(IMP);
         // A scale stays positive.
         m.s = (m.s + dx[IMS]).max(self.scale_floor());
-        m.rejections = 0;
         st.map = Some(m);
-        true
+        (true, d2)
     }
 }
