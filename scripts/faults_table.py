@@ -21,6 +21,7 @@ import collections
 import json
 import os
 import re
+import shlex
 import statistics
 import subprocess
 import sys
@@ -42,16 +43,33 @@ FAULTS = [("clean", ""),
           ("gyro bias step of 0.05 rad/s", "gyro-bias@6:0.05"),
           ("VO lost for 2 s", "vo-lost@6+2"),
           ("VO reset (new origin, yaw and scale)", "vo-reset@6"),
-          ("no VO at all", "vo-none")]
+          ("no VO at all", "vo-none"),
+          ("2 frame timestamps going backwards (50 ms)", "back@150+2"),
+          ("camera stall: 10 frames withheld, no sequence gap", "stall@150+10"),
+          ("camera clock steps 1 s forward", "tjump@150"),
+          ("IMU infinite for 0.1 s", "imu-inf@6+0.1"),
+          ("IMU samples out of order for 0.5 s", "imu-order@6+0.5"),
+          ("IMU clock 20 ms behind the camera's from 6 s", "imu-skew@6:-20"),
+          ("IMU clock steps 1 s forward", "imu-skew@6:1000"),
+          ("VO at 5 Hz for 3 s", "vo-rate@6+3:5"),
+          ("everything at once",
+           "drop~0.05,drop@100+30,dup@50,size@220+5,black@260+10,white@300+10,back@150,"
+           "imu-gap@6+1,imu-sat@9+0.5,gyro-bias@11:0.05,vo-lost@4+1,vo-reset@8")]
 
 
 def fault_end_s(spec):
-    """When a timed IMU or VO fault ends (s from the start), or None."""
-    m = re.match(r"(imu-gap|imu-sat|imu-nan|vo-lost)@([\d.]+)\+([\d.]+)$", spec)
-    if m:
-        return float(m[2]) + float(m[3])
-    m = re.match(r"(gyro-bias|vo-reset)@([\d.]+)", spec)
-    return float(m[2]) if m else None
+    """When the last timed IMU or VO fault ends (s from the start), or None."""
+    ends = []
+    for item in spec.split(","):
+        m = re.match(r"(imu-gap|imu-sat|imu-nan|imu-inf|imu-order|vo-lost|vo-rate)"
+                     r"@([\d.]+)\+([\d.]+)", item)
+        if m:
+            ends.append(float(m[2]) + float(m[3]))
+            continue
+        m = re.match(r"(gyro-bias|vo-reset|imu-skew)@([\d.]+)", item)
+        if m:
+            ends.append(float(m[2]))
+    return max(ends) if ends else None
 
 
 def run(cmd):
@@ -64,18 +82,30 @@ def main():
     ap.add_argument("--clip", default="cmu_daz/60_05.bvh")
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--work", default=os.path.join(ROOT, "out", "faults"))
+    ap.add_argument("--tune", action="store_true",
+                    help="the clip is a tune clip (says so in the title)")
+    ap.add_argument("--only", nargs="+", help="run only the faults whose spec is one of these "
+                    "('-' is the clean session)")
+    ap.add_argument("--replay-args", default="",
+                    help="more arguments for egopose replay (tuning: '--detector noisy "
+                    "--fusion-set recover_poses=5'); use a --work of its own")
     a = ap.parse_args()
     os.makedirs(a.work, exist_ok=True)
     clip = os.path.splitext(os.path.basename(a.clip))[0]
-    print(f"{a.clip} (a held-out clip no tuning looked at), shipped CNN, fused camera, hop 5; "
+    kind = ("a tune clip (choices may look at it)" if a.tune
+            else "a held-out report clip no tuning looked at")
+    detector = "noisy detector" if "noisy" in a.replay_args else "shipped CNN"
+    print(f"{a.clip} ({kind}), {detector}, fused camera, hop 5; "
           f"seeds {a.seeds}; Global / PA-MPJPE mean over the seeds")
     print()
     print("| fault | exit codes | ledger (seed 1) | statuses (seed 1) | Global mm | PA mm | "
-          "Global, tracked only, mm | first tracked after the fault, s | status changes after |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for title, spec in FAULTS:
+          "Global, tracked only, mm | first tracked from the start, s | first tracked after "
+          "the fault ends, s | tracked/not changes after |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    faults = [f for f in FAULTS if a.only is None or (f[1] or "-") in a.only]
+    for title, spec in faults:
         codes, glob_mm, pa_mm, ledger, statuses = [], [], [], None, None
-        tracked_mm, back_s, changes = [], [], []
+        tracked_mm, back_s, changes, start_s = [], [], [], []
         for s in a.seeds:
             rec = os.path.join(a.work, f"{clip}_s{s}.mcap")
             gt = os.path.join(a.work, f"{clip}_s{s}_gt.csv")
@@ -93,6 +123,7 @@ def main():
                 print(f"replay seed {s} {spec or 'clean'}", file=sys.stderr, flush=True)
                 cmd = [EXE, "replay", rec, "--out", pred, "--gt", gt, "--no-progress",
                        "--fault-seed", str(s)] + (["--faults", spec] if spec else [])
+                cmd += shlex.split(a.replay_args)
                 rc, out = run(cmd)
                 with open(log, "w") as f:
                     f.write(f"rc {rc}\n{out}")
@@ -128,18 +159,24 @@ def main():
                     f.write(",".join(r) + "\n")
             rc, out = run([EXE, "eval", only, cut, "--json"])
             tracked_mm.append(json.loads(out)["global_mpjpe"] if rc == 0 else float("nan"))
-            end = fault_end_s(spec)
+            t0 = int(rows[0][1])
+            first = next((int(r[1]) - t0 for r in rows if r[2] == "tracked"), None)
+            start_s.append(float("nan") if first is None else first * 1e-9)
+            # The clean session's figures after 6 s (where the timed faults begin) are the
+            # baseline of the faulty ones': the clip's own VO losses change the status too.
+            end = fault_end_s(spec) if spec else 6.0
             if end is not None:
-                t0 = int(rows[0][1])
-                after = [(int(r[1]) - t0, r[2]) for r in rows if int(r[1]) - t0 >= end * 1e9]
-                first = next((t for t, st in after if st == "tracked"), None)
+                after = [(int(r[1]) - t0, r[2] == "tracked") for r in rows
+                         if int(r[1]) - t0 >= end * 1e9]
+                first = next((t for t, tr in after if tr), None)
                 back_s.append(float("nan") if first is None else first * 1e-9 - end)
                 changes.append(sum(1 for x, y in zip(after, after[1:]) if x[1] != y[1]))
         back = "-" if not back_s else ", ".join(f"{b:.2f}" for b in back_s)
         chg = "-" if not changes else ", ".join(str(c) for c in changes)
+        start = ", ".join(f"{b:.2f}" for b in start_s)
         print(f"| {title} (`{spec or '-'}`) | {codes} | {ledger} | {statuses} | "
               f"{statistics.fmean(glob_mm):.1f} | {statistics.fmean(pa_mm):.1f} | "
-              f"{statistics.fmean(tracked_mm):.1f} | {back} | {chg} |")
+              f"{statistics.fmean(tracked_mm):.1f} | {start} | {back} | {chg} |")
 
 
 if __name__ == "__main__":

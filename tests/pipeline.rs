@@ -199,6 +199,32 @@ fn records_come_out_within_the_documented_latency() {
     }
 }
 
+/// A frame whose timestamp goes backwards cannot be placed in time: `invalid:bad_frame` at the
+/// time it should have had (records stay in time order), and the frames after it are tracked.
+#[test]
+fn a_timestamp_going_backwards_is_a_bad_frame() {
+    let gt = long_truth(100);
+    let fate = |s: u64| {
+        if s == 40 || s == 41 {
+            Fate::Backwards
+        } else {
+            Fate::Good
+        }
+    };
+    let out = drive(&Config::DEFAULT, &gt, ScriptedCamera::plain(&gt), 1, fate);
+    assert_eq!(out.len(), gt.len());
+    for (_, o) in &out {
+        let want = if o.seq == 40 || o.seq == 41 {
+            TrackStatus::Invalid(InvalidReason::BadFrame)
+        } else {
+            TrackStatus::Tracked
+        };
+        assert_eq!(o.status, want, "seq {}", o.seq);
+    }
+    assert!(out.windows(2).all(|w| w[1].1.t_ns > w[0].1.t_ns));
+    assert_eq!(out[40].1.t_ns, gt[40].t_ns);
+}
+
 #[test]
 fn frames_that_show_nothing_are_never_tracked_and_the_rest_is_unharmed() {
     let gt = long_truth(150);

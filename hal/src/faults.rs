@@ -40,6 +40,13 @@ pub enum FrameFault {
     White,
     /// Replaced by an 8 × 8 GREY8 frame (a driver that changed mode).
     WrongSize,
+    /// Its timestamp 50 ms earlier: before the previous frame's (a timestamp going backwards).
+    Back,
+    /// Never handed on, and the frames after it renumbered so that the sequence has no gap:
+    /// the camera stalled (its time jumps, its numbers do not).
+    Stall,
+    /// From this frame on, every timestamp 1 s later (the camera's clock stepped forward).
+    ClockJump,
 }
 
 impl FrameFault {
@@ -51,15 +58,21 @@ impl FrameFault {
             FrameFault::Black => "black",
             FrameFault::White => "white",
             FrameFault::WrongSize => "size",
+            FrameFault::Back => "back",
+            FrameFault::Stall => "stall",
+            FrameFault::ClockJump => "tjump",
         }
     }
 
-    const ALL: [FrameFault; 5] = [
+    const ALL: [FrameFault; 8] = [
         FrameFault::Drop,
         FrameFault::Duplicate,
         FrameFault::Black,
         FrameFault::White,
         FrameFault::WrongSize,
+        FrameFault::Back,
+        FrameFault::Stall,
+        FrameFault::ClockJump,
     ];
 }
 
@@ -72,6 +85,15 @@ pub enum SampleFault {
     ImuSaturated,
     /// Every IMU value NaN.
     ImuNan,
+    /// Every IMU value infinite, with its sign.
+    ImuInf,
+    /// Consecutive IMU samples swapped in pairs (out of order).
+    ImuOrder,
+    /// Every IMU timestamp this much later, ns, from the start on (no end): clock skew between
+    /// the IMU and the camera, or (large) a step of the IMU's clock; negative goes backwards.
+    ImuSkew(i64),
+    /// VO poses at most this rate, Hz (a VO running at the wrong rate).
+    VoRate(f64),
     /// The gyro reads this much more on every axis, rad/s, from the start on (no end).
     GyroBias(f32),
     /// No VO poses.
@@ -153,7 +175,10 @@ impl FaultPlan {
         self.timed
             .iter()
             .find(|(a, d, f)| {
-                let on_imu = !matches!(f, SampleFault::VoLost | SampleFault::VoReset);
+                let on_imu = !matches!(
+                    f,
+                    SampleFault::VoLost | SampleFault::VoReset | SampleFault::VoRate(_)
+                );
                 on_imu == imu && t_s >= *a && t_s < a + d
             })
             .map(|r| r.2)
@@ -191,6 +216,34 @@ fn timed(item: &str) -> Result<Option<(f64, f64, SampleFault)>, String> {
         "imu-gap" => span(SampleFault::ImuGap),
         "imu-sat" => span(SampleFault::ImuSaturated),
         "imu-nan" => span(SampleFault::ImuNan),
+        "imu-inf" => span(SampleFault::ImuInf),
+        "imu-order" => span(SampleFault::ImuOrder),
+        "imu-skew" => {
+            let (a, ms) = at
+                .split_once(':')
+                .ok_or_else(|| format!("fault {item:?}: expected imu-skew@SECONDS:MILLISECONDS"))?;
+            let ms: f64 = ms
+                .parse()
+                .ok()
+                .filter(|m: &f64| m.is_finite() && m.abs() < 1e9)
+                .ok_or_else(|| format!("fault {item:?}: {ms:?} is not a time in milliseconds"))?;
+            let skew = SampleFault::ImuSkew((ms * 1e6).round() as i64);
+            Ok(Some((secs(a)?, f64::INFINITY, skew)))
+        }
+        "vo-rate" => {
+            let (span_text, hz) = at
+                .split_once(':')
+                .ok_or_else(|| format!("fault {item:?}: expected vo-rate@SECONDS+SECONDS:HZ"))?;
+            let hz: f64 = hz
+                .parse()
+                .ok()
+                .filter(|h: &f64| h.is_finite() && *h > 0.0)
+                .ok_or_else(|| format!("fault {item:?}: {hz:?} is not a rate in Hz"))?;
+            let (a, d) = span_text
+                .split_once('+')
+                .ok_or_else(|| format!("fault {item:?}: expected vo-rate@SECONDS+SECONDS:HZ"))?;
+            Ok(Some((secs(a)?, secs(d)?, SampleFault::VoRate(hz))))
+        }
         "vo-lost" => span(SampleFault::VoLost),
         "vo-reset" => Ok(Some((secs(at)?, f64::INFINITY, SampleFault::VoReset))),
         "gyro-bias" => {
@@ -214,6 +267,8 @@ pub struct FaultyImu<I> {
     inner: I,
     plan: FaultPlan,
     t0: Option<i64>,
+    /// A sample held back to be handed out after the next one (`imu-order`).
+    held: Option<ImuSample>,
     /// Samples dropped, and changed.
     pub counts: (u64, u64),
 }
@@ -225,8 +280,21 @@ impl<I: ImuSource> FaultyImu<I> {
             inner,
             plan,
             t0: None,
+            held: None,
             counts: (0, 0),
         }
+    }
+
+    /// The skew in force at `t_s` (the sum of the `imu-skew` items begun by then).
+    fn skew_ns(&self, t_s: f64) -> i64 {
+        self.plan
+            .timed
+            .iter()
+            .filter_map(|(a, _, f)| match f {
+                SampleFault::ImuSkew(ns) if t_s >= *a => Some(*ns),
+                _ => None,
+            })
+            .sum()
     }
 }
 
@@ -234,6 +302,9 @@ impl<I: ImuSource> ImuSource for FaultyImu<I> {
     type Error = I::Error;
 
     fn poll_imu(&mut self, until_ns: i64) -> Result<Polled<ImuSample>, I::Error> {
+        if let Some(s) = self.held.take() {
+            return Ok(Polled::Ready(s));
+        }
         loop {
             let mut s = match self.inner.poll_imu(until_ns)? {
                 Polled::Ready(s) => s,
@@ -242,7 +313,24 @@ impl<I: ImuSource> ImuSource for FaultyImu<I> {
             let t0 = *self.t0.get_or_insert(s.t_ns);
             let t = (s.t_ns - t0) as f64 * 1e-9;
             let rail = |v: f32, r: f32| if v < 0.0 { -r } else { r };
-            match self.plan.timed_at(t, true) {
+            let skew = self.skew_ns(t);
+            if skew != 0 {
+                s.t_ns += skew;
+                self.counts.1 += 1;
+            }
+            let fault = self
+                .plan
+                .timed
+                .iter()
+                .find(|(a, d, f)| !matches!(f, SampleFault::ImuSkew(_)) && t >= *a && t < a + d)
+                .map(|r| r.2)
+                .filter(|f| {
+                    !matches!(
+                        f,
+                        SampleFault::VoLost | SampleFault::VoReset | SampleFault::VoRate(_)
+                    )
+                });
+            match fault {
                 None => return Ok(Polled::Ready(s)),
                 Some(SampleFault::ImuGap) => {
                     self.counts.0 += 1;
@@ -256,10 +344,27 @@ impl<I: ImuSource> ImuSource for FaultyImu<I> {
                     s.accel_m_s2 = [f32::NAN; 3];
                     s.gyro_rad_s = [f32::NAN; 3];
                 }
-                Some(SampleFault::GyroBias(b)) => s.gyro_rad_s = s.gyro_rad_s.map(|v| v + b),
-                Some(SampleFault::VoLost | SampleFault::VoReset) => {
-                    unreachable!("VO faults are not IMU faults")
+                Some(SampleFault::ImuInf) => {
+                    s.accel_m_s2 = s.accel_m_s2.map(|v| rail(v, f32::INFINITY));
+                    s.gyro_rad_s = s.gyro_rad_s.map(|v| rail(v, f32::INFINITY));
                 }
+                Some(SampleFault::ImuOrder) => {
+                    // Hand out the next sample first, this one after it.
+                    if let Polled::Ready(mut next) = self.inner.poll_imu(until_ns)? {
+                        next.t_ns += self.skew_ns((next.t_ns - t0) as f64 * 1e-9);
+                        self.held = Some(s);
+                        self.counts.1 += 2;
+                        return Ok(Polled::Ready(next));
+                    }
+                    return Ok(Polled::Ready(s));
+                }
+                Some(SampleFault::GyroBias(b)) => s.gyro_rad_s = s.gyro_rad_s.map(|v| v + b),
+                Some(
+                    SampleFault::ImuSkew(_)
+                    | SampleFault::VoLost
+                    | SampleFault::VoReset
+                    | SampleFault::VoRate(_),
+                ) => unreachable!("filtered out above"),
             }
             self.counts.1 += 1;
             return Ok(Polled::Ready(s));
@@ -275,6 +380,8 @@ pub struct FaultyVo<V> {
     t0: Option<i64>,
     /// The camera's map position when the reset came, map units.
     reset_at: Option<[f32; 3]>,
+    /// Time of the last pose handed on under `vo-rate`, ns.
+    last_kept_ns: Option<i64>,
     /// Poses dropped, and moved into a reset map.
     pub counts: (u64, u64),
 }
@@ -287,6 +394,7 @@ impl<V: OdometrySource> FaultyVo<V> {
             plan,
             t0: None,
             reset_at: None,
+            last_kept_ns: None,
             counts: (0, 0),
         }
     }
@@ -307,6 +415,18 @@ impl<V: OdometrySource> OdometrySource for FaultyVo<V> {
                 Some(SampleFault::VoLost) => {
                     self.counts.0 += 1;
                     continue;
+                }
+                Some(SampleFault::VoRate(hz)) => {
+                    let period_ns = (1e9 / hz) as i64;
+                    if self
+                        .last_kept_ns
+                        .is_some_and(|t| v.t_ns - t < period_ns - period_ns / 20)
+                    {
+                        self.counts.0 += 1;
+                        continue;
+                    }
+                    self.last_kept_ns = Some(v.t_ns);
+                    return Ok(Polled::Ready(v));
                 }
                 Some(_) => {
                     // The new map: origin at the camera then, +90° of yaw, twice the scale.
@@ -343,6 +463,12 @@ pub struct FaultCounts {
     pub white: u64,
     /// Frames of the wrong size.
     pub wrong_size: u64,
+    /// Frames whose timestamp went backwards.
+    pub back: u64,
+    /// Frames withheld by a stall.
+    pub stalled: u64,
+    /// Steps of the camera's clock.
+    pub clock_jumps: u64,
 }
 
 /// A frame's header: sequence number, time, width, height, stride, format.
@@ -383,6 +509,10 @@ pub struct FaultyFrames<F> {
     buf: Vec<u8>,
     /// A duplicate to hand out next: its header (its pixels are in `buf`).
     dup: Option<Header>,
+    /// Frames stalled so far (taken off the sequence numbers after them).
+    seq_shift: u64,
+    /// The camera clock's steps so far, ns (added to the timestamps after them).
+    t_shift_ns: i64,
     counts: FaultCounts,
 }
 
@@ -396,6 +526,8 @@ impl<F: FrameSource> FaultyFrames<F> {
             next: 0,
             buf: Vec::new(),
             dup: None,
+            seq_shift: 0,
+            t_shift_ns: 0,
             counts: FaultCounts::default(),
         }
     }
@@ -434,22 +566,62 @@ impl<F: FrameSource> FrameSource for FaultyFrames<F> {
                 None if self.draw_drop() => Some(FrameFault::Drop),
                 None => None,
             };
+            if fault == Some(FrameFault::ClockJump) {
+                self.counts.clock_jumps += 1;
+                self.t_shift_ns += 1_000_000_000;
+            }
+            let (seq_shift, t_shift) = (self.seq_shift, self.t_shift_ns);
             let (buf, dup, counts) = (&mut self.buf, &mut self.dup, &mut self.counts);
+            let mut stalled = false;
             let got = self.inner.next_frame(|fr| {
-                let mut hand = |fr: &Frame<'_>| f.take().map(|f| f(fr));
+                // The header as handed on: renumbered after a stall, moved by the clock's steps
+                // (and 50 ms back for `back`).
+                let back = if fault == Some(FrameFault::Back) {
+                    50_000_000
+                } else {
+                    0
+                };
+                let moved = |h: Header| {
+                    (
+                        h.0 - seq_shift.min(h.0),
+                        h.1 + t_shift - back,
+                        h.2,
+                        h.3,
+                        h.4,
+                        h.5,
+                    )
+                };
+                let mut hand = |fr: &Frame<'_>| {
+                    let h = moved(header(fr));
+                    let f = f.take()?;
+                    if h == header(fr) {
+                        Some(f(fr))
+                    } else {
+                        Some(f(&fr.with_header(h.0, h.1)))
+                    }
+                };
                 match fault {
                     // A corrupt frame has no pixels to fault: it goes on as it is.
                     _ if fr.is_corrupt() => hand(fr),
-                    None => hand(fr),
+                    None | Some(FrameFault::ClockJump) => hand(fr),
+                    Some(FrameFault::Back) => {
+                        counts.back += 1;
+                        hand(fr)
+                    }
                     Some(FrameFault::Drop) => {
                         counts.dropped += 1;
+                        None
+                    }
+                    Some(FrameFault::Stall) => {
+                        counts.stalled += 1;
+                        stalled = true;
                         None
                     }
                     Some(FrameFault::Duplicate) => {
                         counts.duplicated += 1;
                         buf.clear();
                         buf.extend_from_slice(fr.data());
-                        *dup = Some(header(fr));
+                        *dup = Some(moved(header(fr)));
                         hand(fr)
                     }
                     Some(FrameFault::Black | FrameFault::White) => {
@@ -469,6 +641,9 @@ impl<F: FrameSource> FrameSource for FaultyFrames<F> {
                     }
                 }
             })?;
+            if stalled {
+                self.seq_shift += 1;
+            }
             match got {
                 None => return Ok(None),
                 Some(None) => continue, // dropped: read the next one
@@ -547,9 +722,45 @@ mod tests {
                 duplicated: 1,
                 black: 1,
                 white: 1,
-                wrong_size: 1
+                wrong_size: 1,
+                ..FaultCounts::default()
             }
         );
+    }
+
+    /// (seq, t) of each frame handed out.
+    fn times(spec: &str, n: u64) -> (Vec<(u64, i64)>, FaultCounts) {
+        let plan = FaultPlan::parse(spec, 0).unwrap();
+        let mut src = FaultyFrames::new(
+            Frames {
+                n,
+                next: 0,
+                px: [0; 16],
+            },
+            plan,
+        );
+        let mut out = Vec::new();
+        while let Some(x) = src.next_frame(|f| (f.seq(), f.t_ns())).unwrap() {
+            out.push(x);
+        }
+        (out, src.counts())
+    }
+
+    #[test]
+    fn timestamps_go_back_jump_and_stall() {
+        // The test source's frames are 40 ns apart; `back` is 50 ms, a clock step 1 s.
+        let (s, c) = times("back@2,stall@4+2,tjump@7", 9);
+        assert_eq!(s[2], (2, 80 - 50_000_000), "back: earlier than frame 1");
+        // Frames 4 and 5 stalled: 6, 7, 8 come as 4, 5, 6 (no sequence gap, the time jumps).
+        assert_eq!(s[3], (3, 120));
+        assert_eq!(s[4], (4, 240));
+        assert_eq!(
+            s[5],
+            (5, 280 + 1_000_000_000),
+            "the clock stepped at frame 7"
+        );
+        assert_eq!(s[6], (6, 320 + 1_000_000_000));
+        assert_eq!((c.back, c.stalled, c.clock_jumps), (1, 2, 1));
     }
 
     #[test]
@@ -605,6 +816,26 @@ mod tests {
         assert_eq!(imu.counts, (100, 40 + 200));
     }
 
+    #[test]
+    fn imu_order_inf_and_skew() {
+        let plan = FaultPlan::parse("imu-order@0.5+0.01,imu-inf@1+0.005,imu-skew@1.5:-20", 0);
+        let mut imu = FaultyImu::new(Imu(0), plan.unwrap());
+        let mut got = Vec::new();
+        while let Polled::Ready(s) = imu.poll_imu(i64::MAX).unwrap() {
+            got.push(s);
+        }
+        assert_eq!(got.len(), 800, "nothing dropped");
+        let k = got.iter().position(|s| s.t_ns == 502_500_000).unwrap();
+        assert_eq!(got[k + 1].t_ns, 500_000_000, "pairs swapped");
+        assert!(got.windows(2).filter(|w| w[1].t_ns < w[0].t_ns).count() >= 2);
+        let inf = got.iter().find(|s| s.t_ns == 1_000_000_000).unwrap();
+        assert_eq!(inf.accel_m_s2[2], f32::INFINITY);
+        assert_eq!(inf.gyro_rad_s[1], f32::NEG_INFINITY);
+        // From 1.5 s on, 20 ms earlier: the stream steps back by 20 ms once.
+        assert!(got.iter().any(|s| s.t_ns == 1_500_000_000 - 20_000_000));
+        assert_eq!(got.last().unwrap().t_ns, 799 * 2_500_000 - 20_000_000);
+    }
+
     /// VO at 20 Hz for 2 s, walking along +x at 1 map unit per second.
     struct Vo(i64);
     impl OdometrySource for Vo {
@@ -647,6 +878,23 @@ mod tests {
     }
 
     #[test]
+    fn vo_at_a_wrong_rate() {
+        let plan = FaultPlan::parse("vo-rate@0.5+1:5", 0).unwrap();
+        let mut vo = FaultyVo::new(Vo(0), plan);
+        let mut got = Vec::new();
+        while let Polled::Ready(v) = vo.poll_vo(i64::MAX).unwrap() {
+            got.push(v.t_ns);
+        }
+        // 1 s at 5 Hz instead of 20 Hz: 5 of its 20 poses kept.
+        let inside = got
+            .iter()
+            .filter(|&&t| (500_000_000..1_500_000_000).contains(&t))
+            .count();
+        assert_eq!(inside, 5);
+        assert_eq!(got.len(), 40 - 15);
+    }
+
+    #[test]
     fn bad_specs_are_named() {
         let e = |s: &str| FaultPlan::parse(s, 0).unwrap_err();
         assert!(e("smoke@3").contains("unknown kind \"smoke\""));
@@ -657,6 +905,9 @@ mod tests {
         assert!(e("imu-gap@1").contains("expected imu-gap@SECONDS+SECONDS"));
         assert!(e("imu-sat@x+1").contains("\"x\" is not a time"));
         assert!(e("gyro-bias@1").contains("gyro-bias@SECONDS:RAD_PER_S"));
+        assert!(e("imu-skew@1").contains("imu-skew@SECONDS:MILLISECONDS"));
+        assert!(e("vo-rate@1+2").contains("vo-rate@SECONDS+SECONDS:HZ"));
+        assert!(e("vo-rate@1+2:0").contains("not a rate in Hz"));
         assert_eq!(FaultPlan::parse("", 0).unwrap(), FaultPlan::default());
     }
 }

@@ -226,6 +226,12 @@ impl<'a> Frame<'a> {
         }
     }
 
+    /// The same frame (pixels, geometry, corruption) under another sequence number and time: a
+    /// driver's renumbering, a clock step (the fault injector's).
+    pub const fn with_header(&self, seq: u64, t_ns: i64) -> Frame<'a> {
+        Frame { seq, t_ns, ..*self }
+    }
+
     /// Whether this is a [`Frame::corrupt`] frame (no pixels).
     pub const fn is_corrupt(&self) -> bool {
         self.corrupt

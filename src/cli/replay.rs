@@ -69,11 +69,14 @@ usage: egopose replay REC.mcap --out poses.csv [options]
                        egopose::solve), e.g. --global-w pose=4; repeatable
   --local-w NAME=X     the same for the local solve (also heatmap)
   --faults SPEC        inject faults, comma-separated: camera KIND@FRAME[+COUNT] (drop, dup,
-                       black, white, size) and drop~P; IMU imu-gap|imu-sat|imu-nan@S+S and
-                       gyro-bias@S:RAD_PER_S; VO vo-lost@S+S, vo-reset@S, vo-none (seconds
-                       from the stream's start), e.g. black@100+10,imu-gap@6+1
+                       black, white, size, back, stall, tjump) and drop~P; IMU
+                       imu-gap|imu-sat|imu-nan|imu-inf|imu-order@S+S, gyro-bias@S:RAD_PER_S,
+                       imu-skew@S:MS; VO vo-lost@S+S, vo-rate@S+S:HZ, vo-reset@S, vo-none
+                       (seconds from the stream's start), e.g. black@100+10,imu-gap@6+1
                        (docs/reliability.md)
   --fault-seed N       seed of the random faults (default 1)
+  --fusion-set NAME=X  override a filter setting (egopose::fusion::FusionConfig's field), e.g.
+                       --fusion-set recover_poses=5; repeatable
   --no-progress        no progress bar";
 
 struct Opts {
@@ -98,6 +101,8 @@ struct Opts {
     calib: Option<PathBuf>,
     progress: bool,
     faults: egopose::hal::faults::FaultPlan,
+    /// `--fusion-set NAME=X` overrides of the filter's settings.
+    fusion_set: Vec<String>,
     fault_spec: String,
     fault_seed: u64,
     anchor: bool,
@@ -144,6 +149,7 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         calib: None,
         progress: true,
         faults: Default::default(),
+        fusion_set: Vec::new(),
         fault_spec: String::new(),
         fault_seed: 1,
         anchor: false,
@@ -188,6 +194,7 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
             Long("anchor") => o.anchor = true,
             Long("global-w") => o.global_w.assign(&p.value()?.string()?)?,
             Long("local-w") => o.local_w.assign(&p.value()?.string()?)?,
+            Long("fusion-set") => o.fusion_set.push(p.value()?.string()?),
             Long("help") | Short('h') => {
                 println!("{USAGE}");
                 return Ok(None);
@@ -234,8 +241,13 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         );
     }
     let session = rec.session().cloned().unwrap_or_default();
-    let fusion =
+    let mut fusion =
         fusion_config(&session).map_err(|e| anyhow::anyhow!("{}: {e}", o.rec.display()))?;
+    for kv in &o.fusion_set {
+        fusion
+            .assign(kv)
+            .with_context(|| format!("--fusion-set {kv}"))?;
+    }
     let (hop, prepad) =
         pipeline_settings(&session).map_err(|e| anyhow::anyhow!("{}: {e}", o.rec.display()))?;
     o.hop = o.hop.or(hop);
@@ -269,10 +281,10 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             let detector = NoisyDetector::new(&calib, noisy, o.seed, truth);
             if cam == "truth" {
                 let tracker = TruthCamera::new(rec.ground_truth());
-                replay_with(&o, &rec, &calib, &cfg, detector, tracker)?
+                replay_with(&o, &rec, &calib, &cfg, detector, tracker, describe_camera)?
             } else {
                 let tracker = Fusion::new(&fusion);
-                replay_with(&o, &rec, &calib, &cfg, detector, tracker)?
+                replay_with(&o, &rec, &calib, &cfg, detector, tracker, describe_camera)?
             }
         }
         (_, cam) => {
@@ -282,11 +294,11 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
                 #[cfg(feature = "tools")]
                 "truth" => {
                     let tracker = TruthCamera::new(rec.ground_truth());
-                    replay_with(&o, &rec, &calib, &cfg, model, tracker)?
+                    replay_with(&o, &rec, &calib, &cfg, model, tracker, describe_camera)?
                 }
                 _ => {
                     let tracker = Fusion::new(&fusion);
-                    replay_with(&o, &rec, &calib, &cfg, model, tracker)?
+                    replay_with(&o, &rec, &calib, &cfg, model, tracker, describe_camera)?
                 }
             }
         }
@@ -339,6 +351,8 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
 
 /// What a replay produced.
 struct Replayed {
+    /// What the camera tracker saw and did (the filter's counters), if it says.
+    camera: Option<String>,
     outcome: Outcome,
     counters: Counters,
     /// Compute time of each frame's tick, ns.
@@ -404,6 +418,51 @@ impl Progress {
     }
 }
 
+/// The camera tracker's line of the summary.
+trait DescribeCamera {
+    fn describe(&self) -> Option<String>;
+}
+
+impl DescribeCamera for Fusion {
+    /// The filter's faults and what it did about them.
+    fn describe(&self) -> Option<String> {
+        let c = self.counters();
+        Some(format!(
+            "fusion: IMU samples {} (gaps {}, saturated {}, non-finite {}, out of range {}, out of order {}); VO used {} of {} (rejected {}, lost {}, invalid {}, late {}), mean NIS {:.2}; maps {}, re-anchored {}, aligned {}; navigation resets {}, consistency alarms {}, filter restarts {}",
+            c.imu_samples,
+            c.imu_gaps,
+            c.imu_saturated,
+            c.imu_non_finite,
+            c.imu_out_of_range,
+            c.imu_out_of_order,
+            c.vo_used,
+            c.vo_received,
+            c.vo_rejected,
+            c.vo_lost,
+            c.vo_invalid,
+            c.vo_late,
+            c.nis_milli_sum as f64 * 1e-3 / c.vo_used.max(1) as f64,
+            c.vo_resets,
+            c.vo_reanchors,
+            c.vo_alignments,
+            c.nav_resets,
+            c.nis_alarms,
+            c.filter_resets
+        ))
+    }
+}
+
+#[cfg(feature = "tools")]
+impl DescribeCamera for TruthCamera {
+    fn describe(&self) -> Option<String> {
+        None
+    }
+}
+
+fn describe_camera<C: DescribeCamera>(c: &C) -> Option<String> {
+    c.describe()
+}
+
 /// The pipeline over `rec` with `model` and `tracker`, through the device's loop, into the pose
 /// CSV and (with `--traj`) the TUM file of the cameras used.
 fn replay_with<M: LocalModel, C: CameraTracker>(
@@ -413,6 +472,7 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
     cfg: &Config,
     model: M,
     tracker: C,
+    describe: fn(&C) -> Option<String>,
 ) -> Result<Replayed> {
     let mut ring = heatmap_ring();
     let mut pipe = Box::new(Pipeline::new(cfg, calib, model, tracker, &mut ring));
@@ -488,6 +548,7 @@ fn replay_with<M: LocalModel, C: CameraTracker>(
             .with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(Replayed {
+        camera: describe(pipe.tracker()),
         faults: dev.frames.counts(),
         sample_faults: (dev.imu.counts, dev.vo.counts),
         outcome,
@@ -569,7 +630,7 @@ fn summary(o: &Opts, res: &Replayed) -> String {
     if !o.fault_spec.is_empty() {
         let f = &res.faults;
         s += &format!(
-            "  faults injected ({}, seed {}): dropped {}, duplicated {}, black {}, white {}, wrong size {}; IMU samples dropped {}, changed {}; VO poses dropped {}, in a reset map {}\n",
+            "  faults injected ({}, seed {}): dropped {}, duplicated {}, black {}, white {}, wrong size {}, time back {}, stalled {}, clock steps {}; IMU samples dropped {}, changed {}; VO poses dropped {}, in a reset map {}\n",
             o.fault_spec,
             o.fault_seed,
             f.dropped,
@@ -577,11 +638,17 @@ fn summary(o: &Opts, res: &Replayed) -> String {
             f.black,
             f.white,
             f.wrong_size,
+            f.back,
+            f.stalled,
+            f.clock_jumps,
             res.sample_faults.0.0,
             res.sample_faults.0.1,
             res.sample_faults.1.0,
             res.sample_faults.1.1
         );
+    }
+    if let Some(line) = &res.camera {
+        s += &format!("  {line}\n");
     }
     let mut w = res.wait_ns.clone();
     w.sort_unstable();

@@ -316,8 +316,9 @@ pub trait CameraTracker {
 }
 
 /// The device's tracker: the ESKF fusion of IMU and VO. Its health maps to the record status:
-/// `Tracking` → tracked; `Initialising` (scale not converged yet) and `ImuOnly` (VO lost or
-/// gated out: coasting on the IMU) → coasting; `Lost` → `invalid:no_camera_pose`.
+/// `Tracking` → tracked; `Initialising` (scale not converged yet), `Recovering` (tracking not
+/// yet earned again after a fault) and `ImuOnly` (VO lost or gated out, or the IMU at fault:
+/// coasting on the IMU) → coasting; `Lost` → `invalid:no_camera_pose`.
 impl CameraTracker for crate::fusion::Fusion {
     fn push_imu(&mut self, s: &ImuSample) {
         crate::fusion::Fusion::push_imu(self, s);
@@ -333,7 +334,9 @@ impl CameraTracker for crate::fusion::Fusion {
             q_world_cam: e.q_world_cam,
             health: match e.health {
                 FusionHealth::Tracking => CameraHealth::Tracking,
-                FusionHealth::Initialising | FusionHealth::ImuOnly => CameraHealth::Coasting,
+                FusionHealth::Initialising | FusionHealth::Recovering | FusionHealth::ImuOnly => {
+                    CameraHealth::Coasting
+                }
                 FusionHealth::Lost => CameraHealth::Lost,
             },
         })
@@ -677,6 +680,14 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
                 }
             }
         }
+        // A new frame whose time is not after the previous frame's: the driver's timestamp
+        // went backwards. Its pixels cannot be placed in time, so it is a bad frame, kept in
+        // the ring at the time it should have had (the ring's times stay increasing).
+        let back_in_time = self.last_t_ns.is_some_and(|t| frame.t_ns() <= t);
+        let t_ns = match self.last_t_ns {
+            Some(t) if back_in_time => t + self.period_ns.max(1),
+            _ => frame.t_ns(),
+        };
         if let Some(t) = self.last_t_ns {
             let dt = frame.t_ns() - t;
             if dt > 0 && frame.seq() == self.next_seq.unwrap_or(frame.seq()) {
@@ -684,15 +695,21 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
             }
         }
         self.next_seq = Some(frame.seq() + 1);
-        self.last_t_ns = Some(frame.t_ns());
+        self.last_t_ns = Some(t_ns);
 
         let mut slot = Slot {
             seq: frame.seq(),
-            t_ns: frame.t_ns(),
+            t_ns,
             kind: SlotKind::Frame,
             emitted: false,
             ..EMPTY_SLOT
         };
+        if back_in_time {
+            self.counters.bad_frames += 1;
+            slot.kind = SlotKind::BadFrame;
+            self.push_slot(now_ns, slot, false, out);
+            return;
+        }
         // A `Frame` is consistent by construction (`Frame::new_checked`), or flagged corrupt by
         // its driver (no pixels): that one is a bad frame without asking the model. Whether
         // the model takes a frame's size and format is the model's to say.

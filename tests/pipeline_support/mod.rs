@@ -123,6 +123,9 @@ pub enum Fate {
     NoTruth,
     /// Captured through a covered lens: every pixel black.
     Black,
+    /// Captured with a timestamp 50 ms early, before the previous frame's (a driver's clock
+    /// going backwards).
+    Backwards,
 }
 
 /// Runs the pipeline over `gt` with `fate(seq)`, returning `(tick, output)` per record (the
@@ -148,12 +151,17 @@ pub fn drive<C: CameraTracker>(
         if f == Fate::Dropped {
             continue;
         }
+        let t_ns = if f == Fate::Backwards {
+            g.t_ns - 50_000_000
+        } else {
+            g.t_ns
+        };
         let frame = if f == Fate::Bad {
             Frame::new_checked(g.seq, g.t_ns, 8, 8, 8, PixelFormat::Grey8, &px[..64]).unwrap()
         } else if f == Fate::Black {
             Frame::new_checked(g.seq, g.t_ns, s, s, s, PixelFormat::Grey8, &black).unwrap()
         } else {
-            Frame::new_checked(g.seq, g.t_ns, s, s, s, PixelFormat::Grey8, &px).unwrap()
+            Frame::new_checked(g.seq, t_ns, s, s, s, PixelFormat::Grey8, &px).unwrap()
         };
         let o = pipe.step(
             g.t_ns,
