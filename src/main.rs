@@ -28,6 +28,7 @@ tool commands (no command runs `demo`):
   mean3d        read GlobalEgoMocap's mean3D.mat and check it against the skeleton constants
   fuse          IMU + VO fusion over a recording: metric camera trajectory, scale and its errors
   sim           a recorded session (frames, IMU, VO, ground truth) from a mocap clip
+  soak          a recording looped to a long session with random faults: ledger and RSS checks
   mocap         import BVH / DeepMimic mocap to 15-joint world poses and a camera path
   imu           IMU noise tools (imu allan: Allan deviation of real or simulated static runs)
   render        simulated fisheye views: contact sheet, real-vs-sim comparison, training set
@@ -83,6 +84,7 @@ fn tool(name: Option<&str>, rest: Vec<OsString>) -> anyhow::Result<()> {
         Some("mean3d") => cli::tool::mean3d::run(rest),
         Some("mocap") => cli::tool::mocap::run(rest),
         Some("sim") => cli::tool::sim::run(rest),
+        Some("soak") => cli::tool::soak::run(rest),
         Some("fuse") => cli::tool::fuse::run(rest),
         Some("imu") => cli::tool::imu::run(rest),
         Some("render") => cli::tool::render::run(rest),

@@ -39,6 +39,15 @@ pub mod tract;
 pub mod tum;
 pub mod vmc;
 
+/// The resident set of this process now, KiB (`VmRSS` of `/proc/self/status`; `None` where
+/// there is no such file).
+pub fn current_rss_kib() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    s.lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+}
+
 /// Peak resident set of this process, KiB (`VmHWM` of `/proc/self/status`; `None` where there
 /// is no such file).
 pub fn peak_rss_kib() -> Option<u64> {

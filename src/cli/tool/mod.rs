@@ -11,4 +11,5 @@ pub mod overlay;
 pub mod prior;
 pub mod render;
 pub mod sim;
+pub mod soak;
 pub mod solve;
