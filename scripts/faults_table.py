@@ -77,6 +77,12 @@ def run(cmd):
     return r.returncode, r.stdout + r.stderr
 
 
+def run_json(cmd):
+    """A command's exit code and its standard output alone (warnings go to stderr)."""
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    return r.returncode, r.stdout if r.returncode == 0 else r.stdout + r.stderr
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--clip", default="cmu_daz/60_05.bvh")
@@ -138,11 +144,22 @@ def main():
             frames = [int(l.split(",", 1)[0]) for l in open(pred).read().splitlines()[1:]]
             lo, hi = min(frames), max(frames)
             lines = open(gt).read().splitlines()
+            # A stall withholds frames without a sequence gap: the records after it are the
+            # truth's frames N later, renumbered.
+            stalls = [(int(m[1]), int(m[2])) for m in re.finditer(r"stall@(\d+)\+(\d+)", spec)]
+            truth = []
+            for l in lines[1:]:
+                k, rest = l.split(",", 1)
+                k = int(k)
+                if any(a <= k < a + n for a, n in stalls):
+                    continue
+                k -= sum(n for a, n in stalls if k >= a + n)
+                truth.append((k, rest))
             cut = pred + ".gt.csv"
             with open(cut, "w") as f:
-                f.write("\n".join([lines[0]] + [l for l in lines[1:]
-                                                if lo <= int(l.split(",", 1)[0]) <= hi]) + "\n")
-            rc, out = run([EXE, "eval", pred, cut, "--json"])
+                f.write("\n".join([lines[0]] + [f"{k},{rest}" for k, rest in truth
+                                                if lo <= k <= hi]) + "\n")
+            rc, out = run_json([EXE, "eval", pred, cut, "--json"])
             if rc != 0:
                 sys.exit(out)
             d = json.loads(out)
@@ -157,7 +174,7 @@ def main():
                     if r[2] == "coasting":
                         r = r[:2] + ["invalid:no_camera_pose"] + r[3:]
                     f.write(",".join(r) + "\n")
-            rc, out = run([EXE, "eval", only, cut, "--json"])
+            rc, out = run_json([EXE, "eval", only, cut, "--json"])
             tracked_mm.append(json.loads(out)["global_mpjpe"] if rc == 0 else float("nan"))
             t0 = int(rows[0][1])
             first = next((int(r[1]) - t0 for r in rows if r[2] == "tracked"), None)
