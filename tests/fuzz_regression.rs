@@ -65,3 +65,29 @@ fn every_corpus_file_and_crash_replays_without_a_panic() {
     }
     println!("{total} inputs");
 }
+
+/// The crashes fuzzing found, each answered by an error that names what was wrong.
+#[test]
+fn the_crashes_found_are_clear_errors() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/regressions");
+    // A Metadata record whose map key claims 2.3 GB: the mcap crate would have allocated it.
+    for p in inputs(&root.join("mcap")) {
+        let rec = egopose::hal::recording::Recording::from_bytes(std::fs::read(&p).unwrap());
+        let msg = match rec {
+            Ok(r) => r.damage().map(|d| d.to_string()).unwrap_or_default(),
+            Err(e) => e.to_string(),
+        };
+        println!("{}: {msg}", p.display());
+        assert!(msg.contains("claims"), "{}: {msg}", p.display());
+    }
+    // A graph output that no node produces: tract panicked indexing its name table.
+    let calib = egopose::camera::Calibration::default_egowholemocap();
+    for p in inputs(&root.join("onnx")) {
+        let bytes = std::fs::read(&p).unwrap();
+        let Err(e) = egopose::device::tract::TractModel::from_onnx_bytes(&bytes, "crash", &calib)
+        else {
+            panic!("{}: a malformed model was accepted", p.display());
+        };
+        println!("{}: {e}", p.display());
+    }
+}

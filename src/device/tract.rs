@@ -234,6 +234,20 @@ fn chain(e: &anyhow::Error) -> String {
     format!("{e:#}")
 }
 
+/// A graph output of `proto` that no node, graph input or initializer produces.
+fn dangling_output(proto: &tract_onnx::pb::ModelProto) -> Option<String> {
+    let g = proto.graph.as_ref()?;
+    let produced = |name: &str| {
+        g.node.iter().any(|n| n.output.iter().any(|o| o == name))
+            || g.input.iter().any(|i| i.name == name)
+            || g.initializer.iter().any(|t| t.name == name)
+    };
+    g.output
+        .iter()
+        .find(|o| !produced(&o.name))
+        .map(|o| o.name.clone())
+}
+
 fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::Digest;
     use std::fmt::Write as _;
@@ -275,12 +289,23 @@ impl TractModel {
             model: model.clone(),
             detail,
         };
-        let mut inf = tract_onnx::onnx()
-            .model_for_read(&mut &bytes[..])
-            .map_err(|e| ModelError::Parse {
+        let parse = |e: anyhow::Error| ModelError::Parse {
+            model: model.clone(),
+            detail: chain(&e),
+        };
+        let onnx = tract_onnx::onnx();
+        let proto = onnx.proto_model_for_read(&mut &bytes[..]).map_err(parse)?;
+        // tract indexes its name table with each graph output and panics on a name nothing
+        // produces (found by `fuzz/`, target onnx): check that first.
+        if let Some(name) = dangling_output(&proto) {
+            return Err(ModelError::Parse {
                 model: model.clone(),
-                detail: chain(&e),
-            })?;
+                detail: format!(
+                    "graph output {name:?} is produced by no node, input or initializer"
+                ),
+            });
+        }
+        let mut inf = onnx.model_for_proto_model(&proto).map_err(parse)?;
         let optimize = |e: anyhow::Error| ModelError::Optimize {
             model: model.clone(),
             detail: chain(&e),

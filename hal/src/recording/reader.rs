@@ -161,6 +161,113 @@ fn truncated(offset: usize, msg: impl Into<String>) -> RecordingError {
     RecordingError::at(ErrorKind::Disconnected, offset as u64, msg)
 }
 
+/// Checks every length field of a record body against the bytes it has, before the `mcap`
+/// crate reads it: the crate allocates what a string's length prefix claims before it reads
+/// the string, so a damaged length (found by `fuzz/`, target mcap: 2.3 GB claimed in a
+/// Metadata record) would be an allocation failure, not an error. Layouts from the MCAP
+/// specification; records without length-prefixed fields pass.
+fn check_lengths(opcode: u8, body: &[u8]) -> Result<(), String> {
+    struct Cur<'a> {
+        b: &'a [u8],
+        at: usize,
+    }
+    impl<'a> Cur<'a> {
+        fn take(&mut self, n: u64, what: &str) -> Result<&'a [u8], String> {
+            let left = (self.b.len() - self.at) as u64;
+            if n > left {
+                return Err(format!("{what} claims {n} bytes, {left} are left"));
+            }
+            let s = &self.b[self.at..self.at + n as usize];
+            self.at += n as usize;
+            Ok(s)
+        }
+        fn fixed(&mut self, n: u64) -> Result<(), String> {
+            self.take(n, "a fixed field").map(|_| ())
+        }
+        fn len32(&mut self, what: &str) -> Result<&'a [u8], String> {
+            let l = self.take(4, what)?;
+            let n = u32::from_le_bytes([l[0], l[1], l[2], l[3]]) as u64;
+            self.take(n, what)
+        }
+        fn len64(&mut self, what: &str) -> Result<&'a [u8], String> {
+            let l = self.take(8, what)?;
+            let mut a = [0u8; 8];
+            a.copy_from_slice(l);
+            self.take(u64::from_le_bytes(a), what)
+        }
+        fn string_map(&mut self) -> Result<(), String> {
+            let mut m = Cur {
+                b: self.len32("a string map")?,
+                at: 0,
+            };
+            while m.at < m.b.len() {
+                m.len32("a map key")?;
+                m.len32("a map value")?;
+            }
+            Ok(())
+        }
+    }
+    let mut c = Cur { b: body, at: 0 };
+    match opcode {
+        op::HEADER => {
+            c.len32("the profile")?;
+            c.len32("the library")?;
+        }
+        op::SCHEMA => {
+            c.fixed(2)?;
+            c.len32("the name")?;
+            c.len32("the encoding")?;
+            c.len32("the data")?;
+        }
+        op::CHANNEL => {
+            c.fixed(4)?;
+            c.len32("the topic")?;
+            c.len32("the message encoding")?;
+            c.string_map()?;
+        }
+        op::CHUNK => {
+            c.fixed(28)?;
+            c.len32("the compression")?;
+            c.len64("the records")?;
+        }
+        op::MESSAGE_INDEX => {
+            c.fixed(2)?;
+            c.len32("the records")?;
+        }
+        op::CHUNK_INDEX => {
+            c.fixed(32)?;
+            c.len32("the message index offsets")?;
+            c.fixed(8)?;
+            c.len32("the compression")?;
+        }
+        op::ATTACHMENT => {
+            c.fixed(16)?;
+            c.len32("the name")?;
+            c.len32("the media type")?;
+            c.len64("the data")?;
+        }
+        op::ATTACHMENT_INDEX => {
+            c.fixed(40)?;
+            c.len32("the name")?;
+            c.len32("the media type")?;
+        }
+        op::STATISTICS => {
+            c.fixed(42)?;
+            c.len32("the channel message counts")?;
+        }
+        op::METADATA => {
+            c.len32("the name")?;
+            c.string_map()?;
+        }
+        op::METADATA_INDEX => {
+            c.fixed(16)?;
+            c.len32("the name")?;
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
 /// One framed record: opcode, body range, and the offset of the next record.
 struct Framed {
     opcode: u8,
@@ -208,7 +315,14 @@ impl<'b> Walker<'b> {
     }
 
     fn parse(&self, pos: usize, f: &Framed) -> Result<Record<'b>, RecordingError> {
-        mcap::parse_record(f.opcode, &self.bytes[f.body.clone()]).map_err(|e| {
+        let body = &self.bytes[f.body.clone()];
+        check_lengths(f.opcode, body).map_err(|what| {
+            corrupt(
+                pos,
+                format!("{} record does not parse: {what}", opcode_name(f.opcode)),
+            )
+        })?;
+        mcap::parse_record(f.opcode, body).map_err(|e| {
             corrupt(
                 pos,
                 format!("{} record does not parse: {e}", opcode_name(f.opcode)),
