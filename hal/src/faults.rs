@@ -682,7 +682,13 @@ mod tests {
         }
     }
 
-    fn stream(spec: &str, seed: u64, n: u64) -> (Vec<(u64, u32, u8)>, FaultCounts) {
+    /// `look` of each frame handed out of `n` under `spec`, and the counts.
+    fn collect<T>(
+        spec: &str,
+        seed: u64,
+        n: u64,
+        look: impl Fn(&Frame<'_>) -> T,
+    ) -> (Vec<T>, FaultCounts) {
         let plan = FaultPlan::parse(spec, seed).unwrap();
         let mut src = FaultyFrames::new(
             Frames {
@@ -693,13 +699,14 @@ mod tests {
             plan,
         );
         let mut out = Vec::new();
-        while let Some(x) = src
-            .next_frame(|f| (f.seq(), f.width(), f.data()[0]))
-            .unwrap()
-        {
+        while let Some(x) = src.next_frame(&look).unwrap() {
             out.push(x);
         }
         (out, src.counts())
+    }
+
+    fn stream(spec: &str, seed: u64, n: u64) -> (Vec<(u64, u32, u8)>, FaultCounts) {
+        collect(spec, seed, n, |f| (f.seq(), f.width(), f.data()[0]))
     }
 
     #[test]
@@ -730,20 +737,7 @@ mod tests {
 
     /// (seq, t) of each frame handed out.
     fn times(spec: &str, n: u64) -> (Vec<(u64, i64)>, FaultCounts) {
-        let plan = FaultPlan::parse(spec, 0).unwrap();
-        let mut src = FaultyFrames::new(
-            Frames {
-                n,
-                next: 0,
-                px: [0; 16],
-            },
-            plan,
-        );
-        let mut out = Vec::new();
-        while let Some(x) = src.next_frame(|f| (f.seq(), f.t_ns())).unwrap() {
-            out.push(x);
-        }
-        (out, src.counts())
+        collect(spec, 0, n, |f| (f.seq(), f.t_ns()))
     }
 
     #[test]

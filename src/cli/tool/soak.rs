@@ -369,16 +369,25 @@ struct LoopImu<'r> {
     next: u64,
 }
 
+impl Looped<'_> {
+    /// Item `next` of the looped stream `items`: the item, its index in the file, the loop
+    /// count and its time shift, ns (`None` for an empty stream).
+    fn nth<T: Copy>(&self, items: &[T], next: u64) -> Option<(T, usize, u64, i64)> {
+        let m = items.len() as u64;
+        (m > 0).then(|| {
+            let (k, i) = (next / m, (next % m) as usize);
+            (items[i], i, k, k as i64 * self.span_ns)
+        })
+    }
+}
+
 impl ImuSource for LoopImu<'_> {
     type Error = core::convert::Infallible;
     fn poll_imu(&mut self, until_ns: i64) -> Result<Polled<ImuSample>, Self::Error> {
-        let imu = self.lp.rec.imu();
-        if imu.is_empty() {
+        let Some((mut s, _, _, shift)) = self.lp.nth(self.lp.rec.imu(), self.next) else {
             return Ok(Polled::Ended);
-        }
-        let m = imu.len() as u64;
-        let mut s = imu[(self.next % m) as usize];
-        s.t_ns += (self.next / m) as i64 * self.lp.span_ns;
+        };
+        s.t_ns += shift;
         if s.t_ns > until_ns {
             return Ok(Polled::NotYet);
         }
@@ -395,17 +404,12 @@ struct LoopVo<'r> {
 impl OdometrySource for LoopVo<'_> {
     type Error = core::convert::Infallible;
     fn poll_vo(&mut self, until_ns: i64) -> Result<Polled<VoPose>, Self::Error> {
-        let (vo, recv) = (self.lp.rec.vo(), self.lp.rec.vo_received_ns());
-        if vo.is_empty() {
+        let Some((mut v, i, k, shift)) = self.lp.nth(self.lp.rec.vo(), self.next) else {
             return Ok(Polled::Ended);
-        }
-        let m = vo.len() as u64;
-        let (k, i) = (self.next / m, (self.next % m) as usize);
-        let shift = k as i64 * self.lp.span_ns;
-        if recv[i] + shift > until_ns {
+        };
+        if self.lp.rec.vo_received_ns()[i] + shift > until_ns {
             return Ok(Polled::NotYet);
         }
-        let mut v = vo[i];
         v.t_ns += shift;
         // Each loop is a new VO map (the camera is elsewhere in the old one).
         v.map_id = v.map_id.wrapping_add((k as u32).wrapping_mul(1000));
