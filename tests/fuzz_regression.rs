@@ -80,7 +80,8 @@ fn the_crashes_found_are_clear_errors() {
         println!("{}: {msg}", p.display());
         assert!(msg.contains("claims"), "{}: {msg}", p.display());
     }
-    // A graph output that no node produces: tract panicked indexing its name table.
+    // A graph output that no node produces (tract panicked indexing its name table), a Reduce
+    // with an axis out of range (tract panicked in shape inference).
     let calib = egopose::camera::Calibration::default_egowholemocap();
     for p in inputs(&root.join("onnx")) {
         let bytes = std::fs::read(&p).unwrap();

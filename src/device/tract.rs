@@ -278,11 +278,31 @@ impl TractModel {
     }
 
     /// Unchecked bytes (no manifest), `label` naming them in errors.
+    ///
+    /// tract panics on some malformed graphs instead of returning an error (found by `fuzz/`,
+    /// target onnx: a Reduce whose axis is out of range, `tract-hir` `reduce.rs`): the load is
+    /// run under `catch_unwind`, and a panic is this model's parse error. On the device only
+    /// the embedded model or a file matching its manifest entry reaches tract.
     pub fn from_onnx_bytes(
         bytes: &[u8],
         label: &str,
         calib: &Calibration,
     ) -> Result<Self, ModelError> {
+        let load = std::panic::AssertUnwindSafe(|| Self::load_onnx(bytes, label, calib));
+        std::panic::catch_unwind(load).unwrap_or_else(|panic| {
+            let what = panic
+                .downcast_ref::<String>()
+                .map(String::as_str)
+                .or_else(|| panic.downcast_ref::<&str>().copied())
+                .unwrap_or("a panic");
+            Err(ModelError::Parse {
+                model: label.to_string(),
+                detail: format!("tract failed on this graph: {what}"),
+            })
+        })
+    }
+
+    fn load_onnx(bytes: &[u8], label: &str, calib: &Calibration) -> Result<Self, ModelError> {
         let pre = Preprocessor::new(calib).map_err(ModelError::Preprocess)?;
         let model = label.to_string();
         let contract = |detail: String| ModelError::Contract {
