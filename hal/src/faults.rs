@@ -179,7 +179,10 @@ impl FaultPlan {
                     f,
                     SampleFault::VoLost | SampleFault::VoReset | SampleFault::VoRate(_)
                 );
-                on_imu == imu && t_s >= *a && t_s < a + d
+                // A skew moves every sample's time (`FaultyImu::skew_ns`), it is no sample's
+                // fault: it must not hide the faults listed after it.
+                let skew = matches!(f, SampleFault::ImuSkew(_));
+                on_imu == imu && !skew && t_s >= *a && t_s < a + d
             })
             .map(|r| r.2)
     }
@@ -318,18 +321,7 @@ impl<I: ImuSource> ImuSource for FaultyImu<I> {
                 s.t_ns += skew;
                 self.counts.1 += 1;
             }
-            let fault = self
-                .plan
-                .timed
-                .iter()
-                .find(|(a, d, f)| !matches!(f, SampleFault::ImuSkew(_)) && t >= *a && t < a + d)
-                .map(|r| r.2)
-                .filter(|f| {
-                    !matches!(
-                        f,
-                        SampleFault::VoLost | SampleFault::VoReset | SampleFault::VoRate(_)
-                    )
-                });
+            let fault = self.plan.timed_at(t, true);
             match fault {
                 None => return Ok(Polled::Ready(s)),
                 Some(SampleFault::ImuGap) => {
@@ -364,7 +356,7 @@ impl<I: ImuSource> ImuSource for FaultyImu<I> {
                     | SampleFault::VoLost
                     | SampleFault::VoReset
                     | SampleFault::VoRate(_),
-                ) => unreachable!("filtered out above"),
+                ) => unreachable!("timed_at gives the IMU's sample faults only"),
             }
             self.counts.1 += 1;
             return Ok(Polled::Ready(s));

@@ -217,7 +217,9 @@ impl Core {
         let converged = filt
             .map
             .is_some_and(|m| libm::sqrt(filt.cov[(IMS, IMS)]) <= c.scale_converged_rel_sigma * m.s);
-        let (p_wc, q_wc) = (self.camera_position(filt), filt.q * self.q_ic);
+        // The camera pose at the first rejection of a run (for `vo_jumped`), only then.
+        let streak_start = (!used && filt.map.is_some_and(|m| m.streak.is_none()))
+            .then(|| (*vo, self.camera_position(filt), filt.q * self.q_ic));
         let Some(m) = filt.map.as_mut() else {
             return;
         };
@@ -226,7 +228,9 @@ impl Core {
             m.streak = None;
         } else {
             m.rejections += 1;
-            m.streak.get_or_insert((*vo, p_wc, q_wc));
+            if streak_start.is_some() {
+                m.streak = streak_start;
+            }
         }
         // The consistency check (PX4 EKF2's innovation test ratios over a window), once the
         // map's scale is known: a bias that jumped shows as innovations that are each small
