@@ -47,6 +47,10 @@ impl<M: LocalModel> LocalModel for Measured<'_, M> {
         self.tally.set((runs + 1, allocs + n, bytes + b));
         r
     }
+
+    fn confidence_map(&self) -> Option<&egopose::local::ConfidenceMap> {
+        self.inner.confidence_map()
+    }
 }
 
 /// Opens the counted window after the start-up frames: the thread's and tract's tallies then.

@@ -691,3 +691,33 @@ fn rendered_frames_show_something_and_a_covered_lens_does_not() {
         );
     }
 }
+
+#[test]
+fn the_shipped_models_are_calibrated_and_others_are_not() {
+    // Both embedded exports find their table by SHA-256; the table is a calibration (checked
+    // by ConfidenceMap::new on load) that never lowers a peak's meaning below 0 or above 1.
+    for p in Precision::ALL {
+        let m = TractModel::from_embedded(p, &calib()).unwrap();
+        let map = m
+            .confidence_map()
+            .expect("the shipped model has a calibration");
+        for j in 0..15 {
+            let lo = map.apply(j, 0.05);
+            let hi = map.apply(j, 1.0);
+            assert!(
+                lo <= hi && hi <= 1.0 && lo >= 0.0,
+                "{p:?} joint {j}: {lo} .. {hi}"
+            );
+        }
+        // A joint the model did not find stays at 0 whatever the table says.
+        assert_eq!(map.apply(0, 0.0), 0.0);
+    }
+    // Any other model file (a retrained one) has no table until it is refitted.
+    assert_eq!(
+        egopose::device::tract::shipped_confidence_map(&"0".repeat(64)).unwrap(),
+        None
+    );
+    let mut m = TractModel::from_embedded(Precision::F32, &calib()).unwrap();
+    m.set_confidence_map(None);
+    assert!(m.confidence_map().is_none());
+}

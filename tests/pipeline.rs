@@ -5,10 +5,15 @@
 
 mod pipeline_support;
 
+use egopose::hal::Frame;
 use egopose::hal::{InvalidReason, PoseRecord, TrackStatus};
+use egopose::local::confidence::KNOTS;
+use egopose::local::{ConfidenceMap, J, LocalError, LocalModel, LocalOutput};
 use egopose::metrics;
 use egopose::pipeline::{B, Config, Variant};
-use pipeline_support::{DT_NS, Fate, ScriptedCamera, drive, long_truth, walk_truth};
+use pipeline_support::{
+    DT_NS, Fate, ScriptedCamera, drive, drive_model, long_truth, noisy_detector, walk_truth,
+};
 
 fn status_of(out: &[(usize, PoseRecord)], seq: u64) -> Vec<TrackStatus> {
     out.iter()
@@ -417,4 +422,73 @@ fn an_implausible_camera_path_skips_the_global_solve() {
     );
     let (full, no_global) = (run(Variant::Full, false), run(Variant::NoGlobal, false));
     assert_ne!(full, no_global, "true camera: the global solve runs");
+}
+
+/// A model with a calibration: the noisy detector's output, `map` as its confidence map.
+struct Calibrated<M> {
+    inner: M,
+    map: ConfidenceMap,
+}
+
+impl<M: LocalModel> LocalModel for Calibrated<M> {
+    fn infer(&mut self, frame: &Frame<'_>, out: &mut LocalOutput) -> Result<(), LocalError> {
+        self.inner.infer(frame, out)
+    }
+    fn confidence_map(&self) -> Option<&ConfidenceMap> {
+        Some(&self.map)
+    }
+}
+
+#[test]
+fn records_carry_the_models_calibrated_confidence_and_nothing_else_changes() {
+    let gt = long_truth(120);
+    let fate = |s: u64| if s == 30 { Fate::Dropped } else { Fate::Good };
+    // A steep map, a different one per joint: joint j maps raw x to (x^2 + j/100) / 1.2.
+    let table: [[f32; KNOTS]; J] = core::array::from_fn(|j| {
+        core::array::from_fn(|k| {
+            let x = k as f32 / (KNOTS - 1) as f32;
+            (x * x + j as f32 / 100.0) / 1.2
+        })
+    });
+    let map = ConfidenceMap::new(table).unwrap();
+    let raw = drive(&Config::DEFAULT, &gt, ScriptedCamera::plain(&gt), 5, fate);
+    let det = noisy_detector(&gt, 5, |_| true);
+    let cal = drive_model(
+        &Config::DEFAULT,
+        &gt,
+        ScriptedCamera::plain(&gt),
+        Calibrated { inner: det, map },
+        fate,
+    );
+    assert_eq!(raw.len(), cal.len());
+    let mut tracked = 0;
+    for ((_, r), (_, c)) in raw.iter().zip(&cal) {
+        assert_eq!(
+            (r.seq, r.status, r.joints_world),
+            (c.seq, c.status, c.joints_world)
+        );
+        for j in 0..J {
+            let want = if matches!(r.status, TrackStatus::Invalid(_)) {
+                0.0
+            } else {
+                map.apply(j, r.confidence[j])
+            };
+            assert!(
+                (c.confidence[j] - want).abs() < 1e-6,
+                "seq {} joint {j}",
+                r.seq
+            );
+        }
+        if r.status == TrackStatus::Tracked {
+            tracked += 1;
+            // The map moved the values (a test that could not fail would not).
+            assert!(
+                r.confidence
+                    .iter()
+                    .zip(&c.confidence)
+                    .any(|(a, b)| (a - b).abs() > 0.01)
+            );
+        }
+    }
+    assert!(tracked > 80, "{tracked} tracked records");
 }

@@ -440,8 +440,12 @@ impl Default for ProportionEstimator {
 impl ProportionEstimator {
     /// Frames averaged before the first published estimate replaces `mean3D`'s.
     pub const MIN_FRAMES: u64 = 25;
-    /// Least per-joint confidence of a frame that counts.
-    pub const MIN_CONFIDENCE: f32 = 0.5;
+    /// Least per-joint confidence of a frame that counts. The shipped CNN's confidence is
+    /// calibrated (the probability of a joint within 100 mm, [`crate::local::confidence`]);
+    /// 0.3 was chosen on its tune clips (`scripts/confidence_table.py`'s sessions): it keeps
+    /// 53 % of the tracked records with a mean per-joint error of 59 mm after Procrustes,
+    /// where the raw peaks' former 0.5 kept 58 % at 62 mm (0.5 calibrated keeps 28 %).
+    pub const MIN_CONFIDENCE: f32 = 0.3;
 
     /// Starts at `mean3D`'s proportions, no change yet.
     pub const fn new() -> Self {

@@ -53,6 +53,9 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --detector D         model (default): the shipped local CNN in tract on the recorded frames
                        (evaluation mode a); noisy: synthesised from the ground truth (mode b)
   --precision P        the model's precision: f32 (default) or int8
+  --confidence C       calibrated (default): the records' per-joint confidence is the shipped
+                       model's calibration (probability within 100 mm, models/local/
+                       confidence.json); raw: the heatmap peak heights (to refit the map)
   --camera C           fused (default): the ESKF over the recording's IMU and VO, as on the
                        device; truth: the recording's true camera poses (an oracle)
   --hop N              frames between segment solves, 1..10 (default: the recording's
@@ -91,6 +94,8 @@ struct Opts {
     variant: Variant,
     detector: String,
     precision: Precision,
+    /// `--confidence raw`: the model's raw peaks, no calibration.
+    raw_confidence: bool,
     camera: String,
     /// `--hop`, else the recording's `pipeline_hop`, else the default.
     hop: Option<usize>,
@@ -141,6 +146,7 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         variant: Variant::Full,
         detector: "model".into(),
         precision: Precision::F32,
+        raw_confidence: false,
         camera: "fused".into(),
         hop: None,
         prepad: None,
@@ -179,6 +185,13 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
                     "f32" => Precision::F32,
                     "int8" => Precision::Int8,
                     other => bail!("--precision {other:?}: expected f32 or int8"),
+                }
+            }
+            Long("confidence") => {
+                o.raw_confidence = match p.value()?.to_string_lossy().as_ref() {
+                    "calibrated" => false,
+                    "raw" => true,
+                    other => bail!("--confidence {other:?}: expected calibrated or raw"),
                 }
             }
             Long("camera") => o.camera = p.value()?.parse()?,
@@ -288,8 +301,12 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             }
         }
         (_, cam) => {
-            let model = TractModel::from_embedded(o.precision, &calib)
+            let mut model = TractModel::from_embedded(o.precision, &calib)
                 .context("loading the embedded local model")?;
+            if o.raw_confidence {
+                model.set_confidence_map(None);
+                log::info!("--confidence raw: the records carry the heatmap peaks");
+            }
             match cam {
                 #[cfg(feature = "tools")]
                 "truth" => {

@@ -32,8 +32,11 @@ use tract_onnx::tract_hir::infer::Factoid as _;
 
 use crate::camera::Calibration;
 use crate::hal::Frame;
+use crate::local::confidence::KNOTS;
 use crate::local::preprocess::{INPUT_LEN, PreprocessError, Preprocessor};
-use crate::local::{HEATMAP_LEN, HEATMAP_SIDE, INPUT_SIDE, J, LocalError, LocalModel, LocalOutput};
+use crate::local::{
+    ConfidenceMap, HEATMAP_LEN, HEATMAP_SIDE, INPUT_SIDE, J, LocalError, LocalModel, LocalOutput,
+};
 
 /// Name of the model's input.
 pub const INPUT_NAME: &str = "image";
@@ -220,6 +223,7 @@ pub struct TractModel {
     heatmaps_ix: usize,
     depth_ix: usize,
     pre: Preprocessor,
+    confidence: Option<ConfidenceMap>,
 }
 
 impl core::fmt::Debug for TractModel {
@@ -405,6 +409,14 @@ impl TractModel {
             .map_err(optimize)?;
         let state = plan.spawn().map_err(optimize)?;
         let input = Arc::new(Tensor::zero::<f32>(&want_in).map_err(optimize)?);
+        let confidence = shipped_confidence_map(&sha256_hex(bytes))?;
+        match &confidence {
+            Some(_) => log::info!("{model}: confidence calibrated by {CONFIDENCE_PATH}"),
+            None => log::info!(
+                "{model}: no calibration in {CONFIDENCE_PATH} for this file; records carry the \
+                 raw heatmap peaks as confidence"
+            ),
+        }
         Ok(TractModel {
             label: model,
             state,
@@ -412,7 +424,14 @@ impl TractModel {
             heatmaps_ix,
             depth_ix,
             pre,
+            confidence,
         })
+    }
+
+    /// Replaces the confidence calibration (`None`: the records carry the raw peaks, as
+    /// `egopose replay --confidence raw` asks, e.g. to refit the map).
+    pub fn set_confidence_map(&mut self, map: Option<ConfidenceMap>) {
+        self.confidence = map;
     }
 
     /// What was loaded (file path or embedded artifact).
@@ -495,7 +514,72 @@ fn clear_avx_upper_state() {
     }
 }
 
+/// Where the shipped confidence calibration lives, below the repository root.
+pub const CONFIDENCE_PATH: &str = "models/local/confidence.json";
+
+static EMBEDDED_CONFIDENCE: &str = include_str!(concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/models/local/confidence.json"
+));
+
+#[derive(serde::Deserialize)]
+struct ConfidenceFile {
+    radius_m: f32,
+    knots: Vec<f32>,
+    models: Vec<ConfidenceEntry>,
+}
+
+#[derive(serde::Deserialize)]
+struct ConfidenceEntry {
+    sha256: String,
+    table: Vec<Vec<f32>>,
+}
+
+/// The shipped calibration of the model file whose SHA-256 is `sha256`, if one was fitted
+/// ([`crate::local::confidence`]; `models/train/fit_confidence.py` writes the file). A file
+/// that does not parse, or a table that is not a calibration, is an error naming the file.
+pub fn shipped_confidence_map(sha256: &str) -> Result<Option<ConfidenceMap>, ModelError> {
+    let bad = |detail: String| ModelError::Parse {
+        model: CONFIDENCE_PATH.to_string(),
+        detail,
+    };
+    let file: ConfidenceFile =
+        serde_json::from_str(EMBEDDED_CONFIDENCE).map_err(|e| bad(e.to_string()))?;
+    let knots_ok = file.knots.len() == KNOTS
+        && file
+            .knots
+            .iter()
+            .enumerate()
+            .all(|(k, x)| (x - k as f32 / (KNOTS - 1) as f32).abs() < 1e-6);
+    if !knots_ok || (file.radius_m - ConfidenceMap::RADIUS_M).abs() > 1e-6 {
+        return Err(bad(format!(
+            "expected {KNOTS} knots 0, 0.1, ..., 1 and radius_m {}",
+            ConfidenceMap::RADIUS_M
+        )));
+    }
+    let Some(entry) = file.models.iter().find(|m| m.sha256 == sha256) else {
+        return Ok(None);
+    };
+    let mut table = [[0.0f32; KNOTS]; J];
+    if entry.table.len() != J || entry.table.iter().any(|r| r.len() != KNOTS) {
+        return Err(bad(format!(
+            "table of {} is not {J} x {KNOTS}",
+            entry.sha256
+        )));
+    }
+    for (row, src) in table.iter_mut().zip(&entry.table) {
+        row.copy_from_slice(src);
+    }
+    ConfidenceMap::new(table)
+        .map(Some)
+        .map_err(|e| bad(e.to_string()))
+}
+
 impl LocalModel for TractModel {
+    fn confidence_map(&self) -> Option<&ConfidenceMap> {
+        self.confidence.as_ref()
+    }
+
     fn infer(&mut self, frame: &Frame<'_>, out: &mut LocalOutput) -> Result<(), LocalError> {
         {
             let t = Arc::make_mut(&mut self.input);

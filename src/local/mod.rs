@@ -25,6 +25,9 @@
 //! - [`decode`] (core, no heap): heatmap arg-max with a log-parabola subpixel refinement (exact
 //!   for the Gaussian training targets), confidence = the peak's height clamped to `[0, 1]`
 //!   (targets are unit-peak Gaussians), lift `p_cam = unproject(pixel) · depth` ([`LocalPose`]).
+//! - [`confidence`] (core, no heap): the model's calibration from peak height to the
+//!   probability that the joint is within 100 mm ([`ConfidenceMap`]); the pipeline applies the
+//!   model's map ([`LocalModel::confidence_map`]) to what the records carry.
 //!
 //! Coordinates: image pixels ↔ crop (model input) by [`crate::camera::CropMap`] (pixel centres
 //! at integers in both); crop `q` ↔ heatmap `h = (q + ½)/4 − ½`.
@@ -44,10 +47,12 @@
 
 use crate::hal::Frame;
 
+pub mod confidence;
 pub mod decode;
 pub mod exposure;
 pub mod preprocess;
 
+pub use confidence::{ConfidenceMap, ConfidenceMapError};
 pub use decode::{Decoder, LocalPose};
 pub use preprocess::{Geometry, INPUT_LEN, Preprocessor};
 
@@ -136,4 +141,10 @@ impl core::error::Error for LocalError {}
 pub trait LocalModel {
     /// Runs the model on `frame`, writing every element of `out`. On error `out` is unspecified.
     fn infer(&mut self, frame: &Frame<'_>, out: &mut LocalOutput) -> Result<(), LocalError>;
+
+    /// What this model's raw peak heights mean ([`confidence`]); `None` (the default): not
+    /// calibrated, the records carry the raw peaks.
+    fn confidence_map(&self) -> Option<&ConfidenceMap> {
+        None
+    }
 }

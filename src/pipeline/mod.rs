@@ -11,7 +11,9 @@
 //!    [`Decoder`] (log-parabola subpixel peak, confidence, lift) into camera-frame joints and
 //!    per-joint confidences, and its heatmaps copied into the segment ring. A joint of
 //!    confidence 0 (an empty map or a depth that is not positive) counts as not detected: the
-//!    segment solve carries it from the nearest frame that has it.
+//!    segment solve carries it from the nearest frame that has it. The records carry the
+//!    model's calibrated confidences ([`LocalModel::confidence_map`]; the raw peak when the
+//!    model has no map), halved while the camera is coasting.
 //! 3. The **segment ring** holds the last `B` = [`B`] frames (the prior's `T`) and their
 //!    heatmaps. When it is full the segment is solved and the ring slides by `hop` frames
 //!    (overlap `B − hop`, [`Config::hop`]).
@@ -758,6 +760,9 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
                         };
                     }
                     slot.confidence = self.pose.confidence;
+                    if let Some(map) = self.model.confidence_map() {
+                        map.apply_all(&mut slot.confidence);
+                    }
                     heatmaps = true;
                 }
             }

@@ -5,7 +5,7 @@
 use egopose::camera::Calibration;
 use egopose::hal::recording::GroundTruth;
 use egopose::hal::{Frame, ImuSample, PixelFormat, PoseRecord, VoPose};
-use egopose::local::INPUT_SIDE;
+use egopose::local::{INPUT_SIDE, LocalModel};
 use egopose::pipeline::{
     CameraFix, CameraHealth, CameraTracker, Config, Inputs, Pipeline, heatmap_ring,
 };
@@ -137,8 +137,19 @@ pub fn drive<C: CameraTracker>(
     seed: u64,
     fate: impl Fn(u64) -> Fate,
 ) -> Vec<(usize, PoseRecord)> {
-    let calib = Calibration::default_egowholemocap();
     let det = noisy_detector(gt, seed, |s| fate(s) != Fate::NoTruth);
+    drive_model(cfg, gt, tracker, det, fate)
+}
+
+/// [`drive`] with any local model (`fate`'s `NoTruth` is then the model's business).
+pub fn drive_model<C: CameraTracker, M: LocalModel>(
+    cfg: &Config,
+    gt: &[GroundTruth],
+    tracker: C,
+    det: M,
+    fate: impl Fn(u64) -> Fate,
+) -> Vec<(usize, PoseRecord)> {
+    let calib = Calibration::default_egowholemocap();
     let mut ring = heatmap_ring();
     let mut pipe = Box::new(Pipeline::new(cfg, &calib, det, tracker, &mut ring));
     let px = scene_pixels();

@@ -437,6 +437,10 @@ impl<M: LocalModel> LocalModel for Modulo<M> {
         self.inner
             .infer(&frame.with_header(frame.seq() % self.n, frame.t_ns()), out)
     }
+
+    fn confidence_map(&self) -> Option<&egopose::local::ConfidenceMap> {
+        self.inner.confidence_map()
+    }
 }
 
 /// Counts every record by status; nothing is kept.
