@@ -189,4 +189,23 @@ pub fn text_inputs(data: &[u8]) {
     let _ = egopose::device::tum::parse_tum(t, "fuzz.txt");
     let _ = hal::faults::FaultPlan::parse(t, 1);
     let _ = egopose::device::session::parse_t_cam_imu(t);
+    // A detections file (`replay --detections`): every row it accepts is drawable.
+    if let Ok(rows) = egopose::tools::detections::parse_detections(t, "fuzz.csv") {
+        let calib = egopose::camera::Calibration::default_egowholemocap();
+        use egopose::local::LocalModel as _;
+        let frames: Vec<(u64, i64)> = rows.iter().map(|r| (r.frame, r.t_ns)).collect();
+        let mut model = egopose::tools::detections::DetectionsModel::new(rows, &calib);
+        let _ = model.check_frames(frames.iter().copied(), "fuzz.csv");
+        let s = egopose::local::INPUT_SIDE as u32;
+        let px = vec![128u8; (s * s) as usize];
+        let mut out = Box::new(egopose::local::LocalOutput::zeroed());
+        for &(seq, t) in frames.iter().take(4) {
+            let f = hal::Frame::new_checked(seq, t, s, s, s, hal::PixelFormat::Grey8, &px)
+                .expect("a crop-sized GREY8 frame");
+            model
+                .infer(&f, &mut out)
+                .expect("a row's frame has an output");
+            assert!(out.is_finite());
+        }
+    }
 }

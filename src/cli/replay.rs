@@ -28,12 +28,16 @@ use egopose::device::settings::Settings;
 use egopose::device::sink::{CsvSink, SinkSet, TumSink};
 use egopose::device::tract::{Precision, TractModel};
 use egopose::device::tum::write_pose;
-use egopose::fusion::Fusion;
+use egopose::fusion::{Fusion, FusionConfig};
 use egopose::hal::faults::{FaultCounts, FaultyFrames, FaultyImu, FaultyVo};
 use egopose::hal::recording::Recording;
 use egopose::hal::{Frame, PoseRecord, PoseSink, TrackStatus};
 use egopose::local::LocalModel;
 use egopose::pipeline::{CameraTracker, Config, Counters, Pipeline, Variant, heatmap_ring};
+#[cfg(feature = "tools")]
+use egopose::tools::detections::{
+    CaptureDetections, DetectionsModel, read_detections, write_detections,
+};
 #[cfg(feature = "tools")]
 use egopose::tools::sim::detector::{NoisyConfig, NoisyDetector};
 #[cfg(feature = "tools")]
@@ -52,6 +56,10 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --variant V          raw | smooth | no-local | no-global | full (default full)
   --detector D         model (default): the shipped local CNN in tract on the recorded frames
                        (evaluation mode a); noisy: synthesised from the ground truth (mode b)
+  --detections FILE    any detector's per-frame output as the local model: a CSV of
+                       frame,t_ns,j0_u,j0_v,j0_depth,j0_conf,...,j14_conf (docs/detections.md)
+  --write-detections FILE
+                       also write the local model's decoded output in that form (raw peaks)
   --precision P        the model's precision: f32 (default) or int8
   --confidence C       calibrated (default): the records' per-joint confidence is the shipped
                        model's calibration (probability within 100 mm, models/local/
@@ -96,6 +104,10 @@ struct Opts {
     precision: Precision,
     /// `--confidence raw`: the model's raw peaks, no calibration.
     raw_confidence: bool,
+    /// `--detections FILE`: a detector's output as the local model.
+    detections: Option<PathBuf>,
+    /// `--write-detections FILE`.
+    write_detections: Option<PathBuf>,
     camera: String,
     /// `--hop`, else the recording's `pipeline_hop`, else the default.
     hop: Option<usize>,
@@ -147,6 +159,8 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         detector: "model".into(),
         precision: Precision::F32,
         raw_confidence: false,
+        detections: None,
+        write_detections: None,
         camera: "fused".into(),
         hop: None,
         prepad: None,
@@ -180,6 +194,8 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
                 })?;
             }
             Long("detector") => o.detector = p.value()?.parse()?,
+            Long("detections") => o.detections = Some(p.value()?.into()),
+            Long("write-detections") => o.write_detections = Some(p.value()?.into()),
             Long("precision") => {
                 o.precision = match p.value()?.to_string_lossy().as_ref() {
                     "f32" => Precision::F32,
@@ -227,6 +243,18 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
     }
     if o.camera != "truth" && o.camera != "fused" {
         bail!("--camera {:?}: expected fused or truth", o.camera);
+    }
+    if o.detections.is_some() {
+        if o.detector != "model" {
+            bail!("--detections replaces the detector: give it without --detector");
+        }
+        o.detector = "file".into();
+    }
+    if !cfg!(feature = "tools") && (o.detections.is_some() || o.write_detections.is_some()) {
+        bail!(
+            "--detections and --write-detections are evaluation tools: this is a device build \
+             (build with feature `tools`)"
+        );
     }
     if !cfg!(feature = "tools") && (o.detector == "noisy" || o.camera == "truth") {
         bail!(
@@ -281,9 +309,9 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         },
         ..Config::DEFAULT
     };
-    let res = match (o.detector.as_str(), o.camera.as_str()) {
+    let res = match o.detector.as_str() {
         #[cfg(feature = "tools")]
-        ("noisy", cam) => {
+        "noisy" => {
             let base = NoisyConfig::MO2CAP2;
             let noisy = NoisyConfig {
                 sigma_m: base.sigma_m * o.noise_scale,
@@ -292,32 +320,33 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             };
             let truth = JointTruth::from_ground_truth(rec.ground_truth());
             let detector = NoisyDetector::new(&calib, noisy, o.seed, truth);
-            if cam == "truth" {
-                let tracker = TruthCamera::new(rec.ground_truth());
-                replay_with(&o, &rec, &calib, &cfg, detector, tracker, describe_camera)?
-            } else {
-                let tracker = Fusion::new(&fusion);
-                replay_with(&o, &rec, &calib, &cfg, detector, tracker, describe_camera)?
-            }
+            with_capture(&o, &rec, &calib, &cfg, &fusion, detector)?
         }
-        (_, cam) => {
+        #[cfg(feature = "tools")]
+        "file" => {
+            let path = o.detections.as_deref().expect("set with the detector");
+            let rows = read_detections(path)?;
+            let model = DetectionsModel::new(rows, &calib);
+            let missing = model.check_frames(
+                rec.frames().map(|f| (f.seq(), f.t_ns())),
+                &path.display().to_string(),
+            )?;
+            eprintln!(
+                "{}: detections for {} of {} frames (the others: invalid:model_failure)",
+                path.display(),
+                rec.frame_count().saturating_sub(missing),
+                rec.frame_count()
+            );
+            with_capture(&o, &rec, &calib, &cfg, &fusion, model)?
+        }
+        _ => {
             let mut model = TractModel::from_embedded(o.precision, &calib)
                 .context("loading the embedded local model")?;
             if o.raw_confidence {
                 model.set_confidence_map(None);
                 log::info!("--confidence raw: the records carry the heatmap peaks");
             }
-            match cam {
-                #[cfg(feature = "tools")]
-                "truth" => {
-                    let tracker = TruthCamera::new(rec.ground_truth());
-                    replay_with(&o, &rec, &calib, &cfg, model, tracker, describe_camera)?
-                }
-                _ => {
-                    let tracker = Fusion::new(&fusion);
-                    replay_with(&o, &rec, &calib, &cfg, model, tracker, describe_camera)?
-                }
-            }
+            with_capture(&o, &rec, &calib, &cfg, &fusion, model)?
         }
     };
     if let Some(p) = &o.gt {
@@ -482,6 +511,47 @@ fn describe_camera<C: DescribeCamera>(c: &C) -> Option<String> {
 
 /// The pipeline over `rec` with `model` and `tracker`, through the device's loop, into the pose
 /// CSV and (with `--traj`) the TUM file of the cameras used.
+/// [`with_camera`], keeping the model's decoded outputs for `--write-detections`.
+fn with_capture<M: LocalModel>(
+    o: &Opts,
+    rec: &Recording,
+    calib: &Calibration,
+    cfg: &Config,
+    fusion: &FusionConfig,
+    model: M,
+) -> Result<Replayed> {
+    #[cfg(feature = "tools")]
+    if let Some(path) = &o.write_detections {
+        let capture = CaptureDetections::new(model, calib);
+        let rows = Rc::clone(&capture.rows);
+        let res = with_camera(o, rec, calib, cfg, fusion, capture)?;
+        let mut w = create(path)?;
+        write_detections(&mut w, &rows.borrow())
+            .and_then(|()| w.flush())
+            .with_context(|| format!("writing {}", path.display()))?;
+        return Ok(res);
+    }
+    with_camera(o, rec, calib, cfg, fusion, model)
+}
+
+/// [`replay_with`] with the camera `--camera` names.
+fn with_camera<M: LocalModel>(
+    o: &Opts,
+    rec: &Recording,
+    calib: &Calibration,
+    cfg: &Config,
+    fusion: &FusionConfig,
+    model: M,
+) -> Result<Replayed> {
+    #[cfg(feature = "tools")]
+    if o.camera == "truth" {
+        let tracker = TruthCamera::new(rec.ground_truth());
+        return replay_with(o, rec, calib, cfg, model, tracker, describe_camera);
+    }
+    let tracker = Fusion::new(fusion);
+    replay_with(o, rec, calib, cfg, model, tracker, describe_camera)
+}
+
 fn replay_with<M: LocalModel, C: CameraTracker>(
     o: &Opts,
     rec: &Recording,

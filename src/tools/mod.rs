@@ -12,6 +12,7 @@
 //! - [`prior_windows`]: the motion priors' training windows.
 //! - [`split`], [`npy`], [`matv5`]: the train/test split file, NumPy arrays and MAT v5 files.
 //! - [`viz`], [`plot`]: an RGB canvas written as PNG, a bitmap font and plot axes.
+pub mod detections;
 pub mod eval;
 pub mod matv5;
 pub mod mocap;
