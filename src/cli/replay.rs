@@ -54,6 +54,7 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --jsonl TARGET       also write each record as a JSON line: a FILE, or udp:HOST:PORT
   --bvh FILE           also write the avatar as a BVH motion file, one frame per record
   --variant V          raw | smooth | no-local | no-global | full (default full)
+  --smooth-sigma X     the smooth row's Gaussian width, frames (default 1; within a segment)
   --detector D         model (default): the shipped local CNN in tract on the recorded frames
                        (evaluation mode a); noisy: synthesised from the ground truth (mode b)
   --detections FILE    any detector's per-frame output as the local model: a CSV of
@@ -104,6 +105,8 @@ struct Opts {
     precision: Precision,
     /// `--confidence raw`: the model's raw peaks, no calibration.
     raw_confidence: bool,
+    /// `--smooth-sigma X`.
+    smooth_sigma: Option<f32>,
     /// `--detections FILE`: a detector's output as the local model.
     detections: Option<PathBuf>,
     /// `--write-detections FILE`.
@@ -159,6 +162,7 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         detector: "model".into(),
         precision: Precision::F32,
         raw_confidence: false,
+        smooth_sigma: None,
         detections: None,
         write_detections: None,
         camera: "fused".into(),
@@ -221,6 +225,13 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
             Long("calib") => o.calib = Some(p.value()?.into()),
             Long("no-progress") => o.progress = false,
             Long("anchor") => o.anchor = true,
+            Long("smooth-sigma") => {
+                let v: f32 = p.value()?.parse()?;
+                if !(v.is_finite() && v > 0.0) {
+                    bail!("--smooth-sigma {v}: must be a positive number of frames");
+                }
+                o.smooth_sigma = Some(v);
+            }
             Long("global-w") => o.global_w.assign(&p.value()?.string()?)?,
             Long("local-w") => o.local_w.assign(&p.value()?.string()?)?,
             Long("fusion-set") => o.fusion_set.push(p.value()?.string()?),
@@ -298,6 +309,9 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         hop: o.hop.unwrap_or(Config::DEFAULT.hop),
         prepad: o.prepad.unwrap_or(Config::DEFAULT.prepad),
         anchor_emitted: o.anchor,
+        smooth_sigma_frames: o
+            .smooth_sigma
+            .unwrap_or(Config::DEFAULT.smooth_sigma_frames),
         frame_period_ns: frame_period_ns(&rec),
         local: egopose::solve::Config {
             weights: o.local_w,

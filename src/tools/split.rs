@@ -1,8 +1,8 @@
 //! The clip split of `models/train/split.toml`: which mocap clips no model trains on.
 //!
 //! A TOML file of `[[val]]` tables, each `clip = "source/file"` (relative to the shared data
-//! folder) and `reason = "..."` (why it was held out; the local model's evaluation groups clips
-//! into motion types by it). Every reader of the split (the priors' window export, the local
+//! folder), `reason = "..."` (why it was held out; the local model's evaluation groups clips
+//! into motion types by it) and `role = "tune"` or `"report"` ([`Role`]). Every reader of the split (the priors' window export, the local
 //! model's and the solver's evaluations) goes through [`Split::read`]: an unknown key, a missing
 //! `clip`, a clip listed twice or an empty split is an error naming the file and the clip.
 
@@ -17,6 +17,21 @@ pub struct SplitClip {
     /// Why it was held out.
     #[serde(default)]
     pub reason: String,
+    /// What the clip may be used for (module doc).
+    pub role: Role,
+}
+
+/// What a held-out clip may be used for. Every tuning step (weights, thresholds, the fusion's
+/// settings, the confidence map) looks only at `tune` clips; the README's and the docs' numbers
+/// come from `report` clips, which nothing is chosen on. (The models' training never sees
+/// either: both are held out of it.)
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Role {
+    /// Tuning may look at it.
+    Tune,
+    /// Reported only.
+    Report,
 }
 
 impl SplitClip {
@@ -103,6 +118,14 @@ impl Split {
         self.val.iter().map(|c| c.clip.as_str())
     }
 
+    /// The clip paths of one role, in file order.
+    pub fn clips_of(&self, role: Role) -> impl Iterator<Item = &str> {
+        self.val
+            .iter()
+            .filter(move |c| c.role == role)
+            .map(|c| c.clip.as_str())
+    }
+
     /// Whether a clip of this file name is held out.
     pub fn holds_file(&self, file_name: &str) -> bool {
         self.val.iter().any(|c| c.file_name() == file_name)
@@ -125,6 +148,9 @@ mod tests {
             .find(|c| c.clip == "cmu_cc3/003_02.bvh")
             .unwrap();
         assert_eq!(walk.motion_type(), "locomotion");
+        assert_eq!(walk.role, Role::Report);
+        assert_eq!(s.clips_of(Role::Tune).count(), 14);
+        assert_eq!(s.clips_of(Role::Report).count(), 11);
     }
 
     #[test]
@@ -139,8 +165,12 @@ mod tests {
         );
         assert!(e("[[val]]\nreason = \"x\"").contains("missing field `clip`"));
         assert_eq!(
-            e("[[val]]\nclip = \"a/b\"\n[[val]]\nclip = \"a/b\""),
+            e("[[val]]\nclip = \"a/b\"\nrole = \"tune\"\n[[val]]\nclip = \"a/b\"\nrole = \"tune\""),
             "s.toml: clip \"a/b\" listed twice (entries 1 and 2)"
         );
+        // Every clip says what it may be used for, in words the file's doc names.
+        assert!(e("[[val]]\nclip = \"a/b\"").contains("missing field `role`"));
+        let bad_role = e("[[val]]\nclip = \"a/b\"\nrole = \"train\"");
+        assert!(bad_role.contains("unknown variant `train`"), "{bad_role}");
     }
 }

@@ -559,6 +559,7 @@ mod tests {
             crate::tools::split::SplitClip {
                 clip: "x/y.bvh".into(),
                 reason: reason.into(),
+                role: crate::tools::split::Role::Report,
             }
             .motion_type()
         };

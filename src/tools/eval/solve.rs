@@ -15,8 +15,10 @@
 //! keypoint-reprojection and no-prior solves. Metrics from [`crate::metrics`]: PA-MPJPE, MPJPE
 //! (camera frame) and jitter (m/s²).
 //!
-//! Tuning vs reporting: [`Part::Tune`] uses the even-numbered clips of the split,
-//! [`Part::Report`] the odd-numbered ones.
+//! Tuning vs reporting: [`Part::Tune`] uses the split's `role = "tune"` clips,
+//! [`Part::Report`] its `role = "report"` ones ([`crate::tools::split::Role`]). Until issue 17
+//! the halves were the even- and odd-numbered clips; the report half then held 94_08, on which
+//! the fusion's tilt prior had been tuned, so it moved to the tune clips.
 #![allow(clippy::needless_range_loop)] // (frame, joint) index math over parallel arrays
 
 use std::fmt;
@@ -38,15 +40,16 @@ use crate::solve::{Config, HeatmapView, NoPrior, Observation, Solver, Status, We
 use crate::tools::mocap::{ImportOptions, import_path};
 use crate::tools::prior_windows::source_fps_override;
 use crate::tools::sim::detector::{NoisyConfig, NoisyDetector};
+use crate::tools::split::Role;
 use crate::tools::split::Split;
 use crate::tools::truth::JointTruth;
 
 /// Which clips of the split.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Part {
-    /// The even-numbered clips (weights are chosen on these).
+    /// The split's `tune` clips (weights are chosen on these).
     Tune,
-    /// The odd-numbered clips.
+    /// The split's `report` clips.
     Report,
     /// Every clip.
     All,
@@ -63,10 +66,10 @@ impl Part {
         }
     }
 
-    fn takes(self, i: usize) -> bool {
+    fn takes(self, role: Role) -> bool {
         match self {
-            Part::Tune => i.is_multiple_of(2),
-            Part::Report => !i.is_multiple_of(2),
+            Part::Tune => role == Role::Tune,
+            Part::Report => role == Role::Report,
             Part::All => true,
         }
     }
@@ -216,10 +219,10 @@ impl Row {
 pub fn evaluate(o: &SolveEvalOptions) -> Result<SolveEvalReport> {
     let split = Split::read(&o.split)?;
     let clips: Vec<&str> = split
-        .clips()
-        .enumerate()
-        .filter(|(i, _)| o.part.takes(*i))
-        .map(|(_, c)| c)
+        .val
+        .iter()
+        .filter(|c| o.part.takes(c.role))
+        .map(|c| c.clip.as_str())
         .collect();
     let calib = Calibration::default_egowholemocap();
     let crop = CropMap::new(&calib, INPUT_SIDE as u32);
@@ -391,7 +394,7 @@ mod tests {
         let split = dir.join("split.toml");
         std::fs::write(
             &split,
-            "[[val]]\nclip = \"cmu_131_01_bvh11.bvh\"\nreason = \"walk\"\n",
+            "[[val]]\nclip = \"cmu_131_01_bvh11.bvh\"\nreason = \"walk\"\nrole = \"report\"\n",
         )
         .unwrap();
         let o = SolveEvalOptions {

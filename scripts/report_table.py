@@ -1,0 +1,175 @@
+#!/usr/bin/env python3
+"""The paper's table on the split's report clips, over seeds (issue 17): mean ± sd.
+
+Every held-out clip of models/train/split.toml has a role: `tune` (any choice may look at it)
+or `report` (the README's numbers; nothing is chosen on them). For each clip of the chosen role
+that lasts at least --min-seconds (the jog and run clips of 0.8-1.3 s are too short for a
+segment pipeline and its fusion to settle), each seed and each detector (noisy: mode b; model:
+the shipped CNN in tract, mode a), `egopose sim` records a session, `egopose replay` replays it
+once per row with the fused camera, and `egopose eval PRED GT --json` scores it. Per seed the
+clips are pooled frame-weighted (each metric is a mean over frames); the table gives the mean
+and the sample sd over seeds of each pooled metric and of each row's change against raw.
+
+--sweep-smooth S...: only the raw and +Smooth rows, once per smoothing width S (frames), to
+choose +Smooth's width on the tune clips like the method's weights (`--role tune`).
+
+Deterministic from the seeds; sessions and replays are kept in --work and reused. Progress on
+stderr.
+
+Usage: python3 scripts/report_table.py [--role report] [--seeds 1 2 3] [--detectors noisy model]
+       [--smooth-sigma X] [--work out/report]
+(needs a release build: cargo build --release; the clips from ../shared/data)
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tomllib
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+EXE = os.path.join(ROOT, "target", "release", "egopose")
+DATA = os.path.join(ROOT, "..", "shared", "data")
+ROWS = ["raw", "smooth", "no-local", "no-global", "full"]
+NAMES = {"raw": "local + VO (raw)", "smooth": "+ Gaussian smoothing", "no-local": "w/o local optim.",
+         "no-global": "w/o global optim.", "full": "full method"}
+METRICS = ["global_mpjpe", "pa_mpjpe", "ba_mpjpe"]
+# The smooth row's width (frames), chosen on the tune clips with --sweep-smooth (mode a, the
+# CNN, seeds 1-3; docs/eval.md, "Report clips").
+SMOOTH_SIGMA = 2.0
+
+
+def run(cmd):
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        sys.exit(f"{' '.join(cmd)}: {r.stdout}{r.stderr}")
+    return r.stdout
+
+
+def clips_of(role):
+    split = tomllib.load(open(os.path.join(ROOT, "models", "train", "split.toml"), "rb"))
+    return [c["clip"] for c in split["val"] if c["role"] == role]
+
+
+def session(work, clip, seed):
+    name = os.path.splitext(os.path.basename(clip))[0]
+    d = os.path.join(work, f"{name}_s{seed}")
+    os.makedirs(d, exist_ok=True)
+    rec = os.path.join(d, "session.mcap")
+    if not os.path.exists(rec):
+        print(f"sim {clip} seed {seed}", file=sys.stderr, flush=True)
+        run([EXE, "sim", os.path.join(DATA, clip), "--seed", str(seed), "--out", rec + ".tmp"])
+        os.rename(rec + ".tmp", rec)
+    return d, rec
+
+
+def replay(d, rec, clip, seed, det, row, sigma):
+    """The pose CSV of one row (made if missing); the first replay also writes gt.csv."""
+    gt = os.path.join(d, "gt.csv")
+    tag = f"{det}_{row}" + (f"_sg{sigma:g}" if row == "smooth" else "")
+    pred = os.path.join(d, tag + ".csv")
+    if not os.path.exists(pred):
+        print(f"replay {clip} seed {seed} {det} {tag}", file=sys.stderr, flush=True)
+        extra = ["--gt", gt] if not os.path.exists(gt) else []
+        if row == "smooth":
+            extra += ["--smooth-sigma", str(sigma)]
+        run([EXE, "replay", rec, "--variant", row, "--detector", det, "--seed", str(seed),
+             "--no-progress", "--out", pred + ".tmp", *extra])
+        os.rename(pred + ".tmp", pred)
+    return pred
+
+
+def score(work, clip, seed, det, rows, min_frames):
+    """{label: [Global, PA, BA] mm}, 'frames': n} over the frames every row scores (`egopose
+    eval --gt --row ... --json`), or None for a clip that is too short. `rows`: (label,
+    variant, sigma)."""
+    d, rec = session(work, clip, seed)
+    preds = [(label, replay(d, rec, clip, seed, det, v, sg)) for label, v, sg in rows]
+    gt = os.path.join(d, "gt.csv")
+    if sum(1 for _ in open(gt)) - 1 < min_frames:
+        return None
+    key = "eval_" + det + "_" + "_".join(os.path.basename(p)[:-4] for _, p in preds) + ".json"
+    js = os.path.join(d, key)
+    if not os.path.exists(js):
+        cmd = [EXE, "eval", "--gt", gt, "--json"]
+        for label, p in preds:
+            cmd += ["--row", f"{label}={p}"]
+        open(js, "w").write(run(cmd))
+    r = json.load(open(js))["runs"][0]
+    out = {row["name"]: np.array([row["metrics"][m] for m in METRICS]) for row in r["rows"]}
+    out["frames"] = r["frames_common"]
+    return out
+
+
+def pooled(work, clips, seed, det, rows, min_frames):
+    """{label: pooled [Global, PA, BA]}, frames, clips used: frame-weighted over the clips."""
+    tot, n, used = {}, 0, []
+    for c in clips:
+        s = score(work, c, seed, det, rows, min_frames)
+        if s is None:
+            continue
+        f = s.pop("frames")
+        for k, v in s.items():
+            tot[k] = tot.get(k, 0) + f * v
+        n += f
+        used.append(c)
+    return {k: v / n for k, v in tot.items()}, n, used
+
+
+def pm(x):
+    x = np.asarray(x)
+    return f"{x.mean():.1f} ± {x.std(ddof=1):.1f}" if len(x) > 1 else f"{x.mean():.1f}"
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--role", default="report", choices=["tune", "report"])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--detectors", nargs="+", default=["noisy", "model"])
+    ap.add_argument("--smooth-sigma", type=float, default=SMOOTH_SIGMA)
+    ap.add_argument("--sweep-smooth", type=float, nargs="*")
+    ap.add_argument("--min-seconds", type=float, default=3.0)
+    ap.add_argument("--work", default=os.path.join(ROOT, "out", "report"))
+    a = ap.parse_args()
+    clips = clips_of(a.role)
+    min_frames = int(a.min_seconds * 25)
+    for det in a.detectors:
+        if a.sweep_smooth:
+            rows = [("raw", "raw", 0)] + [(f"smooth{sg:g}", "smooth", sg) for sg in a.sweep_smooth]
+            per_seed = [pooled(a.work, clips, s, det, rows, min_frames) for s in a.seeds]
+            print(f"**{det}**, {len(per_seed[0][2])} {a.role} clips, {per_seed[0][1]} common "
+                  f"frames per seed, seeds {a.seeds}: pooled MPJPEs, mean ± sd over seeds")
+            print()
+            print("| row | Global mm | PA mm | BA mm |")
+            print("|---|---|---|---|")
+            for label, v, sg in rows:
+                vals = np.array([p[0][label] for p in per_seed])
+                name = "raw" if v == "raw" else f"+Smooth sigma {sg:g} frames"
+                print(f"| {name} | " + " | ".join(pm(vals[:, i]) for i in range(3)) + " |")
+            print()
+            continue
+        rows = [(r, r, a.smooth_sigma) for r in ROWS]
+        per_seed = [pooled(a.work, clips, s, det, rows, min_frames) for s in a.seeds]
+        n, used = per_seed[0][1], per_seed[0][2]
+        print(f"**{'mode (b), the noisy detector' if det == 'noisy' else 'mode (a), the shipped CNN'}**"
+              f": {len(used)} {a.role} clips ({', '.join(used)}), {n} common frames (seed "
+              f"{a.seeds[0]}), seeds {a.seeds}, fused camera; +Smooth sigma {a.smooth_sigma:g} "
+              f"frames; mean ± sd over seeds")
+        print()
+        print("| row | Global mm | vs raw | PA mm | vs raw | BA mm | vs raw |")
+        print("|---|---|---|---|---|---|---|")
+        raw = np.array([p[0]["raw"] for p in per_seed])
+        for r in ROWS:
+            v = np.array([p[0][r] for p in per_seed])
+            gain = 100 * (v - raw) / raw
+            cells = []
+            for i in range(3):
+                cells += [pm(v[:, i]), "--" if r == "raw" else pm(gain[:, i]) + " %"]
+            print(f"| {NAMES[r]} | " + " | ".join(cells) + " |")
+        print()
+
+
+if __name__ == "__main__":
+    main()
