@@ -54,7 +54,7 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --jsonl TARGET       also write each record as a JSON line: a FILE, or udp:HOST:PORT
   --bvh FILE           also write the avatar as a BVH motion file, one frame per record
   --variant V          raw | smooth | no-local | no-global | full (default full)
-  --smooth-sigma X     the smooth row's Gaussian width, frames (default 1; within a segment)
+  --smooth-sigma X     the smooth row's Gaussian width, frames (default 2, tuned; within a segment)
   --detector D         model (default): the shipped local CNN in tract on the recorded frames
                        (evaluation mode a); noisy: synthesised from the ground truth (mode b)
   --detections FILE    any detector's per-frame output as the local model: a CSV of

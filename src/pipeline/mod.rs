@@ -214,7 +214,10 @@ pub struct Config {
     /// emitted at its own tick instead of waiting `B − 1` periods for its segment to fill.
     /// With `hop` = 1 every frame is then emitted at its own tick (module doc, Latency).
     pub prepad: bool,
-    /// Width of the +Smooth row's Gaussian, frames ([`Variant::Smooth`] only).
+    /// Width of the +Smooth row's Gaussian, frames ([`Variant::Smooth`] only). 2 frames was
+    /// chosen on the split's tune clips with the shipped CNN, 3 seeds, as the method's weights
+    /// were chosen on tune clips (`scripts/report_table.py --role tune --sweep-smooth`; PA-MPJPE
+    /// 80.7 / 79.8 / 79.3 / 79.3 mm at 1 / 1.5 / 2 / 3 frames, Global best at 1.5-2).
     pub smooth_sigma_frames: f32,
 }
 
@@ -231,7 +234,7 @@ impl Config {
         global: Config::GLOBAL_SOLVE,
         frame_period_ns: 40_000_000,
         prepad: false,
-        smooth_sigma_frames: 1.0,
+        smooth_sigma_frames: 2.0,
     };
 }
 

@@ -211,7 +211,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         "note: CMU 131_01 is a training clip (the motion priors and the CNN trained on it; the \
          fusion and the global solve's weights were tuned on it), so these tables show that the \
          pipeline works, not how well: the numbers on held-out report clips, over 3 seeds, are \
-         in the README (Validation clips; python3 scripts/report_table.py)"
+         in the README (Report clips; python3 scripts/report_table.py)"
     );
     Ok(())
 }
