@@ -65,16 +65,23 @@ def session(work, clip, seed):
     return d, rec
 
 
+FULL_ARGS = []
+
+
 def replay(d, rec, clip, seed, det, row, sigma):
     """The pose CSV of one row (made if missing); the first replay also writes gt.csv."""
     gt = os.path.join(d, "gt.csv")
     tag = f"{det}_{row}" + (f"_sg{sigma:g}" if row == "smooth" else "")
+    extra_full = FULL_ARGS if row == "full" else []
+    if extra_full:
+        tag += "_" + "".join(c if c.isalnum() or c in ".=" else "_" for c in "_".join(extra_full))
     pred = os.path.join(d, tag + ".csv")
     if not os.path.exists(pred):
         print(f"replay {clip} seed {seed} {det} {tag}", file=sys.stderr, flush=True)
         extra = ["--gt", gt] if not os.path.exists(gt) else []
         if row == "smooth":
             extra += ["--smooth-sigma", str(sigma)]
+        extra += extra_full
         run([EXE, "replay", rec, "--variant", row, "--detector", det, "--seed", str(seed),
              "--no-progress", "--out", pred + ".tmp", *extra])
         os.rename(pred + ".tmp", pred)
@@ -132,7 +139,13 @@ def main():
     ap.add_argument("--sweep-smooth", type=float, nargs="*")
     ap.add_argument("--min-seconds", type=float, default=3.0)
     ap.add_argument("--work", default=os.path.join(ROOT, "out", "report"))
+    ap.add_argument("--full-args", default="",
+                    help="extra replay arguments of the full row, one string (e.g. "
+                         "--full-args='--local-w heatmap=0.03'), for choosing the solve's "
+                         "settings on the tune clips")
+    ap.add_argument("--rows", nargs="+", default=ROWS)
     a = ap.parse_args()
+    FULL_ARGS.extend(a.full_args.split())
     clips = clips_of(a.role)
     min_frames = int(a.min_seconds * 25)
     for det in a.detectors:
@@ -150,7 +163,7 @@ def main():
                 print(f"| {name} | " + " | ".join(pm(vals[:, i]) for i in range(3)) + " |")
             print()
             continue
-        rows = [(r, r, a.smooth_sigma) for r in ROWS]
+        rows = [(r, r, a.smooth_sigma) for r in a.rows]
         per_seed = [pooled(a.work, clips, s, det, rows, min_frames) for s in a.seeds]
         n, used = per_seed[0][1], per_seed[0][2]
         print(f"**{'mode (b), the noisy detector' if det == 'noisy' else 'mode (a), the shipped CNN'}**"
@@ -161,7 +174,7 @@ def main():
         print("| row | Global mm | vs raw | PA mm | vs raw | BA mm | vs raw |")
         print("|---|---|---|---|---|---|---|")
         raw = np.array([p[0]["raw"] for p in per_seed])
-        for r in ROWS:
+        for r in a.rows:
             v = np.array([p[0][r] for p in per_seed])
             gain = 100 * (v - raw) / raw
             cells = []
