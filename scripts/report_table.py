@@ -6,7 +6,9 @@ or `report` (the README's numbers; nothing is chosen on them). For each clip of 
 that lasts at least --min-seconds (the jog and run clips of 0.8-1.3 s are too short for a
 segment pipeline and its fusion to settle), each seed and each detector (noisy: mode b; model:
 the shipped CNN in tract, mode a), `egopose sim` records a session, `egopose replay` replays it
-once per row with the fused camera, and `egopose eval PRED GT --json` scores it. Per seed the
+once per row with the fused camera, and `egopose eval --gt --row ... --json` scores it (every
+row on the same frames; Global MPJPE with the paper's similarity alignment per 100-frame
+window, and beside it rigid-aligned, which keeps a wrong metric scale in the error). Per seed the
 clips are pooled frame-weighted (each metric is a mean over frames); the table gives the mean
 and the sample sd over seeds of each pooled metric and of each row's change against raw.
 
@@ -35,7 +37,7 @@ DATA = os.path.join(ROOT, "..", "shared", "data")
 ROWS = ["raw", "smooth", "no-local", "no-global", "full"]
 NAMES = {"raw": "local + VO (raw)", "smooth": "+ Gaussian smoothing", "no-local": "w/o local optim.",
          "no-global": "w/o global optim.", "full": "full method"}
-METRICS = ["global_mpjpe", "pa_mpjpe", "ba_mpjpe"]
+METRICS = ["global_mpjpe", "pa_mpjpe", "ba_mpjpe", "global_rigid_mpjpe"]
 # The smooth row's width (frames), chosen on the tune clips with --sweep-smooth (mode a, the
 # CNN, seeds 1-3; docs/eval.md, "Report clips").
 SMOOTH_SIGMA = 2.0
@@ -97,7 +99,7 @@ def score(work, clip, seed, det, rows, min_frames):
     gt = os.path.join(d, "gt.csv")
     if sum(1 for _ in open(gt)) - 1 < min_frames:
         return None
-    key = "eval_" + det + "_" + "_".join(os.path.basename(p)[:-4] for _, p in preds) + ".json"
+    key = "eval2_" + det + "_" + "_".join(os.path.basename(p)[:-4] for _, p in preds) + ".json"
     js = os.path.join(d, key)
     if not os.path.exists(js):
         cmd = [EXE, "eval", "--gt", gt, "--json"]
@@ -171,14 +173,14 @@ def main():
               f"{a.seeds[0]}), seeds {a.seeds}, fused camera; +Smooth sigma {a.smooth_sigma:g} "
               f"frames; mean ± sd over seeds")
         print()
-        print("| row | Global mm | vs raw | PA mm | vs raw | BA mm | vs raw |")
-        print("|---|---|---|---|---|---|---|")
+        print("| row | Global mm | vs raw | PA mm | vs raw | BA mm | vs raw | Global, rigid mm | vs raw |")
+        print("|---|---|---|---|---|---|---|---|---|")
         raw = np.array([p[0]["raw"] for p in per_seed])
         for r in a.rows:
             v = np.array([p[0][r] for p in per_seed])
             gain = 100 * (v - raw) / raw
             cells = []
-            for i in range(3):
+            for i in range(4):
                 cells += [pm(v[:, i]), "--" if r == "raw" else pm(gain[:, i]) + " %"]
             print(f"| {NAMES[r]} | " + " | ".join(cells) + " |")
         print()

@@ -27,6 +27,9 @@
 //!   number of frames, because the result is the mean over all joints of all frames, not a mean
 //!   of window means. A short last window is easier to align than a full one; callers that care
 //!   can read the window count and tail length ([`WindowLayout`]).
+//!   [`global_window_with`] with [`Align::Rigid`] gives the rigid-aligned variant (rotation and
+//!   translation only): it keeps a wrong metric scale in the error, which the paper's
+//!   similarity alignment forgives.
 //!
 //! Temporal measures ([`motion`]): jitter (mean joint acceleration magnitude, m/s^2) and foot
 //! skate (horizontal foot motion while the ground truth foot is in contact, m per frame).
@@ -313,8 +316,20 @@ pub fn global_window(
     gt: &[Pose],
     first_frame: usize,
 ) -> Result<(Similarity, f64), MetricError> {
+    global_window_with(pred, gt, first_frame, Align::Similarity)
+}
+
+/// [`global_window`] with the alignment `align`: [`Align::Rigid`] keeps the prediction's
+/// scale (a rigid-aligned Global MPJPE, which charges a wrong metric scale), where the paper's
+/// similarity removes it.
+pub fn global_window_with(
+    pred: &[Pose],
+    gt: &[Pose],
+    first_frame: usize,
+    align: Align,
+) -> Result<(Similarity, f64), MetricError> {
     check_pair(pred, gt)?;
-    let t = fit_similarity_frames(pred, gt)
+    let t = procrustes::fit_frames(pred, gt, align)
         .map_err(|_| MetricError::DegeneratePrediction { frame: first_frame })?;
     let mut sum = 0.0;
     for (p, g) in pred.iter().zip(gt) {
@@ -430,5 +445,25 @@ mod tests {
         let (fit, err) = pa_frame(&MEAN3D_CAM, &gt, 0).unwrap();
         assert!((fit.scale - 0.8).abs() < 1e-6);
         assert!(err < 1e-6, "{err}");
+    }
+
+    #[test]
+    fn rigid_global_window_charges_the_scale_the_similarity_forgives() {
+        let gt = [MEAN3D_CAM; 4];
+        let t = Similarity {
+            scale: 1.2,
+            rotation: DMat3::from_quat(DQuat::from_rotation_z(0.7)),
+            translation: DVec3::new(0.3, -1.0, 2.0),
+        };
+        let pred = gt.map(|p| moved(&p, &t));
+        let (_, sim) = global_window(&pred, &gt, 0).unwrap();
+        let (fit, rigid) = global_window_with(&pred, &gt, 0, Align::Rigid).unwrap();
+        assert!(sim < 1e-6, "{sim}");
+        assert_eq!(fit.scale, 1.0);
+        // A 20 % scale error leaves each joint off by 20 % of its distance from the centroid
+        // (after the best rotation and translation): about 20 % of the skeleton's spread.
+        assert!(rigid > 0.02 && rigid < 0.2, "{rigid}");
+        let (_, same) = global_window_with(&gt, &gt, 0, Align::Rigid).unwrap();
+        assert!(same < 1e-9);
     }
 }

@@ -20,11 +20,16 @@ where
 /// joints (the alignment of a Global MPJPE window). Lengths must match (extra frames of the
 /// longer slice are ignored; [`super::global_window`] checks them).
 pub fn fit_similarity_frames(pred: &[Pose], gt: &[Pose]) -> Result<Similarity, AlignError> {
+    fit_frames(pred, gt, Align::Similarity)
+}
+
+/// [`fit_similarity_frames`] with the alignment `align` (rigid: no scale, scale 1).
+pub fn fit_frames(pred: &[Pose], gt: &[Pose], align: Align) -> Result<Similarity, AlignError> {
     let pairs = pred
         .iter()
         .zip(gt)
         .flat_map(|(p, g)| p.iter().zip(g.iter()).map(|(a, b)| (v(*a), v(*b))));
-    fit_similarity_points(pairs)
+    umeyama_pairs(pairs, align)
 }
 
 #[cfg(test)]

@@ -28,8 +28,8 @@ Global MPJPE, PA-MPJPE, BA-MPJPE and MPJPE (mm), jitter and foot skate of PRED a
 pose CSVs (frame,t_ns,status,j0_x,...,j14_z; world frame, metres). Rows are matched by frame.
 Frames whose status is invalid:* (in either file) are left out unless --include-invalid.
 
-  --json             print one JSON object (keys global_mpjpe, pa_mpjpe, ba_mpjpe, mpjpe in mm,
-                     and the rest of the table)
+  --json             print one JSON object (keys global_mpjpe, global_rigid_mpjpe, pa_mpjpe,
+                     ba_mpjpe, mpjpe in mm, and the rest of the table)
   --window N         Global MPJPE window in frames (default 100, as in the paper)
   --fps F            frame rate for jitter and foot skate (default: from GT's t_ns)
   --include-invalid  evaluate invalid rows too
@@ -237,6 +237,10 @@ pub fn print_table(r: &EvalReport) {
     row(
         &format!("Global MPJPE (mm, {}-frame)", r.window_frames),
         format!("{:.2}", r.global_mpjpe),
+    );
+    row(
+        "Global MPJPE, rigid (mm)",
+        format!("{:.2}", r.global_rigid_mpjpe),
     );
     row("PA-MPJPE (mm)", format!("{:.2}", r.pa_mpjpe));
     row("BA-MPJPE (mm)", format!("{:.2}", r.ba_mpjpe));

@@ -28,10 +28,11 @@ use serde::Serialize;
 use glam::DVec3;
 
 use crate::device::csv::{PoseRow, status_str};
+use crate::geometry::Align;
 use crate::hal::TrackStatus;
 use crate::metrics::{
-    Accum, FootContact, FootSkate, MetricError, Pose, ba_mpjpe, foot_skate, global_window, jitter,
-    mpjpe, pa_frame, pa_mpjpe, v,
+    Accum, FootContact, FootSkate, MetricError, Pose, ba_mpjpe, foot_skate, global_window,
+    global_window_with, jitter, mpjpe, pa_frame, pa_mpjpe, v,
 };
 use crate::skeleton::NUM_JOINTS;
 
@@ -64,6 +65,8 @@ impl Default for EvalOptions {
 pub struct EvalReport {
     /// Global MPJPE, mm.
     pub global_mpjpe: f64,
+    /// Global MPJPE with each window aligned rigidly (rotation and translation, no scale), mm.
+    pub global_rigid_mpjpe: f64,
     /// PA-MPJPE, mm.
     pub pa_mpjpe: f64,
     /// BA-MPJPE, mm.
@@ -291,11 +294,16 @@ pub fn evaluate(pred: &[PoseRow], gt: &[PoseRow], opt: &EvalOptions) -> Result<E
 
     // Global MPJPE over blocks of frame numbers.
     let (mut sum, mut n, mut windows, mut last) = (0.0, 0usize, 0usize, 0usize);
+    let mut sum_rigid = 0.0;
     for (start, end) in prep.windows(opt.window) {
         let (_, e) = global_window(&p[start..end], &g[start..end], start)
             .map_err(&ctx)
             .context("Global MPJPE")?;
+        let (_, er) = global_window_with(&p[start..end], &g[start..end], start, Align::Rigid)
+            .map_err(&ctx)
+            .context("Global MPJPE, rigid")?;
         sum += e * (end - start) as f64;
+        sum_rigid += er * (end - start) as f64;
         n += end - start;
         windows += 1;
         last = end - start;
@@ -319,6 +327,7 @@ pub fn evaluate(pred: &[PoseRow], gt: &[PoseRow], opt: &EvalOptions) -> Result<E
 
     Ok(EvalReport {
         global_mpjpe: 1000.0 * sum / n as f64,
+        global_rigid_mpjpe: 1000.0 * sum_rigid / n as f64,
         pa_mpjpe: 1000.0 * pa_m,
         ba_mpjpe: 1000.0 * ba_m,
         mpjpe: 1000.0 * mpjpe_m,

@@ -287,6 +287,8 @@ impl RunData {
 pub struct RowMetrics {
     /// Global MPJPE, mm.
     pub global_mpjpe: f64,
+    /// Global MPJPE, windows aligned rigidly (no scale), mm.
+    pub global_rigid_mpjpe: f64,
     /// PA-MPJPE, mm.
     pub pa_mpjpe: f64,
     /// BA-MPJPE, mm.
@@ -313,6 +315,7 @@ impl From<&EvalReport> for RowMetrics {
     fn from(r: &EvalReport) -> Self {
         RowMetrics {
             global_mpjpe: r.global_mpjpe,
+            global_rigid_mpjpe: r.global_rigid_mpjpe,
             pa_mpjpe: r.pa_mpjpe,
             ba_mpjpe: r.ba_mpjpe,
             mpjpe: r.mpjpe,
@@ -351,6 +354,7 @@ impl RowMetrics {
         };
         Some(RowMetrics {
             global_mpjpe: by_frames(|m| m.global_mpjpe),
+            global_rigid_mpjpe: by_frames(|m| m.global_rigid_mpjpe),
             pa_mpjpe: by_frames(|m| m.pa_mpjpe),
             ba_mpjpe: by_frames(|m| m.ba_mpjpe),
             mpjpe: by_frames(|m| m.mpjpe),
