@@ -107,7 +107,8 @@ pub fn parse_status(s: &str) -> Result<TrackStatus, String> {
     }
 }
 
-/// A pose CSV that could not be read.
+/// A CSV file (the pose CSV, or another fixed-column format such as a detections file) that
+/// could not be read.
 #[derive(Debug)]
 pub struct CsvError {
     /// The file (or the name given to [`parse_pose_csv`]).
@@ -118,6 +119,9 @@ pub struct CsvError {
     pub column: usize,
     /// What is wrong.
     pub message: String,
+    /// The format's name of a 0-based column, for the message ([`column_name`] for the pose
+    /// CSV).
+    pub column_names: fn(usize) -> String,
 }
 
 impl std::fmt::Display for CsvError {
@@ -129,7 +133,7 @@ impl std::fmt::Display for CsvError {
                 f,
                 "{}:{l}: column {c} ({}): {}",
                 self.file,
-                column_name(c - 1),
+                (self.column_names)(c - 1),
                 self.message
             ),
         }
@@ -140,14 +144,67 @@ impl std::error::Error for CsvError {}
 
 /// Reads a pose CSV file.
 pub fn read_pose_csv(path: &Path) -> Result<Vec<PoseRow>, CsvError> {
+    let (text, name) = read_text(path, column_name)?;
+    parse_pose_csv(&text, &name)
+}
+
+/// A CSV file's text and its name for messages; a file that cannot be read is a [`CsvError`]
+/// naming it (`column_names`: the format's, for [`CsvError::column_names`]).
+pub fn read_text(
+    path: &Path,
+    column_names: fn(usize) -> String,
+) -> Result<(String, String), CsvError> {
     let name = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|e| CsvError {
         file: name.clone(),
         line: 0,
         column: 0,
         message: format!("cannot read: {e}"),
+        column_names,
     })?;
-    parse_pose_csv(&text, &name)
+    Ok((text, name))
+}
+
+/// The text's lines numbered from 1, a `\r` before each `\n` dropped.
+pub fn numbered_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+    text.split('\n')
+        .enumerate()
+        .map(|(i, l)| (i + 1, l.strip_suffix('\r').unwrap_or(l)))
+}
+
+/// Checks a header line against `expected`: the first field that differs is named (line 1,
+/// its column), else a wrong count of columns. `err(line, column, message)` makes the error.
+pub fn check_header(
+    h: &str,
+    expected: &str,
+    err: impl Fn(usize, usize, String) -> CsvError,
+) -> Result<(), CsvError> {
+    if h == expected {
+        return Ok(());
+    }
+    let got: Vec<&str> = h.split(',').collect();
+    for (i, want) in expected.split(',').enumerate() {
+        match got.get(i) {
+            Some(g) if *g == want => {}
+            Some(g) => {
+                return Err(err(
+                    1,
+                    i + 1,
+                    format!("header has {g:?}, expected {want:?}"),
+                ));
+            }
+            None => break,
+        }
+    }
+    Err(err(
+        1,
+        0,
+        format!(
+            "header has {} columns, expected {}",
+            got.len(),
+            expected.split(',').count()
+        ),
+    ))
 }
 
 /// Parses the text of a pose CSV; `file` names it in errors.
@@ -157,44 +214,11 @@ pub fn parse_pose_csv(text: &str, file: &str) -> Result<Vec<PoseRow>, CsvError> 
         line,
         column,
         message,
+        column_names: column_name,
     };
-    let mut lines = text
-        .split('\n')
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.strip_suffix('\r').unwrap_or(l)));
-    let expected = header();
-    match lines.next() {
-        Some((_, h)) if h == expected => {}
-        Some((_, h)) => {
-            // Name the first header field that differs.
-            let got: Vec<&str> = h.split(',').collect();
-            for (i, want) in expected.split(',').enumerate() {
-                match got.get(i) {
-                    Some(g) if g == &want => {}
-                    Some(g) => {
-                        return Err(err(
-                            1,
-                            i + 1,
-                            format!("header has {g:?}, expected {want:?}"),
-                        ));
-                    }
-                    None => {
-                        return Err(err(
-                            1,
-                            0,
-                            format!("header has {} columns, expected {NUM_COLUMNS}", got.len()),
-                        ));
-                    }
-                }
-            }
-            return Err(err(
-                1,
-                0,
-                format!("header has {} columns, expected {NUM_COLUMNS}", got.len()),
-            ));
-        }
-        None => unreachable!("split yields at least one item"),
-    }
+    let mut lines = numbered_lines(text);
+    let (_, h) = lines.next().unwrap_or((1, ""));
+    check_header(h, &header(), err)?;
     let mut rows: Vec<PoseRow> = Vec::new();
     let mut lines_of: Vec<usize> = Vec::new();
     let mut lines = lines.peekable();

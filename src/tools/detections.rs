@@ -91,46 +91,12 @@ fn column_name(i: usize) -> String {
 }
 
 /// A detections file that could not be read: file, 1-based line and column (0: the whole
-/// file or line), what is wrong.
-#[derive(Debug)]
-pub struct DetectionsError {
-    /// The file.
-    pub file: String,
-    /// 1-based line, 0 for the file.
-    pub line: usize,
-    /// 1-based column, 0 for the line.
-    pub column: usize,
-    /// What is wrong.
-    pub message: String,
-}
-
-impl std::fmt::Display for DetectionsError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match (self.line, self.column) {
-            (0, _) => write!(f, "{}: {}", self.file, self.message),
-            (l, 0) => write!(f, "{}:{l}: {}", self.file, self.message),
-            (l, c) => write!(
-                f,
-                "{}:{l}: column {c} ({}): {}",
-                self.file,
-                column_name(c - 1),
-                self.message
-            ),
-        }
-    }
-}
-
-impl std::error::Error for DetectionsError {}
+/// file or line), what is wrong (the pose CSV's error type, with this format's column names).
+pub type DetectionsError = crate::device::csv::CsvError;
 
 /// Reads a detections file.
 pub fn read_detections(path: &Path) -> Result<Vec<DetectionRow>, DetectionsError> {
-    let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| DetectionsError {
-        file: name.clone(),
-        line: 0,
-        column: 0,
-        message: format!("cannot read: {e}"),
-    })?;
+    let (text, name) = crate::device::csv::read_text(path, column_name)?;
     parse_detections(&text, &name)
 }
 
@@ -141,32 +107,11 @@ pub fn parse_detections(text: &str, file: &str) -> Result<Vec<DetectionRow>, Det
         line,
         column,
         message,
+        column_names: column_name,
     };
-    let mut lines = text
-        .split('\n')
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.strip_suffix('\r').unwrap_or(l)));
-    let want = header();
+    let mut lines = crate::device::csv::numbered_lines(text);
     let (_, h) = lines.next().unwrap_or((1, ""));
-    if h != want {
-        let got: Vec<&str> = h.split(',').collect();
-        for (i, w) in want.split(',').enumerate() {
-            match got.get(i) {
-                Some(g) if *g == w => {}
-                Some(g) => return Err(err(1, i + 1, format!("header has {g:?}, expected {w:?}"))),
-                None => break,
-            }
-        }
-        return Err(err(
-            1,
-            0,
-            format!(
-                "header has {} columns, expected {NUM_COLUMNS} (frame,t_ns,j0_u,j0_v,j0_depth,\
-                 j0_conf,...,j14_conf)",
-                got.len()
-            ),
-        ));
-    }
+    crate::device::csv::check_header(h, &header(), err)?;
     let mut rows: Vec<DetectionRow> = Vec::new();
     let mut lines = lines.peekable();
     while let Some((n, l)) = lines.next() {
@@ -294,6 +239,7 @@ impl DetectionsModel {
                 line,
                 column,
                 message,
+                column_names: column_name,
             };
             match times.get(&r.frame) {
                 None => return Err(e(1, format!("frame {} is not in the recording", r.frame))),
