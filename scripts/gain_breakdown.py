@@ -19,6 +19,8 @@ import tomllib
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "models", "train"))
+from fit_confidence import procrustes_residuals as pa_residuals  # noqa: E402  (one Umeyama)
 NAMES = ["Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist", "RHip",
          "RKnee", "RAnkle", "RToe", "LHip", "LKnee", "LAnkle", "LToe"]
 # skeleton::PARENTS (root: the neck; hips hang from the shoulders) and MEAN3D_BONE_LENGTHS
@@ -38,16 +40,6 @@ def read(path):
             continue  # a duplicate's extra bad_frame row
         rows[k] = (f[2], np.array([float(x) for x in f[3:48]]).reshape(15, 3))
     return rows
-
-
-def pa_residuals(pred, gt):
-    mp, mg = pred.mean(0), gt.mean(0)
-    p, g = pred - mp, gt - mg
-    u, s, vt = np.linalg.svd(p.T @ g)
-    d = np.sign(np.linalg.det(u @ vt))
-    r = u @ np.diag([1, 1, d]) @ vt
-    scale = (s * [1, 1, d]).sum() / (p ** 2).sum()
-    return np.linalg.norm(scale * p @ r - g, axis=1)
 
 
 def retarget(p):
