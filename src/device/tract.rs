@@ -267,7 +267,15 @@ impl TractModel {
     /// The embedded model of `precision`, preprocessing for `calib`.
     pub fn from_embedded(precision: Precision, calib: &Calibration) -> Result<Self, ModelError> {
         let label = format!("embedded models/{}", precision.model_path());
-        Self::from_onnx_bytes(precision.embedded_bytes(), &label, calib)
+        // build.rs checked the embedded bytes against this hash: no need to hash them again.
+        let sha256 = crate::manifest::ARTIFACTS
+            .iter()
+            .find(|a| a.name == precision.artifact_name())
+            .map_or_else(
+                || sha256_hex(precision.embedded_bytes()),
+                |a| a.sha256.to_string(),
+            );
+        Self::load_guarded(precision.embedded_bytes(), &label, calib, &sha256)
     }
 
     /// The model at `path`, after checking its size and SHA-256 against the manifest entry with
@@ -277,8 +285,8 @@ impl TractModel {
             path: path.to_path_buf(),
             error,
         })?;
-        check_against_manifest(path, &bytes)?;
-        Self::from_onnx_bytes(&bytes, &path.display().to_string(), calib)
+        let sha256 = check_against_manifest(path, &bytes)?;
+        Self::load_guarded(&bytes, &path.display().to_string(), calib, sha256)
     }
 
     /// Unchecked bytes (no manifest), `label` naming them in errors.
@@ -292,7 +300,18 @@ impl TractModel {
         label: &str,
         calib: &Calibration,
     ) -> Result<Self, ModelError> {
-        let load = std::panic::AssertUnwindSafe(|| Self::load_onnx(bytes, label, calib));
+        Self::load_guarded(bytes, label, calib, &sha256_hex(bytes))
+    }
+
+    /// The load under `catch_unwind` ([`Self::from_onnx_bytes`]); `sha256` of `bytes` picks the
+    /// confidence calibration.
+    fn load_guarded(
+        bytes: &[u8],
+        label: &str,
+        calib: &Calibration,
+        sha256: &str,
+    ) -> Result<Self, ModelError> {
+        let load = std::panic::AssertUnwindSafe(|| Self::load_onnx(bytes, label, calib, sha256));
         std::panic::catch_unwind(load).unwrap_or_else(|panic| {
             let what = panic
                 .downcast_ref::<String>()
@@ -306,7 +325,12 @@ impl TractModel {
         })
     }
 
-    fn load_onnx(bytes: &[u8], label: &str, calib: &Calibration) -> Result<Self, ModelError> {
+    fn load_onnx(
+        bytes: &[u8],
+        label: &str,
+        calib: &Calibration,
+        sha256: &str,
+    ) -> Result<Self, ModelError> {
         let pre = Preprocessor::new(calib).map_err(ModelError::Preprocess)?;
         let model = label.to_string();
         let contract = |detail: String| ModelError::Contract {
@@ -409,7 +433,7 @@ impl TractModel {
             .map_err(optimize)?;
         let state = plan.spawn().map_err(optimize)?;
         let input = Arc::new(Tensor::zero::<f32>(&want_in).map_err(optimize)?);
-        let confidence = shipped_confidence_map(&sha256_hex(bytes))?;
+        let confidence = shipped_confidence_map(sha256)?;
         match &confidence {
             Some(_) => log::info!("{model}: confidence calibrated by {CONFIDENCE_PATH}"),
             None => log::info!(
@@ -594,8 +618,9 @@ impl LocalModel for TractModel {
     }
 }
 
-/// Checks `bytes` (read from `path`) against the manifest entry with the same file name.
-pub fn check_against_manifest(path: &Path, bytes: &[u8]) -> Result<(), ModelError> {
+/// Checks `bytes` (read from `path`) against the manifest entry with the same file name; gives
+/// their SHA-256 (the entry's).
+pub fn check_against_manifest(path: &Path, bytes: &[u8]) -> Result<&'static str, ModelError> {
     let file = path.file_name().and_then(|f| f.to_str()).unwrap_or("");
     let entry = crate::manifest::ARTIFACTS
         .iter()
@@ -618,5 +643,5 @@ pub fn check_against_manifest(path: &Path, bytes: &[u8]) -> Result<(), ModelErro
             expected: entry.sha256.to_string(),
         });
     }
-    Ok(())
+    Ok(entry.sha256)
 }
