@@ -4,8 +4,10 @@
 Every held-out clip of models/train/split.toml has a role: `tune` (any choice may look at it)
 or `report` (the README's numbers; nothing is chosen on them). For each clip of the chosen role
 that lasts at least --min-seconds (the jog and run clips of 0.8-1.3 s are too short for a
-segment pipeline and its fusion to settle), each seed and each detector (noisy: mode b; model:
-the shipped CNN in tract, mode a), `egopose sim` records a session, `egopose replay` replays it
+segment pipeline and its fusion to settle), each seed and each detector (noisy: mode b;
+fitted: mode b', scripts/fitted_detector.py drawn from the session's truth with the session's
+seed and replayed with --detections, docs/fitted_detector.md; model: the shipped CNN in tract,
+mode a), `egopose sim` records a session, `egopose replay` replays it
 once per row with the fused camera, and `egopose eval --gt --row ... --json` scores it (every
 row on the same frames; Global MPJPE with the paper's similarity alignment per 100-frame
 window, and beside it rigid-aligned, which keeps a wrong metric scale in the error). Per seed the
@@ -18,11 +20,12 @@ choose +Smooth's width on the tune clips like the method's weights (`--role tune
 Deterministic from the seeds; sessions and replays are kept in --work and reused. Progress on
 stderr.
 
-Usage: python3 scripts/report_table.py [--role report] [--seeds 1 2 3] [--detectors noisy model]
+Usage: python3 scripts/report_table.py [--role report] [--seeds 1 2 3] [--detectors noisy fitted model]
        [--smooth-sigma X] [--work out/report]
 (needs a release build: cargo build --release; the clips from ../shared/data)
 """
 import argparse
+import hashlib
 import json
 import os
 import subprocess
@@ -70,10 +73,35 @@ def session(work, clip, seed):
 FULL_ARGS = []
 
 
+def det_tag(det):
+    """A detector's name in cached file names: the fitted detector's carries its parameters'
+    hash, so a refit never reuses stale replays."""
+    if det != "fitted":
+        return det
+    blob = open(os.path.join(ROOT, "models", "detector", "cnn_errors.json"), "rb").read()
+    return "fitted" + hashlib.sha256(blob).hexdigest()[:8]
+
+
+def fitted_detections(d, rec, seed):
+    """The fitted detector's output for a session (scripts/fitted_detector.py, seeded with the
+    session's seed), made if missing from the session's truth in detections form."""
+    truth = os.path.join(d, "truth_det.csv")
+    if not os.path.exists(truth):
+        run([EXE, "replay", rec, "--variant", "raw", "--detector", "noisy", "--noise-scale", "0",
+             "--no-progress", "--out", os.path.join(d, "scratch.csv"),
+             "--write-detections", truth + ".tmp"])
+        os.rename(truth + ".tmp", truth)
+    det = os.path.join(d, det_tag("fitted") + "_det.csv")
+    if not os.path.exists(det):
+        run([sys.executable, os.path.join(ROOT, "scripts", "fitted_detector.py"), truth,
+             "--seed", str(seed), "--out", det])
+    return det
+
+
 def replay(d, rec, clip, seed, det, row, sigma):
     """The pose CSV of one row (made if missing); the first replay also writes gt.csv."""
     gt = os.path.join(d, "gt.csv")
-    tag = f"{det}_{row}" + (f"_sg{sigma:g}" if row == "smooth" else "")
+    tag = f"{det_tag(det)}_{row}" + (f"_sg{sigma:g}" if row == "smooth" else "")
     extra_full = FULL_ARGS if row == "full" else []
     if extra_full:
         tag += "_" + "".join(c if c.isalnum() or c in ".=" else "_" for c in "_".join(extra_full))
@@ -84,8 +112,10 @@ def replay(d, rec, clip, seed, det, row, sigma):
         if row == "smooth":
             extra += ["--smooth-sigma", str(sigma)]
         extra += extra_full
-        run([EXE, "replay", rec, "--variant", row, "--detector", det, "--seed", str(seed),
-             "--no-progress", "--out", pred + ".tmp", *extra])
+        source = (["--detections", fitted_detections(d, rec, seed)] if det == "fitted"
+                  else ["--detector", det, "--seed", str(seed)])
+        run([EXE, "replay", rec, "--variant", row, *source, "--no-progress", "--out",
+             pred + ".tmp", *extra])
         os.rename(pred + ".tmp", pred)
     return pred
 
@@ -99,7 +129,7 @@ def score(work, clip, seed, det, rows, min_frames):
     gt = os.path.join(d, "gt.csv")
     if sum(1 for _ in open(gt)) - 1 < min_frames:
         return None
-    key = "eval2_" + det + "_" + "_".join(os.path.basename(p)[:-4] for _, p in preds) + ".json"
+    key = "eval2_" + det_tag(det) + "_" + "_".join(os.path.basename(p)[:-4] for _, p in preds) + ".json"
     js = os.path.join(d, key)
     if not os.path.exists(js):
         cmd = [EXE, "eval", "--gt", gt, "--json"]
@@ -136,7 +166,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--role", default="report", choices=["tune", "report"])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
-    ap.add_argument("--detectors", nargs="+", default=["noisy", "model"])
+    ap.add_argument("--detectors", nargs="+", default=["noisy", "fitted", "model"],
+                    choices=["noisy", "fitted", "model"])
     ap.add_argument("--smooth-sigma", type=float, default=SMOOTH_SIGMA)
     ap.add_argument("--sweep-smooth", type=float, nargs="*")
     ap.add_argument("--min-seconds", type=float, default=3.0)
@@ -168,7 +199,9 @@ def main():
         rows = [(r, r, a.smooth_sigma) for r in a.rows]
         per_seed = [pooled(a.work, clips, s, det, rows, min_frames) for s in a.seeds]
         n, used = per_seed[0][1], per_seed[0][2]
-        print(f"**{'mode (b), the noisy detector' if det == 'noisy' else 'mode (a), the shipped CNN'}**"
+        title = {"noisy": "mode (b), the noisy detector", "model": "mode (a), the shipped CNN",
+                 "fitted": "mode (b'), the fitted detector"}[det]
+        print(f"**{title}**"
               f": {len(used)} {a.role} clips ({', '.join(used)}), {n} common frames (seed "
               f"{a.seeds[0]}), seeds {a.seeds}, fused camera; +Smooth sigma {a.smooth_sigma:g} "
               f"frames; mean ± sd over seeds")

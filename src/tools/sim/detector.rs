@@ -36,6 +36,12 @@
 //! are still less correlated in time than a real network's (a smaller `white_fraction` or a
 //! longer `tau_s` would close that; not tuned yet).
 //!
+//! Easier than the real CNN (issue 17): with it the method removes about three times the error
+//! it removes from the shipped CNN's output. `scripts/fitted_detector.py` (mode b',
+//! `docs/fitted_detector.md`) is a model fitted to the CNN's own errors: a pull towards the mean
+//! pose, errors correlated across joints, bad spells, left/right swaps, and peaks that come from
+//! the drawn error, not the truth.
+//!
 //! Deterministic: one ChaCha8 stream from the seed, drawn in a fixed order per frame (all
 //! joints, every draw taken whether used or not), so a replay is bit-identical. No heap after
 //! [`NoisyDetector::new`], so the pipeline's zero-allocation test covers it.
