@@ -16,8 +16,9 @@ detector's image shows: where each joint is, whether the body hides it, the time
 The model, per joint j, frame t (`occ` = hidden by the body; each parameter per joint and `occ`):
 - **Towards the mean pose**: the CNN's largest error is a pull towards the average pose it
   saw (slope -0.1 to -0.5 of the truth's departure from the mean, per joint and u, v, depth,
-  correlation down to -0.7 at the wrists). Every detection starts from
-  `T + beta (T - mu)`, and the errors below are added to that.
+  correlation down to -0.7 at the wrists), mostly while it is lost. Every detection starts
+  from `T + beta (T - mu)`, with `beta_bad` for `beta` as far as the joint is in a bad spell,
+  and the errors below are added to that.
 - **Errors** in the image (u, v pixels) and in relative depth (depth_err / depth):
   `e = bias + sd * z`. The 3 x 15 unit errors `z` are `L h`: `L` the Cholesky factor of their
   correlation, fitted whole (across joints, along and between limbs, and between a joint's
@@ -28,7 +29,9 @@ The model, per joint j, frame t (`occ` = hidden by the body; each parameter per 
 - **Bad spells**: two-state Markov chains (rate of onset, mean length in frames), one per joint
   and one per limb (a whole arm or leg lost at once); while bad, the error's sd is `bad_gain`
   (u/v, depth) times larger: wrong blobs that last, not one frame. The gain comes and goes
-  smoothly, over `ramp_s` (an exponential filter of the spell's state).
+  smoothly, over `ramp_s` (an exponential filter of the spell's state). A joint's spells start
+  more often the further it is from the mean pose: the onset rate times
+  `exp(alpha * departure) / norm`, the departure in the truth's spread per joint.
 - **Left/right swaps**: a two-state Markov chain per joint with a mirror partner; while swapped,
   the detection is of the mirror joint (its truth, this joint's error).
 - **Peak** (the confidence): `clip(a + b * log(0.5 + |z_uv|) + sd_p * y, 0.01, 1)`, `y` its own AR(1)
@@ -123,17 +126,21 @@ class Markov:
         self.state = np.zeros(n, bool)
         self.n = n
 
-    def step(self, rng):
+    def step(self, rng, onset_gain=1.0):
         u = rng.random(self.n)
-        self.state = np.where(self.state, u >= self.p_off, u < self.p_on)
+        self.state = np.where(self.state, u >= self.p_off, u < self.p_on * onset_gain)
         return self.state
 
 
-def shrunk(truth, params):
+def shrunk(truth, params, spell=None):
     """The truth drawn towards the mean pose: `T + beta (T - mu)` per joint and u, v, depth
-    (beta < 0; the conf column kept)."""
+    (beta < 0; the conf column kept), with `beta_bad` in place of `beta` as far as the joint
+    is in a bad spell (`spell`, (N, J) in [0, 1])."""
     out = truth.copy()
-    mu, beta = np.array(params["shrink"]["mean"]), np.array(params["shrink"]["beta"])
+    sh = params["shrink"]
+    mu, beta = np.array(sh["mean"]), np.array(sh["beta"])
+    if spell is not None and "beta_bad" in sh:
+        beta = beta + (np.array(sh["beta_bad"]) - beta) * spell[:, :, None]
     out[:, :, :3] = truth[:, :, :3] + beta * (truth[:, :, :3] - mu)
     return out
 
@@ -143,7 +150,17 @@ def generate(truth_t_ns, truth, params, seed):
     p = params
     rng = np.random.default_rng(seed)
     inside, occ = truth_flags(truth)
-    truth = shrunk(truth, p)
+    mu = np.array(p["shrink"]["mean"])
+    # how far each joint is from the mean pose, in the truth's spread: spells start more often
+    # the further it is
+    ob = p["bad"].get("onset_by_departure")
+    if ob:
+        spread = np.array(ob["spread_px"])
+        dep = np.hypot((truth[:, :, 0] - mu[:, 0]) / spread[:, 0],
+                       (truth[:, :, 1] - mu[:, 1]) / spread[:, 1])
+        onset_gain = np.minimum(np.exp(ob["alpha"] * dep) / np.array(ob["norm"]), 20.0)
+    else:
+        onset_gain = np.ones(truth.shape[:2])
     groups = ["uv", "uv", "depth"]
     # The 3J unit errors, joint-major (j0 u, j0 v, j0 depth, j1 u, ...): each a latent process
     # part AR(1), part white, mixed by the Cholesky factor of their fitted correlation.
@@ -173,7 +190,7 @@ def generate(truth_t_ns, truth, params, seed):
         h = np.sqrt(1.0 - w) * latent.step(rng, dt) + np.sqrt(w) * rng.standard_normal(3 * J)
         z = (chol @ h).reshape(J, 3)
         y = np.sqrt(1.0 - pk_w) * peak_ar.step(rng, dt) + np.sqrt(pk_w) * rng.standard_normal(J)
-        is_bad = bad.step(rng) | limb_bad.step(rng)[LIMB]
+        is_bad = bad.step(rng, onset_gain[i]) | limb_bad.step(rng)[LIMB]
         is_swap = swap.step(rng)
         o = occ[i].astype(int)
         # A spell's gain comes and goes over `ramp_s`, as the CNN's large errors do.
@@ -182,7 +199,7 @@ def generate(truth_t_ns, truth, params, seed):
         gain = (1.0 + (bad_gain - 1.0) * spell[:, None])[:, [0, 0, 1]]
         e = bias[jj, o] + gain * sd[jj, o] * z
         src = np.where(is_swap & inside[i][MIRROR], MIRROR, jj)
-        t = truth[i, src]
+        t = shrunk(truth[i:i + 1], p, spell[None, :])[0][src]
         out[i, :, 0] = t[:, 0] + e[:, 0]
         out[i, :, 1] = t[:, 1] + e[:, 1]
         out[i, :, 2] = np.maximum(t[:, 2] * (1.0 + e[:, 2]), 0.05)

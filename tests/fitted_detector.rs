@@ -3,8 +3,9 @@
 //! and replayed with `egopose replay --detections`. Run here as a researcher would, on the
 //! bundled walk: the truth written as detections, the detector drawn from it (seeded, so
 //! byte-identical on a rerun), and the file replayed through the pipeline with one record per
-//! frame. The error model's two largest effects must show in what it draws: the pull towards
-//! the mean pose (the CNN's largest error) and the hidden joints' larger errors.
+//! frame. The error model's largest effects must show in what it draws: larger errors on
+//! unusual poses (the CNN is lost more often there, and then draws the mean pose) and on
+//! joints the body hides.
 #![cfg(feature = "tools")] // the tools build (simulator, evaluation)
 
 use std::path::{Path, PathBuf};
@@ -99,24 +100,42 @@ fn the_fitted_detector_draws_seeded_cnn_like_errors_that_the_pipeline_replays() 
     let truth = rows(&d.join("truth.csv"));
     let det = rows(&d.join("a.csv"));
     assert_eq!(truth.len(), det.len(), "one row per frame of the truth");
-    // The pull towards the mean pose: the wrists' u error falls with the truth's departure
-    // from its mean (the fitted slope is -0.3 to -0.5; drawn noise blurs it on one clip).
-    for j in [3usize, 6] {
-        let inside: Vec<usize> = (0..truth.len()).filter(|&i| truth[i][j][3] > 0.0).collect();
-        let n = inside.len() as f64;
-        let mean = inside.iter().map(|&i| truth[i][j][0]).sum::<f64>() / n;
-        let (mut sxy, mut sxx) = (0.0, 0.0);
-        for &i in &inside {
-            let x = truth[i][j][0] - mean;
-            sxy += x * (det[i][j][0] - truth[i][j][0]);
-            sxx += x * x;
+    // The CNN errs most on unusual poses (it is lost more often, and then draws the mean
+    // pose): the model's 2D errors where a joint is far from the tune clips' mean pose (the
+    // quarter of samples furthest, in the truth's spread per joint) against the nearest
+    // quarter.
+    let params: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("models/detector/cnn_errors.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let mu = &params["shrink"]["mean"];
+    let spread = &params["bad"]["onset_by_departure"]["spread_px"];
+    let f = |v: &serde_json::Value| v.as_f64().unwrap();
+    let mut by_departure: Vec<(f64, f64)> = vec![];
+    for (t, e) in truth.iter().zip(&det) {
+        for j in 0..J {
+            if t[j][3] <= 0.0 {
+                continue;
+            }
+            let du = (t[j][0] - f(&mu[j][0])) / f(&spread[j][0]);
+            let dv = (t[j][1] - f(&mu[j][1])) / f(&spread[j][1]);
+            let r = ((e[j][0] - t[j][0]).powi(2) + (e[j][1] - t[j][1]).powi(2)).sqrt();
+            by_departure.push((du.hypot(dv), r));
         }
-        let slope = sxy / sxx;
-        assert!(
-            slope < -0.1,
-            "joint {j}: slope {slope} of the error on the pose"
-        );
     }
+    by_departure.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let q = by_departure.len() / 4;
+    let mean = |s: &[(f64, f64)]| s.iter().map(|x| x.1).sum::<f64>() / s.len() as f64;
+    let (near, far) = (mean(&by_departure[..q]), mean(&by_departure[3 * q..]));
+    // Here 1.31 times; 0.92 with the pull and the departure-driven spells taken out of the
+    // parameters; the CNN itself 3.9 times on this walk, one of its training clips.
+    assert!(
+        far > 1.15 * near,
+        "mean 2D error far from the mean pose {far} px, near it {near} px"
+    );
     // Hidden joints (a truth peak under 0.7) err more than visible ones, pooled over joints.
     let (mut hid, mut vis) = (vec![], vec![]);
     for (t, e) in truth.iter().zip(&det) {

@@ -8,9 +8,12 @@ at noise scale 0 (the truth in the same form: exact pixels and depths, a peak un
 the body hides the joint). Pairing them frame by frame gives the CNN's errors, and from them the
 parameters of scripts/fitted_detector.py (its doc has the model):
 
-0. **Towards the mean pose**: per joint and u, v, depth, the truth's mean `mu` and the slope
-   `beta` of the CNN's error on the truth's departure from it; every later step measures the
-   errors from the truth so drawn in.
+0. **Towards the mean pose, while lost** (two passes): the truth's mean `mu` per joint and u,
+   v, depth; a first pass of 1-6 without the pull finds the bad spells (the posterior of step
+   3); the slopes of the CNN's error on the truth's departure from `mu` in and out of spells
+   (`beta_bad`, `beta`) come from one regression on both; the second pass of 1-6 measures the
+   errors from the truth so drawn in. Then how often spells start against the joint's
+   departure from the mean pose (in the truth's spread): log-linear through eight bins.
 1. **Left/right swaps**: a detection nearer its mirror joint's truth than half its distance to
    its own, where the two are at least 30 px apart. Onset rate and mean length per joint pair.
 2. **Bias and spread** per joint and visibility: the median and 1.4826 MAD of the u, v pixel
@@ -45,7 +48,7 @@ the model's (docs/img/detector_fit.png). Deterministic from the seeds; progress 
 
 Usage (after cargo build --release; clips from ../shared/data):
     python3 models/train/fit_detector.py [--sessions out/report] [--work out/fit] [--seeds 1 2 3]
-        [--ramps 0.8] [--smooth-scales 0.8 0.85 0.9]
+        [--ramps 0.8] [--smooth-scales 0.8 0.9 1.0]
 About 6 minutes here once the detections exist (the first run replays the CNN on 42 sessions).
 It rewrites its own entry of models/manifest.toml (between the detector markers).
 """
@@ -72,17 +75,17 @@ LAGS = np.arange(1, 9)
 SWAP_SEP_PX = 30.0
 SMOOTH_SIGMA = 2.0  # +Smooth's tuned width (scripts/report_table.py)
 # The bad spells' ramp times tried (s); the one chosen is in cnn_errors.json ("ramp_sweep").
-# On the tune clips (3 seeds) with the calibration aiming at the CNN's own per-joint smoothing
-# gains, +Smooth's gain on the method was 20-27 % above the CNN's for ramps of 0.3-3 s, and
-# raw PA-MPJPE +7.6 % to +3.5 % (falling with the ramp): 0.8 s is kept.
+# The bad spells' ramp time (s). An earlier sweep on the tune clips (3 seeds; the pull to the
+# mean then on every frame) with the calibration aiming at the CNN's own per-joint smoothing
+# gains put +Smooth's gain on the method 20-27 % above the CNN's for ramps of 0.3-3 s and raw
+# PA-MPJPE +7.6 % to +3.5 % (falling with the ramp), 40 % above without a ramp: 0.8 s is kept.
 RAMPS = [0.8]
 # The share of the CNN's per-joint smoothing gain (in pixels and depth) the calibration aims at:
 # the method's PA-MPJPE feels the errors after a per-frame similarity alignment, which takes
-# away the slow, body-wide part of the pull to the mean pose, so the residual errors' white
-# share has to be smaller than the pixel-space statistic says. Chosen by the method's +Smooth
-# gain among these (tune clips; at ramp 0.8 s, 0.5 / 0.75 / 1.0 gave 3.7 / 6.1 / 8.6 % against
-# the CNN's 7.0 %).
-SMOOTH_SCALES = [0.8, 0.85, 0.9]
+# away their slow, body-wide part, so the rest must be a little less white than the pixel
+# statistic says. Chosen by the method's +Smooth gain among these (tune clips: 0.8 / 0.9 / 1.0
+# gave 6.2 / 7.1 / 8.0 % against the CNN's 7.0 %).
+SMOOTH_SCALES = [0.8, 0.9, 1.0]
 SMOOTH_TARGET_SCALE = 1.0  # set per run from SMOOTH_SCALES
 
 
@@ -264,9 +267,57 @@ def fit_shrink(recs):
 
 
 def fit(recs):
-    mu, beta = fit_shrink(recs)
-    shrink = {"mean": mu.tolist(), "beta": beta.tolist()}
-    recs = [(n, s, t, c, fd.shrunk(tr, {"shrink": shrink})) for n, s, t, c, tr in recs]
+    """Two passes: the first without the pull to the mean finds the bad spells (posterior per
+    sample); the pull's slopes in and out of them come from a regression on both, and how
+    often spells start from the truth's departure from the mean pose; the second pass fits
+    everything else on the errors left."""
+    mu, _ = fit_shrink(recs)
+    none = {"mean": mu.tolist(), "beta": np.zeros((J, 3)).tolist(),
+            "beta_bad": np.zeros((J, 3)).tolist()}
+    _, post = fit_pass(recs, none, None)
+    # the pull, in and out of spells
+    T = np.concatenate([t for *_, t in recs])
+    W = np.concatenate(post)
+    sw = np.concatenate([errors(c, t)[0] for _, _, _, c, t in recs])
+    e = np.concatenate([c[:, :, :3] - t[:, :, :3] for _, _, _, c, t in recs])
+    ins = T[:, :, 3] > 0
+    beta, beta_bad = np.zeros((J, 3)), np.zeros((J, 3))
+    for j in range(J):
+        m = ins[:, j] & ~sw[:, j]
+        for c in range(3):
+            x = T[m, j, c] - mu[j, c]
+            A = np.stack([(1 - W[m, j]) * x, W[m, j] * x, np.ones(m.sum())], axis=1)
+            coef = np.linalg.lstsq(A, e[m, j, c], rcond=None)[0]
+            beta[j, c], beta_bad[j, c] = coef[0], coef[1]
+    shrink = {"mean": mu.tolist(), "beta": beta.tolist(), "beta_bad": beta_bad.tolist()}
+    params, post = fit_pass(recs, shrink, post)
+    # how often spells start, against the departure from the mean pose (unit: the truth's own
+    # spread per joint): the onset rate per departure bin, log-linear in it
+    spread = np.array([[T[ins[:, j], j, c].std() for c in range(2)] for j in range(J)])
+    dep = np.hypot((T[:, :, 0] - mu[:, 0]) / spread[:, 0], (T[:, :, 1] - mu[:, 1]) / spread[:, 1])
+    lab = np.concatenate(post) > 0.5
+    prev = np.concatenate([np.vstack([np.zeros((1, J), bool), p[:-1] > 0.5]) for p in post])
+    off = ins & ~prev
+    onset = lab & off
+    edges = np.quantile(dep[off], np.linspace(0, 1, 9))
+    idx = np.clip(np.digitize(dep, edges[1:-1]), 0, 7)
+    rate = np.array([onset[off & (idx == b)].mean() for b in range(8)])
+    mid = np.array([np.median(dep[off & (idx == b)]) for b in range(8)])
+    ok = rate > 0
+    alpha = float(np.polyfit(mid[ok], np.log(rate[ok]), 1)[0])
+    norm = [float(np.mean(np.exp(alpha * dep[off[:, j], j]))) for j in range(J)]
+    params["bad"]["onset_by_departure"] = {
+        "alpha": alpha, "norm": norm, "spread_px": spread.tolist(),
+        "bins_departure": mid.tolist(), "bins_onset_rate": rate.tolist()}
+    return params
+
+
+def fit_pass(recs, shrink, post):
+    """One pass of the fit on the errors left by `shrink` (with the spells' posterior `post`
+    per recording, (N, J), where the pull differs in spells); returns the parameters and the
+    spells' posterior."""
+    recs = [(n, s, t, c, fd.shrunk(tr, {"shrink": shrink}, None if post is None else post[i]))
+            for i, (n, s, t, c, tr) in enumerate(recs)]
     E = [errors(c, t) for _, _, _, c, t in recs]
     dt_s = float(np.median(np.concatenate([np.diff(r[2]) for r in recs]))) * 1e-9
     # 1. swaps
@@ -300,7 +351,7 @@ def fit(recs):
         Z.append(z)
     # 3. bad spells
     bad_on, bad_len, gain = np.zeros(J), np.ones(J), np.ones((J, 2))
-    bad_lab = []
+    bad_lab, post_all = [], []
     for j in range(J):
         r = np.concatenate([np.hypot(z[:, j, 0], z[:, j, 1]) for z in Z])
         ok = np.isfinite(r)
@@ -309,6 +360,9 @@ def fit(recs):
         gain[j, 0] = s2 / s1
         lab = np.zeros(len(r), bool)
         lab[np.flatnonzero(ok)] = post > 0.5
+        pj = np.zeros(len(r))
+        pj[np.flatnonzero(ok)] = post
+        post_all.append(pj)
         dz = np.concatenate([z[:, j, 2] for z in Z])
         good_d = dz[ok][post <= 0.5]
         bad_d = dz[ok][post > 0.5]
@@ -412,6 +466,7 @@ def fit(recs):
         resid += [r[:, j] for j in range(J)]
     rho_p = acf(resid, LAGS)
     pw, ptau = fit_time(rho_p, dt_s)
+    post_rec = np.split(np.stack(post_all, axis=1), np.cumsum([len(z) for z in Z])[:-1])
     return {
         "shrink": shrink,
         "bias": bias.tolist(), "sd": sd.tolist(),
@@ -423,7 +478,7 @@ def fit(recs):
         "peak": {"a": pa.tolist(), "b": pb.tolist(), "sd": psd.tolist(), "white": pw,
                  "tau_s": ptau, "acf": rho_p.tolist()},
         "frame_dt_s": dt_s,
-    }
+    }, post_rec
 
 
 def smooth(x, m):
