@@ -13,32 +13,33 @@ use std::process::Command;
 
 const J: usize = 15;
 
-fn egopose(args: &[&str]) -> String {
-    let o = Command::new(env!("CARGO_BIN_EXE_egopose"))
-        .args(args)
-        .output()
-        .expect("running egopose");
+/// Runs `cmd` (named `what` in a failure) and gives its stdout.
+fn run(cmd: &mut Command, what: &str) -> String {
+    let o = cmd.output().unwrap_or_else(|e| panic!("{what}: {e}"));
     assert!(
         o.status.success(),
-        "egopose {args:?} failed:\n{}",
+        "{what} failed:\n{}",
         String::from_utf8_lossy(&o.stderr)
     );
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
+fn egopose(args: &[&str]) -> String {
+    run(
+        Command::new(env!("CARGO_BIN_EXE_egopose")).args(args),
+        &format!("egopose {args:?}"),
+    )
+}
+
 fn fitted(truth: &Path, seed: u64, out: &Path) {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/fitted_detector.py");
-    let o = Command::new("python3")
-        .arg(&script)
-        .arg(truth)
-        .args(["--seed", &seed.to_string(), "--out"])
-        .arg(out)
-        .output()
-        .expect("python3 runs scripts/fitted_detector.py (needs numpy)");
-    assert!(
-        o.status.success(),
-        "fitted_detector.py failed:\n{}",
-        String::from_utf8_lossy(&o.stderr)
+    run(
+        Command::new("python3")
+            .arg(&script)
+            .arg(truth)
+            .args(["--seed", &seed.to_string(), "--out"])
+            .arg(out),
+        "python3 scripts/fitted_detector.py (needs numpy)",
     );
 }
 

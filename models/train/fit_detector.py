@@ -56,18 +56,18 @@ import argparse
 import hashlib
 import json
 import os
-import subprocess
 import sys
-import tomllib
 
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.join(ROOT, "scripts"))
 import fitted_detector as fd  # noqa: E402
+import report_table as rt  # noqa: E402
+from report_table import clips_of, run  # noqa: E402
+from update_manifest import replace_block  # noqa: E402
 
 EXE = os.path.join(ROOT, "target", "release", "egopose")
-DATA = os.path.join(ROOT, "..", "shared", "data")
 OUT = os.path.join(ROOT, "models", "detector", "cnn_errors.json")
 PNG = os.path.join(ROOT, "docs", "img", "detector_fit.png")
 J = fd.J
@@ -89,29 +89,11 @@ SMOOTH_SCALES = [0.8, 0.9, 1.0]
 SMOOTH_TARGET_SCALE = 1.0  # set per run from SMOOTH_SCALES
 
 
-def run(cmd):
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    if r.returncode != 0:
-        sys.exit(f"{' '.join(cmd)}: {r.stdout}{r.stderr}")
-    return r.stdout
-
-
-def clips_of(role):
-    split = tomllib.load(open(os.path.join(ROOT, "models", "train", "split.toml"), "rb"))
-    return [c["clip"] for c in split["val"] if c["role"] == role]
-
-
 def session(sessions, clip, seed):
-    """The clip's simulated session `seed` (scripts/report_table.py's layout), made if missing."""
-    name = os.path.splitext(os.path.basename(clip))[0]
-    d = os.path.join(sessions, f"{name}_s{seed}")
-    os.makedirs(d, exist_ok=True)
-    rec = os.path.join(d, "session.mcap")
-    if not os.path.exists(rec):
-        print(f"sim {clip} seed {seed}", file=sys.stderr, flush=True)
-        run([EXE, "sim", os.path.join(DATA, clip), "--seed", str(seed), "--out", rec + ".tmp"])
-        os.rename(rec + ".tmp", rec)
-    return name, d, rec
+    """The clip's simulated session `seed` (scripts/report_table.py's), made if missing:
+    (name, directory, recording)."""
+    d, rec = rt.session(sessions, clip, seed)
+    return os.path.splitext(os.path.basename(clip))[0], d, rec
 
 
 def detections(work, name, seed, rec, kind):
@@ -312,6 +294,19 @@ def fit(recs):
     return params
 
 
+def unit_errors(E, bias, sd):
+    """Each recording's errors less the bias, over the spread of the joint's visibility class
+    (NaN outside the image circle)."""
+    out = []
+    for _, e, ins, occ in E:
+        jj = np.arange(J)[None, :]
+        o = occ.astype(int)
+        z = (e - bias[jj, o]) / sd[jj, o]
+        z[~ins] = np.nan
+        out.append(z)
+    return out
+
+
 def fit_pass(recs, shrink, post):
     """One pass of the fit on the errors left by `shrink` (with the spells' posterior `post`
     per recording, (N, J), where the pull differs in spells); returns the parameters and the
@@ -341,14 +336,7 @@ def fit_pass(recs, shrink, post):
             if n < 30:
                 bias[j, o] = bias[j, 1 - o]
                 sd[j, o] = sd[j, 1 - o] * (1.3 if o else 1 / 1.3)
-    # unit errors
-    Z = []
-    for _, e, ins, occ in E:
-        o = occ.astype(int)
-        jj = np.arange(J)[None, :]
-        z = (e - bias[jj, o]) / sd[jj, o]
-        z[~ins] = np.nan
-        Z.append(z)
+    Z = unit_errors(E, bias, sd)
     # 3. bad spells
     bad_on, bad_len, gain = np.zeros(J), np.ones(J), np.ones((J, 2))
     bad_lab, post_all = [], []
@@ -396,13 +384,7 @@ def fit_pass(recs, shrink, post):
         m_own = max((marg[j] - q) / (1 - q), 0.0)
         bad_on[j] = m_own / max(1 - m_own, 1e-6) / bad_len[j]
     # unit errors again, with the narrowed spreads (Z2: all; G: bad and swapped samples out)
-    Z2 = []
-    for sw, e, ins, occ in E:
-        o = occ.astype(int)
-        jj = np.arange(J)[None, :]
-        z2 = (e - bias[jj, o]) / sd[jj, o]
-        z2[~ins] = np.nan
-        Z2.append(z2)
+    Z2 = unit_errors(E, bias, sd)
     G = []
     for i, ((sw, e, ins, occ), z) in enumerate(zip(E, Z)):
         o = occ.astype(int)
@@ -726,11 +708,7 @@ def write_manifest(text, frames, clips, seeds):
         'validation = "python3 scripts/report_table.py --detectors fitted model: raw PA, BA/PA and +Smooth gain against the CNN on the report clips"',
         "", END, ""])
     path = os.path.join(ROOT, "models", "manifest.toml")
-    m = open(path).read()
-    if BEGIN in m:
-        m = m[:m.index(BEGIN)] + entry + m[m.index(END) + len(END) + 1:]
-    else:
-        m = m.rstrip("\n") + "\n\n" + entry
+    m = replace_block(open(path).read(), BEGIN, END, entry)
     open(path, "w").write(m)
 
 
