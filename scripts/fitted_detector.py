@@ -132,16 +132,28 @@ class Markov:
         return self.state
 
 
-def shrunk(truth, params, spell=None):
-    """The truth drawn towards the mean pose: `T + beta (T - mu)` per joint and u, v, depth
-    (beta < 0; the conf column kept), with `beta_bad` in place of `beta` as far as the joint
-    is in a bad spell (`spell`, (N, J) in [0, 1])."""
-    out = truth.copy()
+def pull_arrays(params):
+    """(mu, beta, beta_bad) of the pull to the mean pose, each (J, 3); beta_bad is beta where
+    the parameters have none."""
     sh = params["shrink"]
-    mu, beta = np.array(sh["mean"]), np.array(sh["beta"])
-    if spell is not None and "beta_bad" in sh:
-        beta = beta + (np.array(sh["beta_bad"]) - beta) * spell[:, :, None]
-    out[:, :, :3] = truth[:, :, :3] + beta * (truth[:, :, :3] - mu)
+    beta = np.array(sh["beta"])
+    return np.array(sh["mean"]), beta, np.array(sh.get("beta_bad", beta))
+
+
+def pulled(t3, pull, spell):
+    """Positions t3 (..., J, 3) drawn towards the mean pose: `T + beta (T - mu)`, with
+    `beta_bad` in place of `beta` as far as the joint is in a bad spell (`spell`, (..., J) in
+    [0, 1])."""
+    mu, beta, beta_bad = pull
+    return t3 + (beta + (beta_bad - beta) * spell[..., None]) * (t3 - mu)
+
+
+def shrunk(truth, params, spell=None):
+    """The truth (N, J, 4) drawn towards the mean pose ([`pulled`]; the conf column kept); no
+    `spell` counts as out of spells."""
+    out = truth.copy()
+    out[:, :, :3] = pulled(truth[:, :, :3], pull_arrays(params),
+                           np.zeros(truth.shape[:2]) if spell is None else spell)
     return out
 
 
@@ -150,7 +162,8 @@ def generate(truth_t_ns, truth, params, seed):
     p = params
     rng = np.random.default_rng(seed)
     inside, occ = truth_flags(truth)
-    mu = np.array(p["shrink"]["mean"])
+    pull = pull_arrays(p)
+    mu = pull[0]
     # how far each joint is from the mean pose, in the truth's spread: spells start more often
     # the further it is
     ob = p["bad"].get("onset_by_departure")
@@ -199,7 +212,7 @@ def generate(truth_t_ns, truth, params, seed):
         gain = (1.0 + (bad_gain - 1.0) * spell[:, None])[:, [0, 0, 1]]
         e = bias[jj, o] + gain * sd[jj, o] * z
         src = np.where(is_swap & inside[i][MIRROR], MIRROR, jj)
-        t = shrunk(truth[i:i + 1], p, spell[None, :])[0][src]
+        t = pulled(truth[i, :, :3], pull, spell)[src]
         out[i, :, 0] = t[:, 0] + e[:, 0]
         out[i, :, 1] = t[:, 1] + e[:, 1]
         out[i, :, 2] = np.maximum(t[:, 2] * (1.0 + e[:, 2]), 0.05)

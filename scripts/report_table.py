@@ -82,15 +82,22 @@ def det_tag(det):
     return "fitted" + hashlib.sha256(blob).hexdigest()[:8]
 
 
-def fitted_detections(d, rec, seed):
-    """The fitted detector's output for a session (scripts/fitted_detector.py, seeded with the
-    session's seed), made if missing from the session's truth in detections form."""
+def truth_detections(d, rec):
+    """A session's truth as a detections file (the noisy detector at noise 0: exact pixels and
+    depths, a peak under 0.7 where the body hides the joint), made if missing."""
     truth = os.path.join(d, "truth_det.csv")
     if not os.path.exists(truth):
         run([EXE, "replay", rec, "--variant", "raw", "--detector", "noisy", "--noise-scale", "0",
              "--no-progress", "--out", os.path.join(d, "scratch.csv"),
              "--write-detections", truth + ".tmp"])
         os.rename(truth + ".tmp", truth)
+    return truth
+
+
+def fitted_detections(d, rec, seed):
+    """The fitted detector's output for a session (scripts/fitted_detector.py, seeded with the
+    session's seed), made if missing from the session's truth in detections form."""
+    truth = truth_detections(d, rec)
     det = os.path.join(d, det_tag("fitted") + "_det.csv")
     if not os.path.exists(det):
         run([sys.executable, os.path.join(ROOT, "scripts", "fitted_detector.py"), truth,

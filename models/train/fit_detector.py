@@ -96,31 +96,31 @@ def session(sessions, clip, seed):
     return os.path.splitext(os.path.basename(clip))[0], d, rec
 
 
-def detections(work, name, seed, rec, kind):
-    """The CNN's (`cnn`) or the truth's (`truth`) detections of a session, made if missing."""
-    path = os.path.join(work, f"{name}_s{seed}_{kind}.csv")
+def cnn_detections(work, name, seed, rec):
+    """The shipped CNN's detections of a session (decoded pixels, depths, raw peaks), made if
+    missing."""
+    path = os.path.join(work, f"{name}_s{seed}_cnn.csv")
     if not os.path.exists(path):
-        print(f"detections {name} seed {seed} {kind}", file=sys.stderr, flush=True)
-        det = ["--detector", "model"] if kind == "cnn" else ["--detector", "noisy", "--noise-scale", "0"]
-        tmp = os.path.join(work, "scratch.csv")
-        run([EXE, "replay", rec, "--variant", "raw", *det, "--no-progress", "--out", tmp,
-             "--write-detections", path + ".tmp"])
+        print(f"detections {name} seed {seed} cnn", file=sys.stderr, flush=True)
+        run([EXE, "replay", rec, "--variant", "raw", "--detector", "model", "--no-progress",
+             "--out", os.path.join(work, "scratch.csv"), "--write-detections", path + ".tmp"])
         os.rename(path + ".tmp", path)
     return path
 
 
 def collect(sessions, work, clips, seeds):
-    """[(name, seed, t_ns, cnn (N, J, 4), truth (N, J, 4))]."""
-    out = []
+    """[(name, seed, t_ns, cnn (N, J, 4), truth (N, J, 4))] and {(name, seed): frame numbers}."""
+    out, frames = [], {}
     for clip in clips:
         for s in seeds:
-            name, _, rec = session(sessions, clip, s)
-            fc, _, c = fd.read_detections(detections(work, name, s, rec, "cnn"))
-            ft, t_ns, t = fd.read_detections(detections(work, name, s, rec, "truth"))
+            name, d, rec = session(sessions, clip, s)
+            fc, _, c = fd.read_detections(cnn_detections(work, name, s, rec))
+            ft, t_ns, t = fd.read_detections(rt.truth_detections(d, rec))
             if not (fc == ft).all():
                 sys.exit(f"{name} seed {s}: the CNN's and the truth's frames differ")
             out.append((name, s, t_ns, c, t))
-    return out
+            frames[(name, s)] = ft
+    return out, frames
 
 
 def errors(cnn, truth):
@@ -229,23 +229,30 @@ def scaled_cholesky(correlation):
     return np.linalg.cholesky(R / np.outer(d, d)).tolist()
 
 
-def fit_shrink(recs):
+def fit_shrink(recs, post=None):
     """mu (J, 3): the truth's mean pixel and depth per joint; beta (J, 3): the slope of the CNN's
-    error on the truth's departure from it (least squares over the samples inside the image
-    circle and not swapped; trimming the large errors would bias the slope towards 0, as they
-    are where the truth is far from the mean)."""
+    error on the truth's departure from it (least squares with an intercept, over the samples
+    inside the image circle and not swapped; trimming the large errors would bias the slope
+    towards 0, as they are where the truth is far from the mean). With the bad spells'
+    posterior `post` (per recording, (N, J)), the slopes out of and in spells from one
+    regression on both: (mu, beta, beta_bad); without, beta_bad is None."""
     T = np.concatenate([t for *_, t in recs])
     sw = np.concatenate([errors(c, t)[0] for _, _, _, c, t in recs])
     e = np.concatenate([c[:, :, :3] - t[:, :, :3] for _, _, _, c, t in recs])
+    W = None if post is None else np.concatenate(post)
     ins = T[:, :, 3] > 0
     mu = np.array([[T[ins[:, j], j, c].mean() for c in range(3)] for j in range(J)])
-    beta = np.zeros((J, 3))
+    beta, beta_bad = np.zeros((J, 3)), np.zeros((J, 3))
     for j in range(J):
+        m = ins[:, j] & ~sw[:, j]
         for c in range(3):
-            m = ins[:, j] & ~sw[:, j]
-            x, y = T[m, j, c] - mu[j, c], e[m, j, c]
-            beta[j, c] = np.polyfit(x, y, 1)[0]
-    return mu, beta
+            x = T[m, j, c] - mu[j, c]
+            cols = [x] if W is None else [(1 - W[m, j]) * x, W[m, j] * x]
+            A = np.stack(cols + [np.ones(m.sum())], axis=1)
+            coef = np.linalg.lstsq(A, e[m, j, c], rcond=None)[0]
+            beta[j, c] = coef[0]
+            beta_bad[j, c] = coef[1] if W is not None else 0.0
+    return mu, beta, (None if W is None else beta_bad)
 
 
 def fit(recs):
@@ -253,24 +260,13 @@ def fit(recs):
     sample); the pull's slopes in and out of them come from a regression on both, and how
     often spells start from the truth's departure from the mean pose; the second pass fits
     everything else on the errors left."""
-    mu, _ = fit_shrink(recs)
+    mu, _, _ = fit_shrink(recs)
     none = {"mean": mu.tolist(), "beta": np.zeros((J, 3)).tolist(),
             "beta_bad": np.zeros((J, 3)).tolist()}
     _, post = fit_pass(recs, none, None)
-    # the pull, in and out of spells
+    _, beta, beta_bad = fit_shrink(recs, post)
     T = np.concatenate([t for *_, t in recs])
-    W = np.concatenate(post)
-    sw = np.concatenate([errors(c, t)[0] for _, _, _, c, t in recs])
-    e = np.concatenate([c[:, :, :3] - t[:, :, :3] for _, _, _, c, t in recs])
     ins = T[:, :, 3] > 0
-    beta, beta_bad = np.zeros((J, 3)), np.zeros((J, 3))
-    for j in range(J):
-        m = ins[:, j] & ~sw[:, j]
-        for c in range(3):
-            x = T[m, j, c] - mu[j, c]
-            A = np.stack([(1 - W[m, j]) * x, W[m, j] * x, np.ones(m.sum())], axis=1)
-            coef = np.linalg.lstsq(A, e[m, j, c], rcond=None)[0]
-            beta[j, c], beta_bad[j, c] = coef[0], coef[1]
     shrink = {"mean": mu.tolist(), "beta": beta.tolist(), "beta_bad": beta_bad.tolist()}
     params, post = fit_pass(recs, shrink, post)
     # how often spells start, against the departure from the mean pose (unit: the truth's own
@@ -493,7 +489,7 @@ def stats(recs):
         s[f"med_depth_{tag}"] = [float(np.median(d[m[:, j], j])) if m[:, j].sum() else np.nan for j in range(J)]
     s["swap_rate"] = [float(sw[ins[:, j], j].mean()) for j in range(J)]
     s["p90_px_all"] = [float(np.percentile(own[ins[:, j], j], 90)) for j in range(J)]
-    mu, beta = fit_shrink(recs)
+    _, beta, _ = fit_shrink(recs)
     s["shrink_beta_u"], s["shrink_beta_depth"] = beta[:, 0].tolist(), beta[:, 2].tolist()
     # unit-free errors for time and joint structure: each joint's own-truth error over its sd
     def series(comp):
@@ -552,26 +548,26 @@ def stats(recs):
     return s
 
 
-def generated(work, recs, params, tag="fit"):
+def generated(work, recs, frames, params, tag="fit"):
     """The fitted detector's output for each recording (seed = the session's seed), written to
     --work as a detections file too, in the recs' form."""
     out = []
     for name, s, t_ns, _, truth in recs:
         det = fd.generate(t_ns, truth, params, s)
-        fr, _, _ = fd.read_detections(os.path.join(work, f"{name}_s{s}_truth.csv"))
-        fd.write_detections(os.path.join(work, f"{name}_s{s}_{tag}.csv"), fr, t_ns, det)
+        fd.write_detections(os.path.join(work, f"{name}_s{s}_{tag}.csv"), frames[(name, s)],
+                            t_ns, det)
         out.append((name, s, t_ns, det, truth))
     return out
 
 
-def calibrate(recs, params, rounds=8):
+def calibrate(recs, params, target, rounds=8):
     """Adjusts the fitted parameters until the fitted detector's own statistics on the same
     recordings match the CNN's: per joint and component (u/v, depth), what +Smooth's Gaussian
     removes of the error (through the joint's white share; where none is left, through longer
     bad spells for u/v and smaller depth jumps for depth), and Spearman's (peak, error)
     (through the peak's slope). The fit's white shares come from the clean samples, and bad
-    spells and swaps add jumps on top, so the fit alone overstates what smoothing removes."""
-    target = stats(recs)
+    spells and swaps add jumps on top, so the fit alone overstates what smoothing removes.
+    `target`: the CNN's `stats(recs)`."""
     for k in range(rounds):
         got = stats([(n, s, t, fd.generate(t, tr, params, s), tr) for n, s, t, _, tr in recs])
         dev = [np.abs(np.array(got[f"smooth_gain_{g}"]) - target[f"smooth_gain_{g}"]).max()
@@ -725,10 +721,11 @@ def main():
     a = ap.parse_args()
     os.makedirs(a.work, exist_ok=True)
     clips = clips_of("tune")
-    recs = collect(a.sessions, a.work, clips, a.seeds)
-    frames = sum(len(r[2]) for r in recs)
-    print(f"fitting on {len(recs)} sessions, {frames} frames", file=sys.stderr, flush=True)
+    recs, frames = collect(a.sessions, a.work, clips, a.seeds)
+    n_frames = sum(len(r[2]) for r in recs)
+    print(f"fitting on {len(recs)} sessions, {n_frames} frames", file=sys.stderr, flush=True)
     base = fit(recs)
+    sc = stats(recs)
     cnn = method_numbers(a.sessions, a.work, recs, "cnn")
     keys = ("raw_pa_mm", "ba_over_pa", "smooth_gain")
     sweep, best = [], None
@@ -737,9 +734,9 @@ def main():
         SMOOTH_TARGET_SCALE = scale
         q = json.loads(json.dumps(base))
         q["bad"]["ramp_s"] = ramp
-        q = calibrate(recs, q)
+        q = calibrate(recs, q, sc)
         q["calibration"]["smooth_target_scale"] = scale
-        generated(a.work, recs, q, tag="fit")
+        generated(a.work, recs, frames, q, tag="fit")
         m = method_numbers(a.sessions, a.work, recs, "fit")
         miss = {k: m[k] / cnn[k] - 1.0 for k in keys}
         worst = max(abs(v) for v in miss.values())
@@ -751,14 +748,14 @@ def main():
     _, params, mf = best
     params["ramp_sweep"] = {"cnn": {k: cnn[k] for k in keys}, "runs": sweep,
                             "rule": "the run whose largest relative miss of the three is smallest"}
-    params["fitted_on"] = {"clips": clips, "seeds": a.seeds, "frames": frames,
+    params["fitted_on"] = {"clips": clips, "seeds": a.seeds, "frames": n_frames,
                            "model": "local/pose_f32.onnx"}
     os.makedirs(os.path.dirname(OUT), exist_ok=True)
     text = json.dumps(params, indent=1) + "\n"
     open(OUT, "w").write(text)
-    write_manifest(text, frames, clips, a.seeds)
-    sim = generated(a.work, recs, params)
-    sc, sf = stats(recs), stats(sim)
+    write_manifest(text, n_frames, clips, a.seeds)
+    sim = generated(a.work, recs, frames, params)
+    sf = stats(sim)
     plot(a.png, sc, sf)
     print("statistic (tune clips) | CNN | fitted model")
     for k in ("spearman_peak_err", "mean_peak", "corr_same_uv", "corr_diff_uv", "corr_same_depth",
