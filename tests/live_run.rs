@@ -50,6 +50,9 @@ fn a_live_run_from_a_recording_replays_to_the_same_records() {
     assert_eq!(t.frame_count(), 101);
     assert!(t.imu().len() > 1500 && !t.vo().is_empty());
     assert_eq!(t.session().unwrap()["source"], "egopose run");
+    // The precision `auto` kept is in the tee, and its replay runs that one.
+    let kept = &t.session().unwrap()[egopose::device::tract::LOCAL_PRECISION_KEY];
+    assert!(kept == "f32" || kept == "int8", "{kept}");
     // The replay of the tee: the same records, byte for byte.
     let replay_csv = d.join("replay.csv");
     ok(&["replay", s(&tee), "--out", s(&replay_csv), "--no-progress"]);
@@ -143,6 +146,39 @@ fn sigterm_ends_a_live_run_cleanly_with_nothing_lost() {
     let replay_csv = d.join("replay.csv");
     ok(&["replay", s(&tee), "--out", s(&replay_csv), "--no-progress"]);
     assert!(std::fs::read(&live_csv).unwrap() == std::fs::read(&replay_csv).unwrap());
+}
+
+/// A board configured for int8 writes that into its tee, and the replay of the tee runs int8
+/// too (by default it would run f32), so the records agree byte for byte.
+#[test]
+fn an_int8_live_run_replays_with_the_int8_model() {
+    let d = dir().join("int8");
+    std::fs::create_dir_all(&d).unwrap();
+    let rec = d.join("walk.mcap");
+    ok(&["sim", "--duration", "2", "--out", s(&rec)]);
+    let cfg = d.join("int8.toml");
+    std::fs::write(&cfg, "[model]\nprecision = \"int8\"\n").unwrap();
+    let src = format!("mcap:{}", s(&rec));
+    let (live_csv, tee) = (d.join("live.csv"), d.join("tee.mcap"));
+    #[rustfmt::skip]
+    ok(&["run", "--config", s(&cfg), "--camera", &src, "--imu", &src, "--vo", &src,
+         "--out", s(&live_csv), "--record", s(&tee), "--no-health"]);
+    let t = Recording::open(&tee).unwrap();
+    assert_eq!(
+        t.session().unwrap()[egopose::device::tract::LOCAL_PRECISION_KEY],
+        "int8"
+    );
+    let (replay, replay_f32) = (d.join("replay.csv"), d.join("replay_f32.csv"));
+    ok(&["replay", s(&tee), "--out", s(&replay), "--no-progress"]);
+    let live = std::fs::read(&live_csv).unwrap();
+    assert!(
+        live == std::fs::read(&replay).unwrap(),
+        "the replay of an int8 tee differs"
+    );
+    // The other model gives other records: the check above can fail.
+    #[rustfmt::skip]
+    ok(&["replay", s(&tee), "--out", s(&replay_f32), "--no-progress", "--precision", "f32"]);
+    assert!(live != std::fs::read(&replay_f32).unwrap());
 }
 
 #[test]

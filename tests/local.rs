@@ -721,3 +721,63 @@ fn the_shipped_models_are_calibrated_and_others_are_not() {
     m.set_confidence_map(None);
     assert!(m.confidence_map().is_none());
 }
+
+/// The start-up choice of precision (`[model] precision = "auto"`, `replay --precision auto`):
+/// int8 only when clearly faster, so the kept model is never much slower than the other.
+#[test]
+fn auto_precision_keeps_the_faster_model() {
+    use egopose::device::tract::{
+        INT8_MIN_SPEEDUP, PrecisionPolicy, faster_precision, load_embedded,
+    };
+    // The rule on its own: a near tie goes to f32, a 10x slower precision is never kept.
+    assert_eq!(faster_precision(6.0, 60.0), Precision::F32);
+    assert_eq!(faster_precision(60.0, 6.0), Precision::Int8);
+    assert_eq!(faster_precision(6.0, 5.8), Precision::F32);
+    assert_eq!(faster_precision(6.7, 6.0), Precision::Int8);
+    assert_eq!("auto".parse(), Ok(PrecisionPolicy::Auto));
+    assert_eq!("int8".parse(), Ok(PrecisionPolicy::Fixed(Precision::Int8)));
+    assert_eq!(
+        "fp16".parse::<PrecisionPolicy>(),
+        Err("precision \"fp16\": expected auto, f32 or int8".to_string())
+    );
+
+    // The timed choice, on this machine: consistent with what it measured.
+    let (mut model, choice) = load_embedded(PrecisionPolicy::Auto, &calib()).unwrap();
+    let (f32_ms, int8_ms) = choice.timed_ms.expect("auto times both");
+    assert!(
+        f32_ms > 0.0 && int8_ms > 0.0 && choice.runs >= 1,
+        "{choice:?}"
+    );
+    let (kept, other) = match choice.precision {
+        Precision::F32 => (f32_ms, int8_ms),
+        Precision::Int8 => (int8_ms, f32_ms),
+    };
+    assert!(kept <= other * INT8_MIN_SPEEDUP, "{choice}");
+    assert!(
+        model.label().ends_with(choice.precision.model_path()),
+        "{} kept, {choice}",
+        model.label()
+    );
+    let text = choice.to_string();
+    assert!(
+        text.contains("timed at start-up") && text.contains("median of"),
+        "{text}"
+    );
+    // The kept model runs frames.
+    let g = npy(&data("golden_input.npy"));
+    let f = frame(
+        S as u32,
+        S as u32,
+        S as u32,
+        PixelFormat::Grey8,
+        &g.data[..S * S],
+    );
+    let mut out = Box::new(LocalOutput::zeroed());
+    model.infer(&f, &mut out).unwrap();
+    assert!(out.is_finite());
+
+    // A fixed policy times nothing.
+    let (m, fixed) = load_embedded(PrecisionPolicy::Fixed(Precision::Int8), &calib()).unwrap();
+    assert_eq!((fixed.precision, fixed.timed_ms), (Precision::Int8, None));
+    assert!(m.label().ends_with("pose_int8.onnx"));
+}

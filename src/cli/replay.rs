@@ -26,7 +26,7 @@ use egopose::device::run::{Device, Observer, Outcome, run as run_loop};
 use egopose::device::session::{fusion_config, pipeline_settings};
 use egopose::device::settings::Settings;
 use egopose::device::sink::{CsvSink, SinkSet, TumSink};
-use egopose::device::tract::{Precision, TractModel};
+use egopose::device::tract::{LOCAL_PRECISION_KEY, Precision, PrecisionPolicy, load_embedded};
 use egopose::device::tum::write_pose;
 use egopose::fusion::{Fusion, FusionConfig};
 use egopose::hal::faults::{FaultCounts, FaultyFrames, FaultyImu, FaultyVo};
@@ -61,7 +61,10 @@ usage: egopose replay REC.mcap --out poses.csv [options]
                        frame,t_ns,j0_u,j0_v,j0_depth,j0_conf,...,j14_conf (docs/detections.md)
   --write-detections FILE
                        also write the local model's decoded output in that form (raw peaks)
-  --precision P        the model's precision: f32 (default) or int8
+  --precision P        the model's precision: f32, int8, or auto (the faster on this CPU,
+                       timed at start-up as the board does; the log says which). Default: the
+                       one the live run used (a tee's local_precision), else f32, so tables
+                       reproduce on any CPU
   --confidence C       calibrated (default): the records' per-joint confidence is the shipped
                        model's calibration (probability within 100 mm, models/local/
                        confidence.json); raw: the heatmap peak heights (to refit the map)
@@ -102,7 +105,8 @@ struct Opts {
     bvh: Option<PathBuf>,
     variant: Variant,
     detector: String,
-    precision: Precision,
+    /// `None`: the recording's `local_precision`, else f32.
+    precision: Option<PrecisionPolicy>,
     /// `--confidence raw`: the model's raw peaks, no calibration.
     raw_confidence: bool,
     /// `--smooth-sigma X`.
@@ -160,7 +164,7 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         bvh: None,
         variant: Variant::Full,
         detector: "model".into(),
-        precision: Precision::F32,
+        precision: None,
         raw_confidence: false,
         smooth_sigma: None,
         detections: None,
@@ -201,11 +205,12 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
             Long("detections") => o.detections = Some(p.value()?.into()),
             Long("write-detections") => o.write_detections = Some(p.value()?.into()),
             Long("precision") => {
-                o.precision = match p.value()?.to_string_lossy().as_ref() {
-                    "f32" => Precision::F32,
-                    "int8" => Precision::Int8,
-                    other => bail!("--precision {other:?}: expected f32 or int8"),
-                }
+                o.precision = Some(
+                    p.value()?
+                        .to_string_lossy()
+                        .parse()
+                        .map_err(|e: String| anyhow::anyhow!("--{e}"))?,
+                );
             }
             Long("confidence") => {
                 o.raw_confidence = match p.value()?.to_string_lossy().as_ref() {
@@ -354,8 +359,23 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             with_capture(&o, &rec, &calib, &cfg, &fusion, model)?
         }
         _ => {
-            let mut model = TractModel::from_embedded(o.precision, &calib)
-                .context("loading the embedded local model")?;
+            let policy = match (o.precision, session.get(LOCAL_PRECISION_KEY)) {
+                (Some(p), _) => p,
+                (None, Some(name)) => {
+                    let p: Precision = name.parse().map_err(|e: String| {
+                        anyhow::anyhow!("{}: session {LOCAL_PRECISION_KEY}: {e}", o.rec.display())
+                    })?;
+                    log::info!(
+                        "{}: the live run used the {} model; replaying with it (--precision to change)",
+                        o.rec.display(),
+                        p.name()
+                    );
+                    PrecisionPolicy::Fixed(p)
+                }
+                (None, None) => PrecisionPolicy::Fixed(Precision::F32),
+            };
+            let (mut model, _) =
+                load_embedded(policy, &calib).context("loading the embedded local model")?;
             if o.raw_confidence {
                 model.set_confidence_map(None);
                 log::info!("--confidence raw: the records carry the heatmap peaks");

@@ -29,7 +29,7 @@ use super::live::{
 };
 use super::run::{Device, Fault, Observer, Outcome, run as run_loop};
 use super::sink::{CsvSink, SinkSet};
-use super::tract::{Precision, TractModel};
+use super::tract::{LOCAL_PRECISION_KEY, Precision, load_embedded};
 use crate::camera::Calibration;
 use crate::fusion::Fusion;
 use crate::hal::iio::{IioConfig, IioDevice, IioImu};
@@ -199,8 +199,15 @@ fn fusion_of(cfg: &Config, played: &Played) -> Result<crate::fusion::FusionConfi
     Ok(cfg.fusion())
 }
 
-/// The session metadata a tee or a capture writes: what a replay needs to repeat the run.
-fn session_info(cfg: &Config, f: &crate::fusion::FusionConfig, source: &str) -> SessionInfo {
+/// The session metadata a tee or a capture writes: what a replay needs to repeat the run,
+/// including the local model's precision where a model ran (`local_precision`: a replay of the
+/// tee runs the same one, whichever `auto` kept on this board).
+fn session_info(
+    cfg: &Config,
+    f: &crate::fusion::FusionConfig,
+    source: &str,
+    precision: Option<Precision>,
+) -> SessionInfo {
     let mut info = SessionInfo {
         calibration: cfg
             .calibration
@@ -230,6 +237,10 @@ fn session_info(cfg: &Config, f: &crate::fusion::FusionConfig, source: &str) -> 
         ("vo", cfg.vo.source.clone()),
     ] {
         info.extra.insert(k.into(), v);
+    }
+    if let Some(p) = precision {
+        info.extra
+            .insert(LOCAL_PRECISION_KEY.into(), p.name().to_string());
     }
     info
 }
@@ -404,8 +415,8 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
         }
         None => Calibration::default_egowholemocap(),
     };
-    let model =
-        TractModel::from_embedded(Precision::F32, &calib).context("loading the local model")?;
+    let policy = cfg.precision().map_err(anyhow::Error::msg)?;
+    let (model, choice) = load_embedded(policy, &calib).context("loading the local model")?;
     let sources = sources_of(cfg)?;
     let started = Instant::now();
     let start_ns = MonotonicClock.now_ns();
@@ -436,7 +447,7 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
     let mut writer = match &o.record {
         Some(p) => Some(create_writer(
             p,
-            &session_info(cfg, &fusion_cfg, "egopose run"),
+            &session_info(cfg, &fusion_cfg, "egopose run", Some(choice.precision)),
         )?),
         None => None,
     };
@@ -576,7 +587,7 @@ pub fn capture(o: &RunOptions, out: &Path, stop: &AtomicBool) -> Result<CaptureS
     let fusion_cfg = fusion_of(cfg, &played)?;
     let mut w = create_writer(
         out,
-        &session_info(cfg, &fusion_cfg, "egopose record capture"),
+        &session_info(cfg, &fusion_cfg, "egopose record capture", None),
     )?;
     let deadline = o
         .duration_s

@@ -25,6 +25,9 @@
 //! [pipeline]
 //! hop = 1                                     # frames between segment solves, 1..10
 //! prepad = true                               # no wait for the first segment to fill
+//!
+//! [model]
+//! precision = "auto"                          # or "f32", "int8"; auto: the faster, timed at start-up
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -213,6 +216,24 @@ impl Default for PipelineConfig {
     }
 }
 
+/// `[model]`: the local model's precision. `auto` (the default) times both embedded models at
+/// start-up and keeps the faster (`egopose::device::tract::load_embedded`); the log says what
+/// it measured.
+#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// `auto`, `f32` or `int8`.
+    pub precision: String,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        ModelConfig {
+            precision: "auto".into(),
+        }
+    }
+}
+
 /// The whole file.
 #[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -227,6 +248,8 @@ pub struct Config {
     pub vo: VoConfig,
     /// The pipeline's emission settings.
     pub pipeline: PipelineConfig,
+    /// The local model.
+    pub model: ModelConfig,
 }
 
 impl Config {
@@ -261,6 +284,7 @@ impl Config {
         if c.width == 0 || c.height == 0 {
             return Err("camera.width and camera.height must be positive".into());
         }
+        self.precision()?;
         if !(1..=crate::pipeline::B).contains(&self.pipeline.hop) {
             return Err(format!(
                 "pipeline.hop {}: must be 1..={}",
@@ -308,6 +332,14 @@ impl Config {
     /// The nominal frame period, ns.
     pub fn frame_period_ns(&self) -> i64 {
         (1e9 / self.camera.fps).round() as i64
+    }
+
+    /// The local model's precision policy (`[model] precision`).
+    pub fn precision(&self) -> Result<super::tract::PrecisionPolicy, String> {
+        self.model
+            .precision
+            .parse()
+            .map_err(|e: String| format!("model.{e}"))
     }
 
     /// The pipeline's settings: its defaults with this file's frame period, hop and prepad.
@@ -389,6 +421,23 @@ mod tests {
             "e.toml: vo source \"tcp:x:1\": expected v4l:, iio:, udp:, mcap: or none"
         );
         assert!(e("[imu]\nmount = [0, 0, 0, 2]\n").contains("imu.mount is not a unit quaternion"));
+        // The model's precision, checked.
+        assert_eq!(
+            Config::parse("", "e.toml").unwrap().precision(),
+            Ok(crate::device::tract::PrecisionPolicy::Auto)
+        );
+        assert_eq!(
+            Config::parse("[model]\nprecision = \"int8\"\n", "e.toml")
+                .unwrap()
+                .precision(),
+            Ok(crate::device::tract::PrecisionPolicy::Fixed(
+                crate::device::tract::Precision::Int8
+            ))
+        );
+        assert_eq!(
+            e("[model]\nprecision = \"fp16\"\n"),
+            "e.toml: model.precision \"fp16\": expected auto, f32 or int8"
+        );
         // The pipeline's emission settings, checked.
         let p = Config::parse("[pipeline]\nhop = 1\nprepad = true\n", "e.toml")
             .unwrap()

@@ -165,6 +165,13 @@ pub enum ModelError {
         /// tract's message chain.
         detail: String,
     },
+    /// A run of a loaded model failed (the start-up timing of [`load_embedded`]).
+    Run {
+        /// The model.
+        model: String,
+        /// What failed.
+        detail: String,
+    },
     /// The calibration's preprocessing cannot be built.
     Preprocess(PreprocessError),
 }
@@ -208,6 +215,7 @@ impl core::fmt::Display for ModelError {
             ModelError::Optimize { model, detail } => {
                 write!(f, "{model}: tract cannot optimise or plan it: {detail}")
             }
+            ModelError::Run { model, detail } => write!(f, "{model}: {detail}"),
             ModelError::Preprocess(e) => write!(f, "preprocessing: {e}"),
         }
     }
@@ -515,6 +523,191 @@ impl TractModel {
             Err(LocalError::NonFinite)
         }
     }
+}
+
+/// Which precision to run: a fixed one, or the faster of the two on this CPU.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PrecisionPolicy {
+    /// This one.
+    Fixed(Precision),
+    /// Both embedded models timed at start-up, the faster one kept ([`load_embedded`]).
+    Auto,
+}
+
+impl core::str::FromStr for PrecisionPolicy {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "auto" => Ok(PrecisionPolicy::Auto),
+            other => other
+                .parse()
+                .map(PrecisionPolicy::Fixed)
+                .map_err(|_| format!("precision {other:?}: expected auto, f32 or int8")),
+        }
+    }
+}
+
+/// The session metadata key (`/session` of a recording) naming the precision a live run used,
+/// `f32` or `int8`; `egopose replay` runs that one unless told otherwise.
+pub const LOCAL_PRECISION_KEY: &str = "local_precision";
+
+/// int8 is kept only when its median run is at least this much faster than f32's: it is a
+/// little less accurate (README, Local model), so a near tie goes to f32.
+pub const INT8_MIN_SPEEDUP: f64 = 1.1;
+
+/// Timed rounds (one f32 run and one int8 run each, alternating) of the start-up choice.
+pub const PICK_ROUNDS: usize = 5;
+
+/// What [`load_embedded`] ran and why.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PrecisionChoice {
+    /// The precision kept.
+    pub precision: Precision,
+    /// Median milliseconds per run, f32 then int8, when both were timed (policy `auto`).
+    pub timed_ms: Option<(f64, f64)>,
+    /// Runs of each that were timed.
+    pub runs: usize,
+}
+
+impl core::fmt::Display for PrecisionChoice {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self.timed_ms {
+            None => write!(f, "{} (fixed)", self.precision.name()),
+            Some((a, b)) => write!(
+                f,
+                "{} (timed at start-up on {}: f32 {a:.1} ms, int8 {b:.1} ms per run, median of {})",
+                self.precision.name(),
+                cpu_features(),
+                self.runs
+            ),
+        }
+    }
+}
+
+/// The precision to keep given the two medians: int8 only when it is [`INT8_MIN_SPEEDUP`]
+/// times faster. So the one kept is never slower than the other by more than that factor.
+pub fn faster_precision(f32_ms: f64, int8_ms: f64) -> Precision {
+    if int8_ms * INT8_MIN_SPEEDUP <= f32_ms {
+        Precision::Int8
+    } else {
+        Precision::F32
+    }
+}
+
+/// The vector extensions tract's kernels are chosen by, for the start-up log.
+pub fn cpu_features() -> String {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let mut f = vec!["x86_64"];
+        macro_rules! has {
+            ($($feat:tt),*) => {$(
+                if std::arch::is_x86_feature_detected!($feat) {
+                    f.push($feat);
+                }
+            )*};
+        }
+        has!("avx2", "fma", "avx512f", "avx512vnni", "avxvnni");
+        f.join(" ")
+    }
+    #[cfg(target_arch = "aarch64")]
+    {
+        let mut f = vec!["aarch64"];
+        if std::arch::is_aarch64_feature_detected!("dotprod") {
+            f.push("dotprod");
+        }
+        f.join(" ")
+    }
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+    {
+        std::env::consts::ARCH.to_string()
+    }
+}
+
+/// The embedded model the policy asks for.
+///
+/// `Auto` loads both, runs each once (tract's first run allocates), then times
+/// [`PICK_ROUNDS`] alternating rounds on a fixed textured input and keeps the faster by
+/// [`faster_precision`]; the other model is dropped. A first round that finds one of them
+/// more than 4x slower ends the timing there (a slow kernel path would otherwise cost seconds
+/// of start-up). The choice is logged, with the CPU's vector extensions. On the AVX2 build
+/// machine f32 wins by about 4x (README, Local model); on an ARM board int8 may.
+pub fn load_embedded(
+    policy: PrecisionPolicy,
+    calib: &Calibration,
+) -> Result<(TractModel, PrecisionChoice), ModelError> {
+    let p = match policy {
+        PrecisionPolicy::Fixed(p) => {
+            let m = TractModel::from_embedded(p, calib)?;
+            let choice = PrecisionChoice {
+                precision: p,
+                timed_ms: None,
+                runs: 0,
+            };
+            log::info!("local model: {}, {choice}", m.label());
+            return Ok((m, choice));
+        }
+        PrecisionPolicy::Auto => [Precision::F32, Precision::Int8],
+    };
+    let mut models = [
+        TractModel::from_embedded(p[0], calib)?,
+        TractModel::from_embedded(p[1], calib)?,
+    ];
+    let input = timing_input();
+    let mut out = LocalOutput::zeroed();
+    let mut times: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    let mut run = |m: &mut TractModel| -> Result<f64, ModelError> {
+        let t = std::time::Instant::now();
+        m.run_input(&input, &mut out).map_err(|e| ModelError::Run {
+            model: m.label().to_string(),
+            detail: format!("the start-up timing run failed: {e:?}"),
+        })?;
+        Ok(t.elapsed().as_secs_f64() * 1e3)
+    };
+    for m in models.iter_mut() {
+        run(m)?;
+    }
+    for round in 0..PICK_ROUNDS {
+        for (k, m) in models.iter_mut().enumerate() {
+            times[k].push(run(m)?);
+        }
+        if round == 0 && (times[0][0] > 4.0 * times[1][0] || times[1][0] > 4.0 * times[0][0]) {
+            break;
+        }
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (a, b) = (median(&mut times[0]), median(&mut times[1]));
+    let precision = faster_precision(a, b);
+    let choice = PrecisionChoice {
+        precision,
+        timed_ms: Some((a, b)),
+        runs: times[0].len(),
+    };
+    let [m32, m8] = models;
+    let m = if precision == Precision::Int8 {
+        m8
+    } else {
+        m32
+    };
+    log::info!("local model: {}, {choice}", m.label());
+    Ok((m, choice))
+}
+
+/// The input of the start-up timing and of `egopose local time`: a smooth pattern with hash
+/// noise (inference time hardly depends on the values, but an all-zero input could take
+/// shortcuts a frame does not). `scripts/runtime_bench.py` builds the same one for
+/// onnxruntime: pixel `i` (row-major, `u = i % S`, `w = i / S`) is
+/// `clamp((110 + 60 sin(0.05 u) cos(0.08 w) + (i * 2654435761 mod 2^32 >> 28)) / 255, 0, 1)`.
+pub fn timing_input() -> Box<[f32; INPUT_LEN]> {
+    let mut x = Box::new([0.0f32; INPUT_LEN]);
+    for (i, v) in x.iter_mut().enumerate() {
+        let (u, w) = ((i % INPUT_SIDE) as f32, (i / INPUT_SIDE) as f32);
+        let h = ((i as u32).wrapping_mul(2_654_435_761) >> 28) as f32;
+        *v = ((110.0 + 60.0 * (u * 0.05).sin() * (w * 0.08).cos() + h) / 255.0).clamp(0.0, 1.0);
+    }
+    x
 }
 
 /// Zeroes the upper halves of the x86 vector registers after a tract run (`vzeroupper`).

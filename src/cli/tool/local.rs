@@ -29,12 +29,18 @@ usage: egopose local eval --data DIR [--split test|val|train] [--precision f32|i
                           [--stride N] [--models DIR] [--split-file FILE] [--calib FILE]
        egopose local overlay --images PATH --calib FILE --out DIR [--precision f32|int8]
                           [--models DIR]
+       egopose local time [--precision f32|int8|both] [--models DIR] [--runs N]
 
 eval      PCK@10px (256 crop), median 2D error, MPJPE and PA-MPJPE of the lifted joints, depth
           MAE, per joint and per motion type, on a dataset of `egopose render dataset`; the test
           split is the clips of models/train/split.toml (as the training recipe).
           --stride N evaluates every N-th frame of each shard (default 1).
 overlay   draws the decoded skeleton on real fisheye JPEGs (PNG per image, plus the model input).
+time      tract alone, one thread: 3 warm-up runs, then --runs N (default 200) timed runs on
+          the fixed input of egopose::device::tract::timing_input; one JSON line per precision
+          (wall-clock per run: median, 10th and 90th percentile; thread CPU time per run over
+          all the runs; ms).
+          scripts/runtime_bench.py runs it beside onnxruntime on the same files.
 --models DIR   load DIR/pose_f32.onnx and DIR/pose_int8.onnx (not checked against the manifest)
                instead of the embedded models.
 ";
@@ -45,6 +51,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
     match it.next().as_ref().and_then(|s| s.to_str()) {
         Some("eval") => eval(parse(it.collect())?),
         Some("overlay") => overlay(parse(it.collect())?),
+        Some("time") => time(parse(it.collect())?),
         Some("-h" | "--help" | "help") | None => {
             print!("{USAGE}");
             Ok(())
@@ -63,6 +70,7 @@ struct Opts {
     calib: Option<PathBuf>,
     images: Option<PathBuf>,
     out: Option<PathBuf>,
+    runs: usize,
 }
 
 fn parse(args: Vec<OsString>) -> Result<Opts> {
@@ -78,6 +86,7 @@ fn parse(args: Vec<OsString>) -> Result<Opts> {
         calib: None,
         images: None,
         out: None,
+        runs: 200,
     };
     while let Some(arg) = p.next()? {
         match arg {
@@ -91,6 +100,7 @@ fn parse(args: Vec<OsString>) -> Result<Opts> {
                 };
             }
             Long("stride") => o.stride = p.value()?.parse()?,
+            Long("runs") => o.runs = p.value()?.parse()?,
             Long("models") => o.models = Some(p.value()?.into()),
             Long("split-file") => o.split_file = p.value()?.into(),
             Long("calib") => o.calib = Some(p.value()?.into()),
@@ -108,6 +118,9 @@ fn parse(args: Vec<OsString>) -> Result<Opts> {
     }
     if o.stride == 0 {
         bail!("--stride must be at least 1");
+    }
+    if o.runs == 0 {
+        bail!("--runs must be at least 1");
     }
     Ok(o)
 }
@@ -132,6 +145,64 @@ fn eval(o: Opts) -> Result<()> {
         calib,
     })?;
     print!("{report}");
+    Ok(())
+}
+
+// ---------------------------------------------------------------- time
+
+/// Nanoseconds this thread has run on a CPU (Linux schedstat), if readable.
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
+/// (median, 10th, 90th percentile) of `v`.
+fn spread(v: &mut [f64]) -> (f64, f64, f64) {
+    v.sort_by(f64::total_cmp);
+    let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize];
+    (q(0.5), q(0.1), q(0.9))
+}
+
+fn time(o: Opts) -> Result<()> {
+    let calib = Calibration::default_egowholemocap();
+    let input = egopose::device::tract::timing_input();
+    let mut out = Box::new(LocalOutput::zeroed());
+    for &precision in &o.precisions {
+        let mut model = load_model(&o, precision, &calib)?;
+        let mut run = |m: &mut TractModel| {
+            m.run_input(&input, &mut out)
+                .map_err(|e| anyhow::anyhow!("{}: run failed: {e:?}", m.label()))
+        };
+        for _ in 0..3 {
+            run(&mut model)?;
+        }
+        let mut wall = Vec::with_capacity(o.runs);
+        let cpu0 = thread_cpu_ns();
+        for _ in 0..o.runs {
+            let t = std::time::Instant::now();
+            run(&mut model)?;
+            wall.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        // schedstat advances in scheduler ticks on some kernels (4 ms on the build VM), so CPU
+        // time is only meaningful summed over all the runs.
+        let cpu_mean = match (cpu0, thread_cpu_ns()) {
+            (Some(a), Some(b)) => Some((b - a) as f64 * 1e-6 / o.runs as f64),
+            _ => None,
+        };
+        let (m, lo, hi) = spread(&mut wall);
+        println!(
+            "{}",
+            serde_json::json!({
+                "runtime": "tract",
+                "precision": precision.name(),
+                "model": model.label(),
+                "runs": o.runs,
+                "wall_ms": {"median": m, "p10": lo, "p90": hi},
+                "cpu_ms_mean": cpu_mean,
+                "cpu": egopose::device::tract::cpu_features(),
+            })
+        );
+    }
     Ok(())
 }
 
