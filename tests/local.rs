@@ -1,4 +1,4 @@
-//! The local model's runner: parity of tract with onnxruntime on the committed goldens, bad
+//! The local model's runner: parity of tract with the committed goldens (onnxruntime f32, the exact int8 graph), bad
 //! frames and bad model files, preprocessing geometry and decoding (tests/data/local/).
 #![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
 #![allow(clippy::needless_range_loop)] // (joint, row, col) index math reads plainer
@@ -84,20 +84,26 @@ fn against_goldens(precision: Precision, name: &str, tol: f32) -> GoldenDiff {
     d
 }
 
-/// tract against onnxruntime on the committed golden frames: f32 within 1e-4 everywhere, int8
-/// within one output quantization step on every heatmap cell and every depth (the issue's
-/// contract). Inputs go through the runner's own frame path (GREY8 crops).
+/// tract against the committed golden outputs: f32 against onnxruntime's within 1e-4
+/// everywhere; int8 against the exact int8 graph's (`models/train/int8_parity.py`,
+/// `exact_graph`) within one output quantization step on every heatmap cell and every depth
+/// (the issue's contract). Inputs go through the runner's own frame path (GREY8 crops).
 ///
+/// The int8 goldens are the exact graph's, not onnxruntime's: on the s8-weight export
+/// onnxruntime's x86 u8 x s8 kernel saturates on 38 cells of the first conv (up to 13 steps off
+/// the exact answer), and the shipped u8-weight model before it gave the same goldens either way.
 /// The int8 bound holds end to end only while no near-tie is rounded apart. Each layer agrees
-/// within one step given the same input (`each_int8_layer_matches_onnxruntime_within_one_step`),
-/// but one cell the runtimes round apart is amplified by the quantized layers after it. The
+/// within one step given the same input (`each_int8_layer_matches_the_exact_reference_within_one_step`),
+/// but one cell rounded apart is amplified by the quantized layers after it. The
 /// stage-3 model had four such cells in `down32` on golden frame 1 and ended up to 12 steps
-/// apart on 0.9-1.9 % of the cells. The shipped stage-5 model has none: tract and onnxruntime
-/// are bit-identical on the golden frames and on 129 test frames (every 50th of each test
-/// shard). If a retrained model fails here, `python models/train/int8_parity.py` shows the
-/// cells and their values.
+/// apart on 0.9-1.9 % of the cells. The shipped model has none on the golden frames: tract and
+/// the exact graph are bit-identical there. On 129 test frames (every 50th of each test shard)
+/// they are apart on 5 frames, 88 cells beyond one step, at most 3 steps; onnxruntime is apart
+/// from the exact graph on 91 of them, up to 52 steps (`python models/train/int8_parity.py
+/// --data out/local_data`). If a retrained model fails here, that script shows the cells and
+/// their values.
 #[test]
-fn tract_matches_onnxruntime_goldens() {
+fn tract_matches_the_golden_outputs() {
     let meta: GoldenMeta =
         serde_json::from_slice(&std::fs::read(data("golden.json")).unwrap()).unwrap();
     for precision in Precision::ALL {
@@ -110,7 +116,7 @@ fn tract_matches_onnxruntime_goldens() {
         let d = against_goldens(precision, p, tol_hm * 1.01);
         let share = d.beyond as f64 / d.cells as f64;
         println!(
-            "{p}: max |tract - onnxruntime| heatmaps {:.3e} (step or tol {tol_hm:.3e}; \
+            "{p}: max |tract - golden| heatmaps {:.3e} (step or tol {tol_hm:.3e}; \
              {:.2} % of cells beyond it), depth {:.3e} m (tol {tol_d:.3e})",
             d.worst_hm,
             100.0 * share,
@@ -590,18 +596,18 @@ struct LayerMeta {
     int8_layers: Vec<LayerGolden>,
 }
 
-/// Every QLinearConv of the shipped int8 model, cut out of tract's own graph and fed
-/// onnxruntime's uint8 input for it (golden frame 1, `tests/data/local/int8_layers/`), gives
-/// onnxruntime's output within one quantization step, and differs on at most 1 % of the cells.
+/// Every QLinearConv of the shipped int8 model, cut out of tract's own graph and fed the exact
+/// int8 graph's uint8 input for it (golden frame 1, `tests/data/local/int8_layers/`), gives
+/// the exact output within one quantization step, and differs on at most 1 % of the cells.
 ///
 /// This is where the one-step contract can hold exactly. Neither runtime requantizes exactly:
 /// onnxruntime multiplies by the real multiplier in f32, tract in fixed point, so a value
 /// within about 1e-6 of a half can round either way (`models/train/int8_parity.py` prints each
 /// such cell with its accumulator and exact value). End to end the quantized layers after such
-/// a cell amplify its one step (`tract_matches_onnxruntime_goldens`). A runtime that rounds or
+/// a cell amplify its one step (`tract_matches_the_golden_outputs`). A runtime that rounds or
 /// accumulates differently in general fails here, naming the layer.
 #[test]
-fn each_int8_layer_matches_onnxruntime_within_one_step() {
+fn each_int8_layer_matches_the_exact_reference_within_one_step() {
     use tract_onnx::prelude::*;
     let meta: LayerMeta =
         serde_json::from_slice(&std::fs::read(data("golden.json")).unwrap()).unwrap();
@@ -657,7 +663,11 @@ fn each_int8_layer_matches_onnxruntime_within_one_step() {
             l.node,
             got.len()
         );
-        assert!(worst <= 1, "{}: {worst} steps from onnxruntime", l.node);
+        assert!(
+            worst <= 1,
+            "{}: {worst} steps from the exact answer",
+            l.node
+        );
         // Ties are rare: a runtime that rounds every requantization its own way differs on
         // about half the cells.
         assert!(

@@ -14,9 +14,10 @@ The tune clips are held-out validation clips of models/train/split.toml (the CNN
 on them: a map fitted on training clips would be overconfident) that earlier tuning already
 looked at; the report clips of scripts/confidence_table.py are the other half, never fitted on.
 The table is fitted for the f32 export; the int8 export (same weights) is given the same
-table, not refitted (tract runs it at 0.3 s per frame here): its raw peaks differ from the
-f32 export's by median 0.010, p95 0.042, max 0.087 (315 joints of the tune clip 16_38, seed 1,
-`egopose replay --precision int8 --confidence raw --jsonl` against the f32 replay).
+table, not refitted: its raw peaks are close to the f32 export's (the u8-weight export of
+stage 5: median 0.010, p95 0.042, max 0.087 apart over 315 joints of the tune clip 16_38, seed 1,
+`egopose replay --precision int8 --confidence raw --jsonl` against the f32 replay; the s8 one
+that replaced it is closer to f32 on the test split: 0.86 px mean 2D difference against 1.20).
 
 Usage (after cargo build --release; clips from ../shared/data):
     python3 models/train/fit_confidence.py [--work out/confidence] [--seeds 1 2 3]
@@ -193,8 +194,8 @@ def main():
             {"file": "pose_f32.onnx", "sha256": hashes["pose_f32.onnx"], "table": table,
              "fit": fit},
             {"file": "pose_int8.onnx", "sha256": hashes["pose_int8.onnx"], "table": table,
-             "fit": dict(fit, note="the f32 export's table (same weights; not refitted: "
-                                   "int8 runs 0.3 s per frame in tract here; raw peaks within median 0.010, p95 0.042 of f32's)")},
+             "fit": dict(fit, note="the f32 export's table (same weights; not refitted: raw peaks "
+                                   "close to f32's, see fit_confidence.py's doc)")},
         ],
     }
     text = json.dumps(doc, indent=1) + "\n"

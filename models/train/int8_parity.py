@@ -23,8 +23,9 @@ differ by one step. Examples:
 The quantized layers after such a cell amplify its one step end to end. tests/local.rs asserts
 the per-layer agreement in Rust.
 
-With --data (a dataset of `egopose render dataset`), also runs both runtimes on every N-th frame
-of each test shard and counts the frames and heatmap cells on which they differ.
+With --data (a dataset of `egopose render dataset`), also runs both runtimes and the exact graph
+on every N-th frame of each test shard and counts, per pair, the frames and heatmap cells on
+which they differ.
 """
 import argparse
 import json
@@ -164,15 +165,21 @@ def main():
         from train_local import load_split
 
         xt = load_split(a.data, "test", stride=a.stride)[0]
-        apart = beyond = worst = 0
+        pairs = {"onnxruntime vs tract": [0, 0, 0], "tract vs exact": [0, 0, 0],
+                 "onnxruntime vs exact": [0, 0, 0]}
         for img in xt:
             x = img[None, None].astype(np.float32) / 255.0
-            d = np.rint(np.abs(s8.run(["heatmaps"], {"image": x})[0] - r8.run([x])[0].to_numpy()) / step)
-            apart += int(d.max() > 0)
-            beyond += int((d > 1).sum())
-            worst = max(worst, int(d.max()))
-        print(f"{a.data} test split, every {a.stride}th frame: {len(xt)} frames, {apart} with any heatmap "
-              f"cell apart, {beyond} cells beyond one step, at most {worst} steps")
+            hm = {"onnxruntime": s8.run(["heatmaps"], {"image": x})[0], "tract": r8.run([x])[0].to_numpy(),
+                  "exact": exact_graph(m, inits, x)["heatmaps"]}
+            for k, c in pairs.items():
+                u, v = k.split(" vs ")
+                d = np.rint(np.abs(hm[u] - hm[v]) / step)
+                c[0] += int(d.max() > 0)
+                c[1] += int((d > 1).sum())
+                c[2] = max(c[2], int(d.max()))
+        for k, (apart, beyond, worst) in pairs.items():
+            print(f"{a.data} test split, every {a.stride}th frame, {k}: {len(xt)} frames, {apart} with "
+                  f"any heatmap cell apart, {beyond} cells beyond one step, at most {worst} steps")
     print(f"all layers: {tot['cells']} cells; onnxruntime off the exact answer on {tot['ort_off']}, "
           f"tract on {tot['tract_off']}; the two disagree on {tot['disagree']}")
 

@@ -9,8 +9,14 @@
     export  --data DIR --run RUN --out models/local [--goldens tests/data/local]
             writes pose_f32.onnx (built node by node from the trained weights, opset 18),
             pose_int8.onnx (onnxruntime static QOperator quantization of every Conv, Relu fused:
-            QLinearConv, standard ops only), parity goldens from onnxruntime, and RUN/export.json
+            QLinearConv, standard ops only; u8 activations, s8 symmetric weights per tensor, see
+            WEIGHT_TYPES), parity goldens from onnxruntime, and RUN/export.json
             (hashes, shapes, quantization parameters, validation numbers) for the manifest.
+    requant --data DIR --run RUN [--weights s8|u8] [--f32 models/local/pose_f32.onnx]
+            re-quantizes the shipped f32 model alone (weights, graph and bytes of the f32 file
+            unchanged) into pose_int8.onnx with that weight layout, rewrites the int8 goldens,
+            scores both precisions on the test split and writes RUN/requant.json for
+            `update_manifest.py --local-int8 RUN`.
     init    --out DIR   exports an untrained model with the final graph (for bring-up only).
     int8-goldens [--model models/local/pose_int8.onnx] [--goldens tests/data/local]
             (re)writes only the per-layer int8 goldens (`export` writes them too): onnxruntime's
@@ -510,13 +516,35 @@ class Reader:
         pass
 
 
-def quantize(f32_path, int8_path, calib_imgs):
+# The int8 layout: QOperator (QLinearConv, which tract runs in integer arithmetic; QDQ models run
+# in f32 inside tract), u8 activations, weights per tensor. The weights' type is the lever tract
+# cares about (`egopose local time`, one core of the AVX2 build machine, shipped weights):
+#   u8 weights (zero point != 0):          32.5 ms per run; tract adds a sum over every im2col
+#                                          column (QSumB) and its correction to each conv;
+#   s8 symmetric weights (zero point 0):   24.4 ms; those terms vanish;
+#   s8 per channel:                        38.7 ms; tract subtracts per-channel terms again.
+# onnxruntime on the same files: 4.50 / 3.47 / 3.51 ms. So the default is s8 per tensor. Its
+# accuracy (tract, test split, `egopose local eval --precision both`): PA-MPJPE 106.0 mm against
+# f32's 105.7 (u8 weights: 106.5). onnxruntime's x86 u8 x s8 kernel saturates on it (a few cells
+# of the first conv), so the int8 goldens come from the exact graph (layer_goldens). Reducing the
+# weights to 7 bits (reduce_range) avoids that saturation but costs accuracy (PCK 83.6 % against
+# 83.8 %, depth MAE 67.2 against 65.2 mm, onnxruntime), and tract does not need it.
+WEIGHT_TYPES = {"s8": "QInt8", "u8": "QUInt8"}
+QUANT_LAYOUT = {
+    "s8": "u8 activations, s8 symmetric weights per tensor (zero point 0)",
+    "u8": "u8 activations, u8 weights per tensor",
+}
+
+
+def quantize(f32_path, int8_path, calib_imgs, weights="s8"):
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
 
     quantize_static(f32_path, int8_path, Reader(calib_imgs), quant_format=QuantFormat.QOperator,
                     op_types_to_quantize=["Conv", "Relu"], per_channel=False,
-                    activation_type=QuantType.QUInt8, weight_type=QuantType.QUInt8,
-                    calibrate_method=CalibrationMethod.MinMax)
+                    activation_type=QuantType.QUInt8,
+                    weight_type=getattr(QuantType, WEIGHT_TYPES[weights]),
+                    calibrate_method=CalibrationMethod.MinMax,
+                    extra_options={"WeightSymmetric": weights == "s8", "ActivationSymmetric": False})
 
 
 def ops_of(path):
@@ -556,11 +584,16 @@ def sha256(path):
 
 
 def layer_goldens(i8_path, image, goldens):
-    """Per-layer int8 goldens: onnxruntime's uint8 input and output of every QLinearConv of
-    `i8_path` on one frame, so a runtime can be checked layer by layer on identical inputs
-    (end to end, a one-step rounding difference in one layer is amplified by the layers after
-    it; tests/local.rs). Writes GOLDENS/int8_layers/<tensor>.npy and returns the layer list
-    that golden.json carries as `int8_layers`."""
+    """Per-layer int8 goldens: the exact uint8 input and output of every QLinearConv of
+    `i8_path` on one frame (int8_parity.exact_graph: integer accumulators, f64 requantization),
+    so a runtime can be checked layer by layer on identical inputs (end to end, a one-step
+    rounding difference in one layer is amplified by the layers after it; tests/local.rs).
+    The exact graph, not onnxruntime: onnxruntime's x86 u8 x s8 kernel saturates its 16-bit
+    pair sums (VPMADDUBSW) where a 255 pixel meets a large weight, and was off the exact answer
+    by up to 13 steps on 38 cells of the first conv of the s8 export; tract is exact there.
+    onnxruntime still runs, and its disagreements with the exact graph are logged. Writes
+    GOLDENS/int8_layers/<tensor>.npy and returns the layer list that golden.json carries as
+    `int8_layers`."""
     import onnx
     import onnxruntime as ort
     from onnx import helper
@@ -579,7 +612,13 @@ def layer_goldens(i8_path, image, goldens):
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
     sess = ort.InferenceSession(m.SerializeToString(), so, providers=["CPUExecutionProvider"])
     x = image[None, None].astype(np.float32) / 255.0
-    vals = dict(zip([o.name for o in sess.get_outputs()], sess.run(None, {"image": x})))
+    ort_vals = dict(zip([o.name for o in sess.get_outputs()], sess.run(None, {"image": x})))
+    vals = exact_int8(i8_path, x)
+    for t in want:
+        off = int((ort_vals[t] != vals[t]).sum())
+        if off:
+            worst = int(np.abs(ort_vals[t].astype(np.int32) - vals[t].astype(np.int32)).max())
+            log(f"int8 goldens: onnxruntime off the exact {t} on {off} cells, by up to {worst} steps")
     d = os.path.join(goldens, "int8_layers")
     os.makedirs(d, exist_ok=True)
     for t in want:
@@ -590,10 +629,79 @@ def layer_goldens(i8_path, image, goldens):
             for n in convs]
 
 
+def exact_int8(i8_path, x):
+    """Every tensor of the int8 graph on input `x` [1, 1, S, S] (f32), computed exactly
+    (models/train/int8_parity.py, exact_graph)."""
+    import onnx
+    from onnx import numpy_helper
+
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from int8_parity import exact_graph
+
+    m = onnx.load(i8_path)
+    inits = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
+    return exact_graph(m, inits, x)
+
+
 def int8_goldens(i8_path, gin, goldens):
     """The per-layer int8 goldens (frame 1 of the golden frames); returns their golden.json
     entries."""
     return {"int8_layers_frame": 1, "int8_layers": layer_goldens(i8_path, gin[1], goldens)}
+
+
+def calibration_frames(data):
+    """The 64 calibration frames of static quantization: training frames, every 40th of each
+    shard, a seeded permutation (the same frames for `export` and `requant`)."""
+    tr, _, _, _ = load_split(data, "train", stride=40)
+    return tr[np.random.default_rng(0).permutation(len(tr))[:64]]
+
+
+def requant(args):
+    """Re-quantizes the shipped f32 model (its bytes untouched) into OUT/pose_int8.onnx with the
+    --weights layout; rewrites the int8 goldens on the committed golden frames, scores both
+    precisions on the test split (onnxruntime) and writes RUN/requant.json for
+    `update_manifest.py --local-int8 RUN`."""
+    import onnxruntime as ort
+
+    os.makedirs(args.run, exist_ok=True)
+    os.makedirs(args.out, exist_ok=True)
+    i8 = os.path.join(args.out, "pose_int8.onnx")
+    f32_sha = sha256(args.f32)
+    quantize(args.f32, i8, calibration_frames(args.data), args.weights)
+    log(f"wrote {i8} ({os.path.getsize(i8)} B) from {args.f32} (sha256 {f32_sha[:12]}...), "
+        f"{QUANT_LAYOUT[args.weights]}")
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    s32 = ort.InferenceSession(args.f32, so, providers=["CPUExecutionProvider"])
+    s8 = ort.InferenceSession(i8, so, providers=["CPUExecutionProvider"])
+    steps = output_steps(i8)
+    meta_path = os.path.join(args.goldens, "golden.json")
+    meta = json.load(open(meta_path))
+    gin = np.load(os.path.join(args.goldens, "golden_input.npy"))
+    xin = gin[:, None].astype(np.float32) / 255.0
+    hms, ds = [], []
+    for k in range(len(gin)):
+        v = exact_int8(i8, xin[k:k + 1])
+        hms.append(v["heatmaps"][0]); ds.append(v["depth"][0])
+        hm, d = s8.run(["heatmaps", "depth"], {"image": xin[k:k + 1]})
+        off = float(np.abs(hm[0] - hms[-1]).max()) / steps["heatmaps"]
+        log(f"golden frame {k}: onnxruntime int8 vs the exact graph: heatmaps up to {off:.1f} steps, "
+            f"depth {float(np.abs(d[0] - ds[-1]).max()):.2e} m")
+    np.save(os.path.join(args.goldens, "golden_int8_heatmaps.npy"), np.stack(hms).astype(np.float32))
+    np.save(os.path.join(args.goldens, "golden_int8_depth.npy"), np.stack(ds).astype(np.float32))
+    meta.update(int8_heatmaps_step=steps["heatmaps"], int8_depth_step=steps["depth_map"],
+                made_by="f32: onnxruntime " + ort.__version__ + ", " + RECIPE + " export; int8: the exact "
+                        "int8 graph (int8_parity.exact_graph), " + RECIPE + " requant",
+                **int8_goldens(i8, gin, args.goldens))
+    json.dump(meta, open(meta_path, "w"), indent=1)
+    summary = dict(f32=dict(path=args.f32, sha256=f32_sha), weights=args.weights,
+                   layout=QUANT_LAYOUT[args.weights],
+                   files={"pose_int8.onnx": dict(sha256=sha256(i8), bytes=os.path.getsize(i8))},
+                   ops_int8=ops_of(i8)[0], int8_output_steps=steps,
+                   test=evaluate_sessions(args.data, {"f32": s32, "int8": s8}, args.eval_stride),
+                   command="python " + " ".join([RECIPE] + sys.argv[1:]))
+    json.dump(summary, open(os.path.join(args.run, "requant.json"), "w"), indent=1)
+    log(json.dumps(summary))
 
 
 def export_model(p, out, data, goldens, run=None):
@@ -604,9 +712,7 @@ def export_model(p, out, data, goldens, run=None):
     f32 = os.path.join(out, "pose_f32.onnx")
     i8 = os.path.join(out, "pose_int8.onnx")
     onnx.save(build_onnx(p), f32)
-    tr, _, _, _ = load_split(data, "train", stride=40)
-    calib = tr[np.random.default_rng(0).permutation(len(tr))[:64]]
-    quantize(f32, i8, calib)
+    quantize(f32, i8, calibration_frames(data))
     log(f"wrote {f32} ({os.path.getsize(f32)} B), {i8} ({os.path.getsize(i8)} B)")
     so = ort.SessionOptions()
     so.intra_op_num_threads = 1
@@ -626,6 +732,10 @@ def export_model(p, out, data, goldens, run=None):
             hm, d = sess.run(["heatmaps", "depth"], {"image": xin[k:k + 1]})
             hms.append(hm[0]); ds.append(d[0])
         res[name] = (np.stack(hms).astype(np.float32), np.stack(ds).astype(np.float32))
+    # The int8 goldens are the exact int8 graph's (layer_goldens says why, not onnxruntime's).
+    ex = [exact_int8(i8, xin[k:k + 1]) for k in range(len(gin))]
+    res["int8"] = (np.stack([v["heatmaps"][0] for v in ex]).astype(np.float32),
+                   np.stack([v["depth"][0] for v in ex]).astype(np.float32))
     diff = float(np.abs(res["f32"][0] - np.asarray(hm_j)).max())
     ddiff = float(np.abs(res["f32"][1] - np.asarray(d_j)).max())
     log(f"onnxruntime f32 vs JAX: heatmaps {diff:.2e}, depth {ddiff:.2e}")
@@ -638,12 +748,14 @@ def export_model(p, out, data, goldens, run=None):
             np.save(os.path.join(goldens, f"golden_{name}_depth.npy"), res[name][1])
         json.dump({"int8_heatmaps_step": steps["heatmaps"], "int8_depth_step": steps["depth_map"],
                    "frames": [int(i) for i in pick], "clips": [clips[i] for i in pick],
-                   "made_by": "onnxruntime " + ort.__version__ + ", " + RECIPE + " export",
+                   "made_by": "f32: onnxruntime " + ort.__version__ + ", int8: the exact int8 graph "
+                              "(int8_parity.exact_graph), " + RECIPE + " export",
                    **int8_goldens(i8, gin, goldens)},
                   open(os.path.join(goldens, "golden.json"), "w"), indent=1)
     summary = dict(files={os.path.basename(f): dict(sha256=sha256(f), bytes=os.path.getsize(f))
                           for f in (f32, i8)},
                    ops_f32=ops_of(f32)[0], ops_int8=ops_of(i8)[0], opset=18,
+                   int8_layout=QUANT_LAYOUT["s8"],
                    int8_output_steps=steps, ort_vs_jax_heatmap_max_abs=diff,
                    ort_vs_jax_depth_max_abs=ddiff, macs=macs(),
                    params=int(sum(v.size for v in p.values())))
@@ -708,6 +820,14 @@ def main():
     e.add_argument("--out", default="models/local")
     e.add_argument("--goldens", default="tests/data/local")
     e.add_argument("--eval-stride", type=int, default=2)
+    rq = sub.add_parser("requant")
+    rq.add_argument("--data", required=True)
+    rq.add_argument("--run", required=True)
+    rq.add_argument("--f32", default="models/local/pose_f32.onnx")
+    rq.add_argument("--out", default="models/local")
+    rq.add_argument("--goldens", default="tests/data/local")
+    rq.add_argument("--weights", choices=sorted(WEIGHT_TYPES), default="s8")
+    rq.add_argument("--eval-stride", type=int, default=2)
     lg = sub.add_parser("int8-goldens")
     lg.add_argument("--model", default="models/local/pose_int8.onnx")
     lg.add_argument("--goldens", default="tests/data/local")
@@ -720,6 +840,8 @@ def main():
         train(a)
     elif a.cmd == "export":
         export(a)
+    elif a.cmd == "requant":
+        requant(a)
     elif a.cmd == "int8-goldens":
         meta_path = os.path.join(a.goldens, "golden.json")
         meta = json.load(open(meta_path))

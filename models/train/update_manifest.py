@@ -3,9 +3,12 @@
 
     python models/train/update_manifest.py RUN_LOCAL RUN_GLOBAL
     python models/train/update_manifest.py --local RUN
+    python models/train/update_manifest.py --local-int8 RUN
 
 RUN_LOCAL/RUN_GLOBAL: the motion priors (train_prior.py). --local RUN: the local pose model
 (train_local.py export wrote RUN/export.json); its entries sit between their own markers.
+--local-int8 RUN: only the int8 entry, after `train_local.py requant` (RUN/requant.json); the
+f32 entry and the rest of its `how` stay, the requant command is appended.
 
 RUN_* are training run folders in which `train_prior.py export` wrote export.json. The entries
 sit between the BEGIN/END marker lines below (appended at the end the first time); everything
@@ -83,9 +86,7 @@ def local_entries(e):
         return (f"test split ({r['test_frames']} frames, onnxruntime): PCK@10px {r['pck10'] * 100:.1f} %, "
                 f"median 2D error {r['median_px']:.2f} px, depth MAE {r['depth_mae_mm']:.1f} mm")
 
-    quant = ("onnxruntime quantize_static, QOperator, Conv+Relu -> QLinearConv, u8 activations, u8 weights per "
-             f"tensor, MinMax calibration on 64 training frames; output steps heatmaps {steps['heatmaps']:.6g}, "
-             f"depth map {steps['depth_map']:.6g}")
+    quant = quant_text(e.get("int8_layout", "u8 activations, u8 weights per tensor"), steps)
     parity = f"; |onnxruntime - JAX| <= {e['ort_vs_jax_heatmap_max_abs']:.1e}"
     shape32 = (f"image [1,1,256,256] f32 -> heatmaps [1,15,64,64] f32, depth [1,15] f32 (m); opset 18; ops "
                f"{', '.join(e['ops_f32'])}; {e['macs'] / 1e9:.3f} GMAC, {e['params']} parameters")
@@ -111,6 +112,41 @@ def local_entries(e):
     return out
 
 
+def quant_text(layout, steps):
+    return (f"onnxruntime quantize_static, QOperator, Conv+Relu -> QLinearConv, {layout}, MinMax "
+            f"calibration on 64 training frames; output steps heatmaps {steps['heatmaps']:.6g}, "
+            f"depth map {steps['depth_map']:.6g}")
+
+
+def int8_entry(text, r):
+    """The local block's int8 artifact rewritten from a requant summary `r`."""
+    a, b = text.index(LBEGIN), text.index(LEND)
+    block = text[a:b]
+    start = block.index('name = "local_pose_int8"')
+    start = block.rindex("[[artifact]]", 0, start)
+    end = block.find("[[artifact]]", start + 1)
+    end = len(block) if end < 0 else end
+    old = block[start:end]
+    fields = {}
+    for line in old.strip().splitlines()[1:]:
+        k, v = line.split(" = ", 1)
+        fields[k] = v
+    f = r["files"]["pose_int8.onnx"]
+    t = r["test"]["int8"]
+    how = json.loads(fields["how"])
+    how = how.split("; python models/train/train_local.py requant")[0] + "; " + r["command"]
+    fields.update(
+        sha256=q(f["sha256"]), bytes=str(f["bytes"]),
+        shape=q(f"as local_pose_f32; ops {', '.join(r['ops_int8'])}"),
+        how=q(how),
+        quantization=q(quant_text(r["layout"], r["int8_output_steps"]) +
+                       f"; re-quantized from local/pose_f32.onnx sha256 {r['f32']['sha256']}"),
+        validation=q(f"test split ({t['test_frames']} frames, onnxruntime): PCK@10px {t['pck10'] * 100:.1f} %, "
+                     f"median 2D error {t['median_px']:.2f} px, depth MAE {t['depth_mae_mm']:.1f} mm"))
+    new = "[[artifact]]\n" + "\n".join(f"{k} = {v}" for k, v in fields.items()) + "\n\n"
+    return text[:a] + block[:start] + new + block[end:] + text[b:]
+
+
 def replace_block(text, begin, end, block):
     if begin in text:
         a = text.index(begin)
@@ -120,6 +156,13 @@ def replace_block(text, begin, end, block):
 
 
 def main():
+    if len(sys.argv) == 3 and sys.argv[1] == "--local-int8":
+        r = json.load(open(os.path.join(sys.argv[2], "requant.json")))
+        text = int8_entry(open(MANIFEST).read(), r)
+        with open(MANIFEST, "w") as f:
+            f.write(text)
+        print(f"updated {MANIFEST} (local pose model, int8 entry)")
+        return
     if len(sys.argv) == 3 and sys.argv[1] == "--local":
         e = json.load(open(os.path.join(sys.argv[2], "export.json")))
         block = "\n\n".join([LBEGIN] + local_entries(e) + [LEND]) + "\n"

@@ -16,6 +16,14 @@
 //! a [`tract_onnx::prelude::TypedSimpleState`] is kept and reused for every frame. Every failure
 //! is a [`ModelError`] naming the file and what is wrong; nothing here panics on bad bytes.
 //!
+//! Which of the two exports runs is chosen once, at start-up ([`load_embedded`]): a fixed one,
+//! or `auto` (the board's default, `[model] precision` of its config), which times both on this
+//! CPU and keeps the faster; int8 only when it is [`INT8_MIN_SPEEDUP`] times faster, since it
+//! is a little less accurate. tract's speed per precision depends on the CPU's kernels far more
+//! than on the model: on the AVX2 build machine f32 runs in about 6 ms and int8 in about 24 ms
+//! (int8's AVX2 kernel widens to 16 bits; tract's ARM int8 kernels use dot products), so
+//! neither can be fixed as "the fast one" for every board.
+//!
 //! Per frame ([`LocalModel::infer`]): the frame is preprocessed ([`Preprocessor`]) straight into
 //! the input tensor the runner owns (kept in an `Arc` that tract borrows for the run and hands
 //! back, so no input is allocated per frame), the plan runs single-threaded (tract's default
