@@ -10,7 +10,14 @@
 //! - **MPJPE** of the lifted 3D joints in the camera frame (no alignment: the camera frame is
 //!   the one the pipeline uses) and **PA-MPJPE** (per-frame similarity Procrustes,
 //!   [`crate::metrics::pa_frame`]), over all 15 joints; the depth MAE;
-//! - the same per joint and per motion type; and, with both precisions, int8 against f32.
+//! - the same per joint and per motion type; and, with both precisions, int8 against f32;
+//! - **confidence by visibility** (where the dataset has `visibility.npy`): per visibility code
+//!   (visible, hidden by the body, outside the image, hidden by a room object) the joints'
+//!   mean and median confidence as the records carry it (the shipped calibration, or the raw
+//!   peak for an unknown model), the share at 0.5 or more and the PCK; and how well confidence
+//!   separates visible joints from hidden ones (codes 1 and 3): the area under the ROC curve,
+//!   pooled and per joint (0.5: no better than chance, 1: every visible joint above every
+//!   hidden one).
 //!
 //! **Splits** are the training recipe's (models/train/train_local.py): a shard whose clip file
 //! name is listed in the split file ([`crate::tools::split`]) is TEST; otherwise a shard the
@@ -190,6 +197,72 @@ pub struct JointScore {
     pub depth_mm: f64,
 }
 
+/// Confidence and PCK of the joints with one visibility code.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VisibilityScore {
+    /// The code (docs/dataset.md).
+    pub code: u8,
+    /// Joints (frame x joint) with it.
+    pub joints: usize,
+    /// Mean confidence.
+    pub mean_conf: f64,
+    /// Median confidence.
+    pub median_conf: f64,
+    /// Share with confidence at least 0.5, %.
+    pub share_half: f64,
+    /// PCK of those whose truth projects, %.
+    pub pck: f64,
+}
+
+/// What visibility code `c` means (docs/dataset.md).
+pub fn visibility_name(c: u8) -> &'static str {
+    match c {
+        0 => "visible",
+        1 => "hidden by the body",
+        2 => "outside the image",
+        3 => "hidden by a room object",
+        _ => "?",
+    }
+}
+
+/// Area under the ROC curve of `score` separating `pos` from `neg` (Mann-Whitney, ties
+/// counted half); `None` when either is empty.
+pub fn auroc(pos: &[f32], neg: &[f32]) -> Option<f64> {
+    if pos.is_empty() || neg.is_empty() {
+        return None;
+    }
+    let mut all: Vec<(f32, bool)> = pos
+        .iter()
+        .map(|&v| (v, true))
+        .chain(neg.iter().map(|&v| (v, false)))
+        .collect();
+    all.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // Sum of the positives' ranks (1-based, ties averaged).
+    let (mut rank_sum, mut i) = (0.0f64, 0usize);
+    while i < all.len() {
+        let mut k = i;
+        while k < all.len() && all[k].0 == all[i].0 {
+            k += 1;
+        }
+        let mid = (i + 1 + k) as f64 / 2.0;
+        rank_sum += mid * all[i..k].iter().filter(|e| e.1).count() as f64;
+        i = k;
+    }
+    let (np, nn) = (pos.len() as f64, neg.len() as f64);
+    Some((rank_sum - np * (np + 1.0) / 2.0) / (np * nn))
+}
+
+/// How the confidence relates to visibility.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VisibilityReport {
+    /// Per code present, in code order.
+    pub codes: Vec<VisibilityScore>,
+    /// AUROC of confidence, visible (0) against hidden (1, 3), all joints pooled.
+    pub auroc: Option<f64>,
+    /// The same per joint.
+    pub auroc_joint: Vec<Option<f64>>,
+}
+
 /// One precision's scores.
 #[derive(Clone, Debug)]
 pub struct PrecisionReport {
@@ -207,6 +280,8 @@ pub struct PrecisionReport {
     pub by_motion: Vec<GroupScore>,
     /// Per source folder.
     pub by_source: Vec<GroupScore>,
+    /// Confidence by visibility (`None`: the dataset has no visibility labels).
+    pub visibility: Option<VisibilityReport>,
 }
 
 /// The evaluation's result.
@@ -283,6 +358,35 @@ impl fmt::Display for LocalEvalReport {
                     )?;
                 }
             }
+            if let Some(v) = &p.visibility {
+                writeln!(
+                    f,
+                    "{:<32} {:>7} {:>9} {:>9} {:>9} {:>7}",
+                    "visibility (confidence)", "joints", "mean", "median", ">= 0.5 %", "PCK %"
+                )?;
+                for c in &v.codes {
+                    writeln!(
+                        f,
+                        "{:<32} {:>7} {:>9.3} {:>9.3} {:>9.1} {:>7.1}",
+                        format!("{} {}", c.code, visibility_name(c.code)),
+                        c.joints,
+                        c.mean_conf,
+                        c.median_conf,
+                        c.share_half,
+                        c.pck
+                    )?;
+                }
+                let show = |a: Option<f64>| a.map_or("n/a".to_string(), |a| format!("{a:.3}"));
+                writeln!(
+                    f,
+                    "confidence separates visible from hidden joints: AUROC {} (0.5 = chance)",
+                    show(v.auroc)
+                )?;
+                let per: Vec<String> = (0..J)
+                    .map(|j| format!("{} {}", NAMES[j], show(v.auroc_joint[j])))
+                    .collect();
+                writeln!(f, "  per joint: {}", per.join(", "))?;
+            }
         }
         if let Some((px, mm)) = self.int8_vs_f32 {
             writeln!(
@@ -328,11 +432,66 @@ struct Labels {
     uv: Vec<[[f32; 2]; J]>,
     cam: Vec<[[f32; 3]; J]>,
     depth: Vec<[f32; J]>,
+    /// Visibility codes, when the shard has `visibility.npy`.
+    vis: Option<Vec<[u8; J]>>,
 }
 
 struct Predictions {
     pixels_crop: Vec<[[f32; 2]; J]>,
     joints: Vec<[[f32; 3]; J]>,
+    conf: Vec<[f32; J]>,
+}
+
+/// Confidence by visibility code over every frame (`None` unless every shard has labels).
+fn visibility_report(labels: &[Labels], preds: &Predictions) -> Option<VisibilityReport> {
+    let mut conf: BTreeMap<u8, Vec<f32>> = BTreeMap::new();
+    let mut pck: BTreeMap<u8, (usize, usize)> = BTreeMap::new();
+    let (mut vis_j, mut hid_j) = (vec![Vec::new(); J], vec![Vec::new(); J]);
+    let mut i = 0;
+    for l in labels {
+        let v = l.vis.as_ref()?;
+        for k in 0..l.uv.len() {
+            for j in 0..J {
+                let (c, code) = (preds.conf[i][j], v[k][j]);
+                conf.entry(code).or_default().push(c);
+                if l.uv[k][j][0].is_finite() && l.uv[k][j][1].is_finite() {
+                    let e = (Vec2::from(preds.pixels_crop[i][j]) - Vec2::from(l.uv[k][j])).length();
+                    let h = pck.entry(code).or_default();
+                    h.0 += (e < PCK_PX) as usize;
+                    h.1 += 1;
+                }
+                match code {
+                    0 => vis_j[j].push(c),
+                    1 | 3 => hid_j[j].push(c),
+                    _ => {}
+                }
+            }
+            i += 1;
+        }
+    }
+    let codes = conf
+        .iter_mut()
+        .map(|(&code, c)| {
+            c.sort_by(f32::total_cmp);
+            let n = c.len();
+            let (hits, seen) = pck.get(&code).copied().unwrap_or((0, 0));
+            VisibilityScore {
+                code,
+                joints: n,
+                mean_conf: c.iter().map(|&x| x as f64).sum::<f64>() / n as f64,
+                median_conf: c[n / 2] as f64,
+                share_half: 100.0 * c.iter().filter(|&&x| x >= 0.5).count() as f64 / n as f64,
+                pck: 100.0 * hits as f64 / seen.max(1) as f64,
+            }
+        })
+        .collect();
+    let pooled_vis: Vec<f32> = vis_j.iter().flatten().copied().collect();
+    let pooled_hid: Vec<f32> = hid_j.iter().flatten().copied().collect();
+    Some(VisibilityReport {
+        codes,
+        auroc: auroc(&pooled_vis, &pooled_hid),
+        auroc_joint: (0..J).map(|j| auroc(&vis_j[j], &hid_j[j])).collect(),
+    })
 }
 
 /// Runs the evaluation (module doc).
@@ -403,6 +562,20 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
         let cam = npy::read(&dir.join("joints_cam.npy"), Dtype::F32, &[J, 3])?.f32s();
         let depth = npy::read(&dir.join("depth_m.npy"), Dtype::F32, &[J])?.f32s();
         let n = depth.len() / J;
+        let vis_path = dir.join("visibility.npy");
+        let vis = if vis_path.exists() {
+            let v = npy::read(&vis_path, Dtype::U8, &[J])?;
+            if v.data.len() != n * J {
+                bail!(
+                    "{}: {} frames, the shard's labels have {n}",
+                    vis_path.display(),
+                    v.data.len() / J
+                );
+            }
+            Some(v.data)
+        } else {
+            None
+        };
         let mut l = Labels {
             group: test_of(&s.clip)
                 .map_or_else(|| "(not a test clip)".into(), |t| t.motion_type().into()),
@@ -413,6 +586,7 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
             uv: Vec::new(),
             cam: Vec::new(),
             depth: Vec::new(),
+            vis: vis.as_ref().map(|_| Vec::new()),
         };
         for k in (0..n).step_by(o.stride) {
             let mut u = [[0.0f32; 2]; J];
@@ -430,6 +604,11 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
             l.uv.push(u);
             l.cam.push(c);
             l.depth.push(d);
+            if let (Some(all), Some(v)) = (&vis, &mut l.vis) {
+                let mut codes = [0u8; J];
+                codes.copy_from_slice(&all[k * J..(k + 1) * J]);
+                v.push(codes);
+            }
         }
         labels.push(l);
     }
@@ -453,6 +632,7 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
         let mut preds = Predictions {
             pixels_crop: Vec::with_capacity(frames),
             joints: Vec::with_capacity(frames),
+            conf: Vec::with_capacity(frames),
         };
         let bar = indicatif::ProgressBar::new(frames as u64);
         let t0 = std::time::Instant::now();
@@ -476,6 +656,7 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
                 }
                 preds.pixels_crop.push(px);
                 preds.joints.push(pose.joints_cam);
+                preds.conf.push(pose.confidence);
                 bar.inc(1);
             }
         }
@@ -514,6 +695,7 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
                 depth_mm: 1e3 * overall.depth_abs[j] / overall.frames as f64,
             })
             .collect();
+        let visibility = visibility_report(&labels, &preds);
         report.precisions.push(PrecisionReport {
             precision,
             label: model.label().to_string(),
@@ -522,6 +704,7 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
             joints,
             by_motion: by_group.iter_mut().map(|(n, a)| a.group(n)).collect(),
             by_source: by_source.iter_mut().map(|(n, a)| a.group(n)).collect(),
+            visibility,
         });
         all_preds.insert(precision.name(), preds);
     }
@@ -543,6 +726,17 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn auroc_ranks_with_ties_counted_half() {
+        use super::auroc;
+        assert_eq!(auroc(&[0.9, 0.8], &[0.1, 0.2]), Some(1.0));
+        assert_eq!(auroc(&[0.1, 0.2], &[0.9, 0.8]), Some(0.0));
+        assert_eq!(auroc(&[0.5, 0.5], &[0.5]), Some(0.5));
+        // 3 of the 4 (pos, neg) pairs ordered right: 0.75.
+        assert_eq!(auroc(&[0.3, 0.9], &[0.1, 0.5]), Some(0.75));
+        assert_eq!(auroc(&[], &[0.1]), None);
+    }
+
     use crate::tools::split::Split;
     use std::path::Path;
 
