@@ -98,6 +98,100 @@ fn a_detectors_output_replayed_from_its_file_gives_the_same_records() {
     );
 }
 
+/// With the detector's own heatmaps (`--write-heatmaps` / `--heatmaps`, a `.npy` beside the CSV)
+/// the full method, whose segment solves read the heatmaps, gives the detector's records again;
+/// with Gaussians drawn at the CSV's joints it does not.
+#[test]
+fn a_detectors_heatmaps_replayed_from_npy_give_the_full_methods_records() {
+    use egopose::local::{HEATMAP_SIDE, J};
+    use egopose::tools::detections::HeatmapSink;
+    use egopose::tools::npy::{F32RowWriter, F32Rows};
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("detections_npy");
+    std::fs::create_dir_all(&dir).unwrap();
+    let npy = dir.join("maps.npy");
+    let tail = [J, HEATMAP_SIDE, HEATMAP_SIDE];
+    let gt = long_truth(80);
+    let calib = Calibration::default_egowholemocap();
+    let capture = CaptureDetections::new(noisy_detector(&gt, 4, |_| true), &calib);
+    let rows = std::rc::Rc::clone(&capture.rows);
+    let maps = std::rc::Rc::clone(&capture.heatmaps);
+    *maps.borrow_mut() = HeatmapSink {
+        writer: Some(F32RowWriter::create(&npy, &tail).unwrap()),
+        error: None,
+    };
+    let good = |_| Fate::Good;
+    let direct = drive_model(
+        &cfg(Variant::Full),
+        &gt,
+        ScriptedCamera::plain(&gt),
+        capture,
+        good,
+    );
+    let sink = maps.borrow_mut().writer.take().unwrap();
+    assert_eq!(sink.finish().unwrap(), rows.borrow().len());
+    let mut file = vec![];
+    write_detections(&mut file, &rows.borrow()).unwrap();
+    let rows = parse_detections(std::str::from_utf8(&file).unwrap(), "det.csv").unwrap();
+
+    let with_maps = DetectionsModel::new(rows.clone(), &calib)
+        .with_heatmaps(F32Rows::open(&npy, &tail).unwrap(), "maps.npy")
+        .unwrap();
+    let via_npy = drive_model(
+        &cfg(Variant::Full),
+        &gt,
+        ScriptedCamera::plain(&gt),
+        with_maps,
+        good,
+    );
+    let drawn = drive_model(
+        &cfg(Variant::Full),
+        &gt,
+        ScriptedCamera::plain(&gt),
+        DetectionsModel::new(rows.clone(), &calib),
+        good,
+    );
+    assert_eq!(direct.len(), via_npy.len());
+    let (mut npy_worst, mut drawn_worst) = (0.0f32, 0.0f32);
+    for (((_, a), (_, b)), (_, c)) in direct.iter().zip(&via_npy).zip(&drawn) {
+        assert_eq!((a.seq, a.status), (b.seq, b.status));
+        npy_worst = npy_worst.max(worst(a, b));
+        drawn_worst = drawn_worst.max(worst(a, c));
+    }
+    assert!(
+        npy_worst < 1e-4,
+        "with the detector's heatmaps: {npy_worst} m apart"
+    );
+    assert!(
+        drawn_worst > 1e-3,
+        "drawn Gaussians: {drawn_worst} m (the check can fail)"
+    );
+
+    // A heatmap file that does not fit the rows is named.
+    let short = dir.join("short.npy");
+    let mut w = F32RowWriter::create(&short, &tail).unwrap();
+    w.push(&vec![0.0; J * HEATMAP_SIDE * HEATMAP_SIDE]).unwrap();
+    w.finish().unwrap();
+    let e = DetectionsModel::new(rows.clone(), &calib)
+        .with_heatmaps(F32Rows::open(&short, &tail).unwrap(), "short.npy")
+        .err()
+        .unwrap();
+    assert_eq!(
+        e,
+        format!(
+            "short.npy: 1 heatmap rows for {} detection rows (one per row, in order)",
+            rows.len()
+        )
+    );
+    let e = F32Rows::open(&short, &[J, 32, 32])
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("shape [1, 15, 64, 64], expected [N, [15, 32, 32]]"),
+        "{e}"
+    );
+}
+
 fn worst(a: &PoseRecord, b: &PoseRecord) -> f32 {
     a.joints_world
         .iter()

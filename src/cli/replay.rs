@@ -33,6 +33,8 @@ use egopose::hal::faults::{FaultCounts, FaultyFrames, FaultyImu, FaultyVo};
 use egopose::hal::recording::Recording;
 use egopose::hal::{Frame, PoseRecord, PoseSink, TrackStatus};
 use egopose::local::LocalModel;
+#[cfg(feature = "tools")]
+use egopose::local::{HEATMAP_SIDE, J};
 use egopose::pipeline::{CameraTracker, Config, Counters, Pipeline, Variant, heatmap_ring};
 #[cfg(feature = "tools")]
 use egopose::tools::detections::{
@@ -59,8 +61,12 @@ usage: egopose replay REC.mcap --out poses.csv [options]
                        (evaluation mode a); noisy: synthesised from the ground truth (mode b)
   --detections FILE    any detector's per-frame output as the local model: a CSV of
                        frame,t_ns,j0_u,j0_v,j0_depth,j0_conf,...,j14_conf (docs/detections.md)
+  --heatmaps FILE      with --detections: the detector's heatmaps, a float32 .npy of shape
+                       [rows, 15, 64, 64], decoded instead of Gaussians drawn at the CSV's joints
   --write-detections FILE
                        also write the local model's decoded output in that form (raw peaks)
+  --write-heatmaps FILE
+                       with --write-detections: also the model's heatmaps, in --heatmaps form
   --precision P        the model's precision: f32, int8, or auto (the faster on this CPU,
                        timed at start-up as the board does; the log says which). Default: the
                        one the live run used (a tee's local_precision), else f32, so tables
@@ -115,6 +121,10 @@ struct Opts {
     detections: Option<PathBuf>,
     /// `--write-detections FILE`.
     write_detections: Option<PathBuf>,
+    /// `--heatmaps FILE` (with `--detections`).
+    heatmaps: Option<PathBuf>,
+    /// `--write-heatmaps FILE` (with `--write-detections`).
+    write_heatmaps: Option<PathBuf>,
     camera: String,
     /// `--hop`, else the recording's `pipeline_hop`, else the default.
     hop: Option<usize>,
@@ -169,6 +179,8 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         smooth_sigma: None,
         detections: None,
         write_detections: None,
+        heatmaps: None,
+        write_heatmaps: None,
         camera: "fused".into(),
         hop: None,
         prepad: None,
@@ -204,6 +216,8 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
             Long("detector") => o.detector = p.value()?.parse()?,
             Long("detections") => o.detections = Some(p.value()?.into()),
             Long("write-detections") => o.write_detections = Some(p.value()?.into()),
+            Long("heatmaps") => o.heatmaps = Some(p.value()?.into()),
+            Long("write-heatmaps") => o.write_heatmaps = Some(p.value()?.into()),
             Long("precision") => {
                 o.precision = Some(
                     p.value()?
@@ -265,6 +279,12 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
             bail!("--detections replaces the detector: give it without --detector");
         }
         o.detector = "file".into();
+    }
+    if o.heatmaps.is_some() && o.detections.is_none() {
+        bail!("--heatmaps goes with --detections (row i of each is the same frame)");
+    }
+    if o.write_heatmaps.is_some() && o.write_detections.is_none() {
+        bail!("--write-heatmaps goes with --write-detections (row i of each is the same frame)");
     }
     if !cfg!(feature = "tools") && (o.detections.is_some() || o.write_detections.is_some()) {
         bail!(
@@ -345,7 +365,13 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         "file" => {
             let path = o.detections.as_deref().expect("set with the detector");
             let rows = read_detections(path)?;
-            let model = DetectionsModel::new(rows, &calib);
+            let mut model = DetectionsModel::new(rows, &calib);
+            if let Some(h) = &o.heatmaps {
+                let maps = egopose::tools::npy::F32Rows::open(h, &[J, HEATMAP_SIDE, HEATMAP_SIDE])?;
+                model = model
+                    .with_heatmaps(maps, &h.display().to_string())
+                    .map_err(anyhow::Error::msg)?;
+            }
             let missing = model.check_frames(
                 rec.frames().map(|f| (f.seq(), f.t_ns())),
                 &path.display().to_string(),
@@ -558,11 +584,25 @@ fn with_capture<M: LocalModel>(
     if let Some(path) = &o.write_detections {
         let capture = CaptureDetections::new(model, calib);
         let rows = Rc::clone(&capture.rows);
+        let maps = Rc::clone(&capture.heatmaps);
+        if let Some(h) = &o.write_heatmaps {
+            maps.borrow_mut().writer = Some(egopose::tools::npy::F32RowWriter::create(
+                h,
+                &[J, HEATMAP_SIDE, HEATMAP_SIDE],
+            )?);
+        }
         let res = with_camera(o, rec, calib, cfg, fusion, capture)?;
         let mut w = create(path)?;
         write_detections(&mut w, &rows.borrow())
             .and_then(|()| w.flush())
             .with_context(|| format!("writing {}", path.display()))?;
+        let mut sink = maps.borrow_mut();
+        if let Some(e) = sink.error.take() {
+            return Err(e.into());
+        }
+        if let Some(w) = sink.writer.take() {
+            w.finish()?;
+        }
         return Ok(res);
     }
     with_camera(o, rec, calib, cfg, fusion, model)

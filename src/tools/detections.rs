@@ -24,6 +24,14 @@
 //! sampled Gaussian, so the pipeline sees the file's pixels, depths and confidences again
 //! (within 1e-3 px; `tests/detections.rs`). A frame without a row is the model's runtime failure
 //! (`invalid:model_failure`). The records' confidences are the file's (no calibration map).
+//!
+//! **Heatmaps instead of drawn Gaussians** (`--heatmaps FILE.npy` beside `--detections`): a
+//! `<f4` array of shape `[N, 15, 64, 64]`, row `i` the heatmaps of the CSV's row `i` (the
+//! model's own maps, on the contract's S/4 grid of the 256 crop). The pipeline then decodes
+//! those maps: pixels and confidences come from them (the CSV's `u, v, conf` are not read), the
+//! depths from the CSV, and the solver's heatmap term sees the detector's real uncertainty.
+//! Rows are read from the file one frame at a time. `--write-heatmaps FILE.npy` beside
+//! `--write-detections` writes the shipped model's maps in that form ([`CaptureDetections`]).
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -208,6 +216,7 @@ pub struct DetectionsModel {
     rows: Vec<DetectionRow>,
     by_frame: HashMap<u64, usize>,
     crop: CropMap,
+    heatmaps: Option<crate::tools::npy::F32Rows>,
 }
 
 impl DetectionsModel {
@@ -218,7 +227,26 @@ impl DetectionsModel {
             rows,
             by_frame,
             crop: CropMap::new(calib, INPUT_SIDE as u32),
+            heatmaps: None,
         }
+    }
+
+    /// Takes each frame's heatmaps from `maps` (row `i` for the CSV's row `i`) instead of
+    /// drawing them (module doc); `maps` must have one row per CSV row.
+    pub fn with_heatmaps(
+        mut self,
+        maps: crate::tools::npy::F32Rows,
+        file: &str,
+    ) -> Result<DetectionsModel, String> {
+        if maps.rows() != self.rows.len() {
+            return Err(format!(
+                "{file}: {} heatmap rows for {} detection rows (one per row, in order)",
+                maps.rows(),
+                self.rows.len()
+            ));
+        }
+        self.heatmaps = Some(maps);
+        Ok(self)
     }
 
     /// Checks the rows against a recording's frames `(seq, t_ns)`: every row names a frame
@@ -296,6 +324,17 @@ impl LocalModel for DetectionsModel {
             return Err(LocalError::Runtime);
         };
         let row = &self.rows[i];
+        if let Some(maps) = &mut self.heatmaps {
+            if let Err(e) = maps.read_row(i, &mut out.heatmaps) {
+                log::warn!("{e}");
+                return Err(LocalError::Runtime);
+            }
+            for j in 0..J {
+                let depth = row.joints[j][2];
+                out.depth_m[j] = if depth.is_finite() { depth } else { 0.0 };
+            }
+            return Ok(());
+        }
         out.heatmaps.fill(0.0);
         let cells = HEATMAP_SIDE * HEATMAP_SIDE;
         for j in 0..J {
@@ -318,6 +357,17 @@ pub struct CaptureDetections<M> {
     pose: LocalPose,
     /// The rows so far.
     pub rows: std::rc::Rc<std::cell::RefCell<Vec<DetectionRow>>>,
+    /// Where each row's heatmaps go (`--write-heatmaps`), and the first write error.
+    pub heatmaps: std::rc::Rc<std::cell::RefCell<HeatmapSink>>,
+}
+
+/// The heatmap file of [`CaptureDetections`], if any, and the first error writing it.
+#[derive(Default)]
+pub struct HeatmapSink {
+    /// The writer.
+    pub writer: Option<crate::tools::npy::F32RowWriter>,
+    /// The first write error (later rows are not written).
+    pub error: Option<crate::tools::npy::NpyError>,
 }
 
 impl<M: LocalModel> CaptureDetections<M> {
@@ -328,6 +378,7 @@ impl<M: LocalModel> CaptureDetections<M> {
             decoder: Decoder::new(calib),
             pose: LocalPose::zeroed(),
             rows: Default::default(),
+            heatmaps: Default::default(),
         }
     }
 }
@@ -341,6 +392,13 @@ impl<M: LocalModel> LocalModel for CaptureDetections<M> {
                 frame.t_ns(),
                 &self.pose,
             ));
+            let mut sink = self.heatmaps.borrow_mut();
+            let sink = &mut *sink;
+            if let (Some(w), None) = (&mut sink.writer, &sink.error)
+                && let Err(e) = w.push(&out.heatmaps)
+            {
+                sink.error = Some(e);
+            }
         }
         Ok(())
     }

@@ -139,6 +139,28 @@ pub fn parse(b: &[u8], dtype: Dtype, tail: &[usize]) -> Result<Npy, String> {
 
 /// Parses, checking the dtype and the trailing shape where given.
 fn parse_as(b: &[u8], want: Option<Dtype>, tail: Option<&[usize]>) -> Result<Npy, String> {
+    let (dtype, shape, start) = parse_header(b, want, tail)?;
+    let data = b[start..].to_vec();
+    if data.len() != bytes_of(dtype, &shape)? {
+        return Err("data length does not match the shape".into());
+    }
+    Ok(Npy { shape, dtype, data })
+}
+
+/// Bytes of an array of `dtype` and `shape`.
+fn bytes_of(dtype: Dtype, shape: &[usize]) -> Result<usize, String> {
+    shape
+        .iter()
+        .try_fold(dtype.size(), |a, d| a.checked_mul(*d))
+        .ok_or_else(|| "shape overflows".to_string())
+}
+
+/// The header at the start of `b`: dtype, shape and where the data starts.
+fn parse_header(
+    b: &[u8],
+    want: Option<Dtype>,
+    tail: Option<&[usize]>,
+) -> Result<(Dtype, Vec<usize>, usize), String> {
     if b.len() < 10 || &b[..6] != b"\x93NUMPY" {
         return Err("no NUMPY magic".into());
     }
@@ -189,20 +211,205 @@ fn parse_as(b: &[u8], want: Option<Dtype>, tail: Option<&[usize]>) -> Result<Npy
     {
         return Err(format!("shape {shape:?}, expected [N, {tail:?}]"));
     }
-    let data = b[start + len..].to_vec();
-    let want = shape
-        .iter()
-        .try_fold(dtype.size(), |a, d| a.checked_mul(*d))
-        .ok_or("shape overflows")?;
-    if data.len() != want {
-        return Err("data length does not match the shape".into());
+    Ok((dtype, shape, start + len))
+}
+
+/// A `<f4` file of shape `[N, tail...]` read one row (`tail`'s elements) at a time, without
+/// loading the rest: for files of many large rows (`egopose replay --heatmaps`).
+pub struct F32Rows {
+    file: std::fs::File,
+    name: String,
+    start: u64,
+    row_len: usize,
+    rows: usize,
+    buf: Vec<u8>,
+}
+
+impl F32Rows {
+    /// Opens `path`, checking the dtype, the trailing shape and the file's length.
+    pub fn open(path: &Path, tail: &[usize]) -> Result<F32Rows, NpyError> {
+        use std::io::Read as _;
+        let name = path.display().to_string();
+        let err = |m: String| NpyError::new(&name, format!("not a usable .npy file: {m}"));
+        let mut file = std::fs::File::open(path)
+            .map_err(|e| NpyError::new(&name, format!("cannot read: {e}")))?;
+        let mut head = vec![0u8; 4096];
+        let mut got = 0;
+        while got < head.len() {
+            match file.read(&mut head[got..]) {
+                Ok(0) => break,
+                Ok(n) => got += n,
+                Err(e) => return Err(NpyError::new(&name, format!("cannot read: {e}"))),
+            }
+        }
+        head.truncate(got);
+        let (_, shape, start) = parse_header(&head, Some(Dtype::F32), Some(tail)).map_err(err)?;
+        let len = file
+            .metadata()
+            .map_err(|e| NpyError::new(&name, format!("cannot read: {e}")))?
+            .len();
+        let want = bytes_of(Dtype::F32, &shape).map_err(err)? as u64;
+        if len != start as u64 + want {
+            return Err(err(format!(
+                "{len} bytes; a header of {start} and shape {shape:?} need {}",
+                start as u64 + want
+            )));
+        }
+        let row_len = tail.iter().product();
+        Ok(F32Rows {
+            file,
+            name,
+            start: start as u64,
+            row_len,
+            rows: shape[0],
+            buf: vec![0; row_len * 4],
+        })
     }
-    Ok(Npy { shape, dtype, data })
+
+    /// Rows in the file (`N`).
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Reads row `i` into `out` (`tail`'s element count).
+    pub fn read_row(&mut self, i: usize, out: &mut [f32]) -> Result<(), NpyError> {
+        use std::io::{Read as _, Seek as _, SeekFrom};
+        if i >= self.rows || out.len() != self.row_len {
+            return Err(NpyError::new(
+                &self.name,
+                format!(
+                    "row {i} of {} ({} values) asked for {}",
+                    self.rows,
+                    self.row_len,
+                    out.len()
+                ),
+            ));
+        }
+        let at = self.start + (i * self.row_len * 4) as u64;
+        self.file
+            .seek(SeekFrom::Start(at))
+            .and_then(|_| self.file.read_exact(&mut self.buf))
+            .map_err(|e| NpyError::new(&self.name, format!("cannot read row {i}: {e}")))?;
+        for (o, c) in out.iter_mut().zip(self.buf.chunks_exact(4)) {
+            *o = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+        }
+        Ok(())
+    }
+}
+
+/// A `<f4` file of shape `[N, tail...]` written a row at a time, `N` counted as rows come and
+/// put in the header by [`F32RowWriter::finish`] (the header leaves room for any `N`).
+pub struct F32RowWriter {
+    w: std::io::BufWriter<std::fs::File>,
+    name: String,
+    tail: Vec<usize>,
+    rows: usize,
+}
+
+/// The header of [`F32RowWriter`]: `N` right-aligned in 20 characters, so that every `N` gives
+/// a header of the same length (numpy and [`parse`] read the spaces as nothing).
+fn padded_header(tail: &[usize], n: usize) -> Vec<u8> {
+    let mut dims = vec![format!("{n:>20}")];
+    dims.extend(tail.iter().map(|d| d.to_string()));
+    let tuple = if dims.len() == 1 {
+        format!("({},)", dims[0])
+    } else {
+        format!("({})", dims.join(", "))
+    };
+    let dict = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {tuple}, }}");
+    let unpadded = 10 + dict.len() + 1;
+    let pad = (64 - unpadded % 64) % 64;
+    let mut h = Vec::with_capacity(unpadded + pad);
+    h.extend_from_slice(b"\x93NUMPY\x01\x00");
+    h.extend_from_slice(&((dict.len() + pad + 1) as u16).to_le_bytes());
+    h.extend_from_slice(dict.as_bytes());
+    h.extend(std::iter::repeat_n(b' ', pad));
+    h.push(b'\n');
+    h
+}
+
+impl F32RowWriter {
+    /// Creates `path` for rows of shape `tail`.
+    pub fn create(path: &Path, tail: &[usize]) -> Result<F32RowWriter, NpyError> {
+        let name = path.display().to_string();
+        let f = std::fs::File::create(path)
+            .map_err(|e| NpyError::new(&name, format!("cannot create: {e}")))?;
+        let mut w = std::io::BufWriter::new(f);
+        w.write_all(&padded_header(tail, 0))
+            .map_err(|e| NpyError::new(&name, format!("cannot write: {e}")))?;
+        Ok(F32RowWriter {
+            w,
+            name,
+            tail: tail.to_vec(),
+            rows: 0,
+        })
+    }
+
+    /// Appends one row (`tail`'s element count).
+    pub fn push(&mut self, row: &[f32]) -> Result<(), NpyError> {
+        let n: usize = self.tail.iter().product();
+        if row.len() != n {
+            return Err(NpyError::new(
+                &self.name,
+                format!("a row of {} values, the file's rows have {n}", row.len()),
+            ));
+        }
+        for x in row {
+            self.w
+                .write_all(&x.to_le_bytes())
+                .map_err(|e| NpyError::new(&self.name, format!("cannot write: {e}")))?;
+        }
+        self.rows += 1;
+        Ok(())
+    }
+
+    /// Writes the row count into the header and syncs the file; gives the count.
+    pub fn finish(self) -> Result<usize, NpyError> {
+        use std::io::{Seek as _, SeekFrom};
+        let name = self.name.clone();
+        let io = |e: std::io::Error| NpyError::new(&name, format!("cannot write: {e}"));
+        let mut f = self.w.into_inner().map_err(|e| io(e.into_error()))?;
+        f.seek(SeekFrom::Start(0)).map_err(io)?;
+        f.write_all(&padded_header(&self.tail, self.rows))
+            .map_err(io)?;
+        f.sync_all().map_err(io)?;
+        Ok(self.rows)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rows_written_one_at_a_time_read_back_and_parse_whole() {
+        let dir = std::env::temp_dir().join(format!("egopose_npy_rows_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("r.npy");
+        let mut w = F32RowWriter::create(&p, &[2, 3]).unwrap();
+        for k in 0..5 {
+            let row: Vec<f32> = (0..6).map(|i| (k * 10 + i) as f32).collect();
+            w.push(&row).unwrap();
+        }
+        assert!(w.push(&[1.0]).is_err(), "a row of the wrong length");
+        assert_eq!(w.finish().unwrap(), 5);
+        let whole = read(&p, Dtype::F32, &[2, 3]).unwrap();
+        assert_eq!(whole.shape, vec![5, 2, 3]);
+        assert_eq!(whole.f32s()[6 * 3 + 4], 34.0);
+        let mut r = F32Rows::open(&p, &[2, 3]).unwrap();
+        assert_eq!(r.rows(), 5);
+        let mut out = [0.0f32; 6];
+        r.read_row(4, &mut out).unwrap();
+        assert_eq!(out, [40.0, 41.0, 42.0, 43.0, 44.0, 45.0]);
+        assert!(r.read_row(5, &mut out).is_err());
+        // Same header length for any N, a multiple of 64 (numpy's rule).
+        assert_eq!(
+            padded_header(&[2, 3], 0).len(),
+            padded_header(&[2, 3], usize::MAX).len()
+        );
+        assert_eq!(padded_header(&[2, 3], 7).len() % 64, 0);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn header_is_aligned_and_parsable() {
