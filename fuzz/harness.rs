@@ -184,6 +184,10 @@ pub fn osc(data: &[u8]) {
 
 /// The text inputs of the evaluation and replay tools: pose CSV, TUM trajectories, fault specs.
 pub fn text_inputs(data: &[u8]) {
+    // A heatmap file's header (`replay --heatmaps`, read by the same header parser): binary, so
+    // before the text check.
+    let _ = egopose::tools::npy::parse(data, egopose::tools::npy::Dtype::F32, &[15, 64, 64]);
+    let _ = egopose::tools::npy::parse(data, egopose::tools::npy::Dtype::U8, &[]);
     let Some(t) = text(data) else { return };
     let _ = egopose::device::csv::parse_pose_csv(t, "fuzz.csv");
     let _ = egopose::device::tum::parse_tum(t, "fuzz.txt");

@@ -68,7 +68,11 @@ impl Npy {
 
 /// The NPY v1.0 header of a C-order array of `dtype` and `shape`, padded to 64 bytes.
 pub fn header(dtype: Dtype, shape: &[usize]) -> Vec<u8> {
-    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    header_of_dims(dtype, shape.iter().map(|d| d.to_string()).collect())
+}
+
+/// The header with the shape's dimensions as written (`dims`, outermost first).
+fn header_of_dims(dtype: Dtype, dims: Vec<String>) -> Vec<u8> {
     let tuple = match dims.len() {
         1 => format!("({},)", dims[0]),
         _ => format!("({})", dims.join(", ")),
@@ -311,21 +315,7 @@ pub struct F32RowWriter {
 fn padded_header(tail: &[usize], n: usize) -> Vec<u8> {
     let mut dims = vec![format!("{n:>20}")];
     dims.extend(tail.iter().map(|d| d.to_string()));
-    let tuple = if dims.len() == 1 {
-        format!("({},)", dims[0])
-    } else {
-        format!("({})", dims.join(", "))
-    };
-    let dict = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {tuple}, }}");
-    let unpadded = 10 + dict.len() + 1;
-    let pad = (64 - unpadded % 64) % 64;
-    let mut h = Vec::with_capacity(unpadded + pad);
-    h.extend_from_slice(b"\x93NUMPY\x01\x00");
-    h.extend_from_slice(&((dict.len() + pad + 1) as u16).to_le_bytes());
-    h.extend_from_slice(dict.as_bytes());
-    h.extend(std::iter::repeat_n(b' ', pad));
-    h.push(b'\n');
-    h
+    header_of_dims(Dtype::F32, dims)
 }
 
 impl F32RowWriter {
