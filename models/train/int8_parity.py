@@ -4,8 +4,8 @@
     python models/train/int8_parity.py [--model models/local/pose_int8.onnx]
                                        [--goldens tests/data/local] [--data DIR --stride N]
 
-For every QLinearConv of the model, feeds onnxruntime's own uint8 input for that layer (the
-per-layer goldens written by `train_local.py export` or `layer-goldens`) to the layer alone in
+For every QLinearConv of the model, feeds the golden uint8 input for that layer (the exact
+graph's, written by `train_local.py export`, `requant` or `int8-goldens`) to the layer alone in
 onnxruntime and in tract (the `tract` Python package, the same tract version as Cargo.lock's
 where possible), and computes the exact result: the integer accumulator in int64, times the
 real multiplier x_scale * w_scale / y_scale in f64, rounded half to even, clamped to uint8.
