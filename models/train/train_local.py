@@ -38,6 +38,7 @@ the depth read out at the TRUE location (normalised target Gaussian) so the dept
 around the joint; at inference the graph reads them at the predicted heatmap.
 """
 import argparse
+import functools
 import hashlib
 import json
 import os
@@ -524,11 +525,11 @@ class Reader:
 #   s8 symmetric weights (zero point 0):   24.4 ms; those terms vanish;
 #   s8 per channel:                        38.7 ms; tract subtracts per-channel terms again.
 # onnxruntime on the same files: 4.50 / 3.47 / 3.51 ms. So the default is s8 per tensor. Its
-# accuracy (tract, test split, `egopose local eval --precision both`): PA-MPJPE 106.0 mm against
-# f32's 105.7 (u8 weights: 106.5). onnxruntime's x86 u8 x s8 kernel saturates on it (a few cells
-# of the first conv), so the int8 goldens come from the exact graph (layer_goldens). Reducing the
-# weights to 7 bits (reduce_range) avoids that saturation but costs accuracy (PCK 83.6 % against
-# 83.8 %, depth MAE 67.2 against 65.2 mm, onnxruntime), and tract does not need it.
+# accuracy (tract, validation split, `egopose local eval --split val --precision int8`):
+# PA-MPJPE 86.1 mm against f32's 86.0 (u8 weights: 86.8). onnxruntime's x86 u8 x s8 kernel
+# saturates on it (a few cells of the first conv), so the int8 goldens come from the exact graph
+# (layer_goldens). Reducing the weights to 7 bits (reduce_range) avoids that saturation but
+# costs accuracy (validation PA-MPJPE 87.9 mm), and tract does not need it.
 WEIGHT_TYPES = {"s8": "QInt8", "u8": "QUInt8"}
 QUANT_LAYOUT = {
     "s8": "u8 activations, s8 symmetric weights per tensor (zero point 0)",
@@ -629,18 +630,23 @@ def layer_goldens(i8_path, image, goldens):
             for n in convs]
 
 
-def exact_int8(i8_path, x):
-    """Every tensor of the int8 graph on input `x` [1, 1, S, S] (f32), computed exactly
-    (models/train/int8_parity.py, exact_graph)."""
+@functools.lru_cache(maxsize=2)
+def _int8_graph(i8_path):
+    """The int8 model and its initializers as arrays, loaded once per file."""
     import onnx
     from onnx import numpy_helper
 
+    m = onnx.load(i8_path)
+    return m, {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
+
+
+def exact_int8(i8_path, x):
+    """Every tensor of the int8 graph on input `x` [1, 1, S, S] (f32), computed exactly
+    (models/train/int8_parity.py, exact_graph)."""
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     from int8_parity import exact_graph
 
-    m = onnx.load(i8_path)
-    inits = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
-    return exact_graph(m, inits, x)
+    return exact_graph(*_int8_graph(i8_path), x)
 
 
 def int8_goldens(i8_path, gin, goldens):

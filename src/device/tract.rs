@@ -643,25 +643,22 @@ pub fn load_embedded(
     policy: PrecisionPolicy,
     calib: &Calibration,
 ) -> Result<(TractModel, PrecisionChoice), ModelError> {
-    let p = match policy {
-        PrecisionPolicy::Fixed(p) => {
-            let m = TractModel::from_embedded(p, calib)?;
-            let choice = PrecisionChoice {
-                precision: p,
-                timed_ms: None,
-                runs: 0,
-            };
-            log::info!("local model: {}, {choice}", m.label());
-            return Ok((m, choice));
-        }
-        PrecisionPolicy::Auto => [Precision::F32, Precision::Int8],
-    };
+    if let PrecisionPolicy::Fixed(p) = policy {
+        let m = TractModel::from_embedded(p, calib)?;
+        let choice = PrecisionChoice {
+            precision: p,
+            timed_ms: None,
+            runs: 0,
+        };
+        log::info!("local model: {}, {choice}", m.label());
+        return Ok((m, choice));
+    }
     let mut models = [
-        TractModel::from_embedded(p[0], calib)?,
-        TractModel::from_embedded(p[1], calib)?,
+        TractModel::from_embedded(Precision::F32, calib)?,
+        TractModel::from_embedded(Precision::Int8, calib)?,
     ];
     let input = timing_input();
-    let mut out = LocalOutput::zeroed();
+    let mut out = Box::new(LocalOutput::zeroed());
     let mut times: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
     let mut run = |m: &mut TractModel| -> Result<f64, ModelError> {
         let t = std::time::Instant::now();

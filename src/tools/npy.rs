@@ -237,16 +237,12 @@ impl F32Rows {
         let err = |m: String| NpyError::new(&name, format!("not a usable .npy file: {m}"));
         let mut file = std::fs::File::open(path)
             .map_err(|e| NpyError::new(&name, format!("cannot read: {e}")))?;
-        let mut head = vec![0u8; 4096];
-        let mut got = 0;
-        while got < head.len() {
-            match file.read(&mut head[got..]) {
-                Ok(0) => break,
-                Ok(n) => got += n,
-                Err(e) => return Err(NpyError::new(&name, format!("cannot read: {e}"))),
-            }
-        }
-        head.truncate(got);
+        // The header is at most a few hundred bytes (version 1: under 64 KiB by its u16).
+        let mut head = Vec::new();
+        (&mut file)
+            .take(1 << 16)
+            .read_to_end(&mut head)
+            .map_err(|e| NpyError::new(&name, format!("cannot read: {e}")))?;
         let (_, shape, start) = parse_header(&head, Some(Dtype::F32), Some(tail)).map_err(err)?;
         let len = file
             .metadata()
@@ -308,6 +304,8 @@ pub struct F32RowWriter {
     name: String,
     tail: Vec<usize>,
     rows: usize,
+    /// One row's bytes, reused.
+    buf: Vec<u8>,
 }
 
 /// The header of [`F32RowWriter`]: `N` right-aligned in 20 characters, so that every `N` gives
@@ -332,6 +330,7 @@ impl F32RowWriter {
             name,
             tail: tail.to_vec(),
             rows: 0,
+            buf: Vec::new(),
         })
     }
 
@@ -344,11 +343,11 @@ impl F32RowWriter {
                 format!("a row of {} values, the file's rows have {n}", row.len()),
             ));
         }
-        for x in row {
-            self.w
-                .write_all(&x.to_le_bytes())
-                .map_err(|e| NpyError::new(&self.name, format!("cannot write: {e}")))?;
-        }
+        self.buf.clear();
+        self.buf.extend(row.iter().flat_map(|x| x.to_le_bytes()));
+        self.w
+            .write_all(&self.buf)
+            .map_err(|e| NpyError::new(&self.name, format!("cannot write: {e}")))?;
         self.rows += 1;
         Ok(())
     }
