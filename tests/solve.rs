@@ -229,6 +229,121 @@ fn no_prior_ablation_smooths_the_joints_directly() {
         .unwrap();
 }
 
+/// Runs `f` on a thread with room for the no-prior solver's ~4.3 MB of state.
+fn with_big_stack(f: impl FnOnce() + Send + 'static) {
+    std::thread::Builder::new()
+        .stack_size(64 << 20)
+        .spawn(f)
+        .unwrap()
+        .join()
+        .unwrap();
+}
+
+#[test]
+fn a_joint_of_low_confidence_is_held_less_to_its_detection() {
+    with_big_stack(|| {
+        // A still body; one joint of one frame detected 20 cm off, with confidence 0.
+        let truth: Segment = [egopose::skeleton::MEAN3D_CAM; T];
+        let mut detected = truth;
+        let (tb, jb) = (5, 3);
+        detected[tb][jb][0] += 0.2;
+        let mut conf = [[1.0f32; J]; T];
+        conf[tb][jb] = 0.0;
+        let w = Weights {
+            accel: 1.0,
+            pose: 1.0,
+            pose_floor: 0.0,
+            ..Weights::PAPER
+        };
+        let mut solver = Box::new(Solver::new(NoPrior));
+        let off = |out: &Segment| (Vec3::from(out[tb][jb]) - Vec3::from(truth[tb][jb])).length();
+        let mut alike = [[[0.0; 3]; J]; T];
+        let rep = solver.solve(&detected, &Observation::None, &cfg(w, 3), &mut alike);
+        assert_eq!(rep.status, Status::Solved);
+        let mut weighted = [[[0.0; 3]; J]; T];
+        let rep = solver.solve_weighted(
+            &detected,
+            Some(&conf),
+            &Observation::None,
+            &cfg(w, 3),
+            &mut weighted,
+        );
+        assert_eq!(rep.status, Status::Solved);
+        // Weighed alike, the outlier keeps 8 of its 20 cm; weighted by confidence, the motion term
+        // carries the joint from its neighbours.
+        assert!(off(&alike) > 0.05, "{}", off(&alike));
+        assert!(off(&weighted) < 0.005, "{}", off(&weighted));
+        // A floor of 1 (the default) or no confidences is the plain solve, bit for bit.
+        let mut floor1 = [[[0.0; 3]; J]; T];
+        let w1 = Weights {
+            pose_floor: 1.0,
+            ..w
+        };
+        solver.solve_weighted(
+            &detected,
+            Some(&conf),
+            &Observation::None,
+            &cfg(w1, 3),
+            &mut floor1,
+        );
+        let mut plain = [[[0.0; 3]; J]; T];
+        solver.solve(&detected, &Observation::None, &cfg(w1, 3), &mut plain);
+        assert_eq!(floor1, plain);
+        // A non-finite confidence counts as 0, never as NaN in the solve.
+        conf[tb][jb] = f32::NAN;
+        let mut nan = [[[0.0; 3]; J]; T];
+        let rep = solver.solve_weighted(
+            &detected,
+            Some(&conf),
+            &Observation::None,
+            &cfg(w, 3),
+            &mut nan,
+        );
+        assert_eq!(rep.status, Status::Solved);
+        assert_eq!(nan, weighted);
+    });
+}
+
+#[test]
+fn the_bone_term_holds_the_wearers_own_lengths_when_given() {
+    with_big_stack(|| {
+        // Detections of a body 20 % larger than the wearer, every bone alike: the segment-mean
+        // bone term is satisfied by it, the wearer's lengths are not.
+        let truth: Segment = [egopose::skeleton::MEAN3D_CAM; T];
+        let neck = Vec3::from(truth[0][0]);
+        let detected: Segment =
+            truth.map(|f| f.map(|p| (neck + 1.2 * (Vec3::from(p) - neck)).to_array()));
+        let w = Weights {
+            bone: 100.0,
+            ..Weights::PAPER
+        };
+        let lengths = egopose::skeleton::MEAN3D_BONE_LENGTHS;
+        let worst = |seg: &Segment| {
+            let mut m = 0.0f32;
+            for f in seg {
+                for (b, &(p, c)) in egopose::skeleton::BONES.iter().enumerate() {
+                    let l = (Vec3::from(f[c]) - Vec3::from(f[p])).length();
+                    m = m.max((l / lengths[b] - 1.0).abs());
+                }
+            }
+            m
+        };
+        let mut solver = Box::new(Solver::new(NoPrior));
+        let mut mean_held = [[[0.0; 3]; J]; T];
+        solver.solve(&detected, &Observation::None, &cfg(w, 40), &mut mean_held);
+        let own = Config {
+            bone_lengths: Some(lengths),
+            ..cfg(w, 40)
+        };
+        let mut own_held = [[[0.0; 3]; J]; T];
+        let rep = solver.solve(&detected, &Observation::None, &own, &mut own_held);
+        assert_eq!(rep.status, Status::Solved);
+        assert!(rep.cost_final < rep.cost_initial);
+        assert!(worst(&mean_held) > 0.19, "{}", worst(&mean_held));
+        assert!(worst(&own_held) < 0.01, "{} {rep:?}", worst(&own_held));
+    });
+}
+
 #[test]
 fn bad_inputs_are_flagged_and_return_the_initial_estimate() {
     let calib = Calibration::default_egowholemocap();

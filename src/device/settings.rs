@@ -200,6 +200,7 @@ settings!(Weights, "solver weight", {
     accel: NonNegative,
     bone: NonNegative,
     latent: NonNegative,
+    pose_floor: NonNegative,
 });
 
 settings!(FusionConfig, "fusion setting", {
@@ -259,7 +260,7 @@ mod tests {
         let e = w.assign("nope=1").unwrap_err().to_string();
         assert_eq!(
             e,
-            "unknown solver weight \"nope\" (known: heatmap, keypoint, pose, accel, bone, latent)"
+            "unknown solver weight \"nope\" (known: heatmap, keypoint, pose, accel, bone, latent, pose_floor)"
         );
         assert_eq!(
             w.assign("bone=-1").unwrap_err().to_string(),

@@ -121,7 +121,8 @@ impl<M: LocalModel, C: CameraTracker> Pipeline<'_, M, C> {
             // 3. Local solve.
             let mut local = det;
             if self.cfg.variant.local() {
-                flagged |= self.local_solve(&det, &mut local);
+                let conf: [[f32; J]; B] = core::array::from_fn(|t| slots[t].confidence);
+                flagged |= self.local_solve(&det, &conf, &mut local);
             }
             // 4. To the world.
             world = lift(&local, |t| cam_of(t).expect("some slot has a camera"));
@@ -161,16 +162,19 @@ impl<M: LocalModel, C: CameraTracker> Pipeline<'_, M, C> {
         own_cam
     }
 
-    /// Stage 3: the local solve of `det` into `local`; true when its result is flagged
-    /// (counted in [`super::Counters::local_flagged`]).
-    fn local_solve(&mut self, det: &Segment, local: &mut Segment) -> bool {
+    /// Stage 3: the local solve of `det` (with its joints' confidences `conf`, 0 where a joint
+    /// was filled in) into `local`; true when its result is flagged (counted in
+    /// [`super::Counters::local_flagged`]).
+    fn local_solve(&mut self, det: &Segment, conf: &[[f32; J]; B], local: &mut Segment) -> bool {
         let maps = solve::HeatmapView::new(&self.ring[..], HEATMAP_SIDE, self.decoder.crop_map())
             .expect("the ring holds B frames of HEATMAP_LEN");
         let obs = Observation::Heatmaps {
             calib: &self.calib,
             maps,
         };
-        let rep = self.local.solve(det, &obs, &self.cfg.local, local);
+        let rep = self
+            .local
+            .solve_weighted(det, Some(conf), &obs, &self.cfg.local, local);
         let flagged = rep.status != Status::Solved && rep.status != Status::EmptyHeatmaps;
         if flagged {
             self.counters.local_flagged += 1;

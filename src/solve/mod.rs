@@ -13,7 +13,7 @@
 //! | keypoint (ablation) | `Π(P_tj) − k_tj` (2 per joint) | image pixels | — | 1e-4 |
 //! | pose `E_J` | `P_tj − P̃_tj` (3 per joint) | metres | `λJ` 0.01 | 1 |
 //! | acceleration `E_T` | `P_t − 2P_{t−1} + P_{t−2}` | metres per frame² (25 fps) | `λT` 1 | 1 |
-//! | bone `E_B` | `L_b(P_t) − mean_s L_b(P_s)` per bone | metres | `λB` 0.01 | 0.01 |
+//! | bone `E_B` | `L_b(P_t) − mean_s L_b(P_s)` per bone (or `− L_b` given the wearer's lengths) | metres | `λB` 0.01 | 0.01 |
 //! | latent | `z_d` (the VAE's `N(0, I)` prior) | latent units | — | 0.03 |
 //!
 //! The defaults ([`Weights::TUNED`]) were chosen with `egopose solve eval --part tune` (the
@@ -27,6 +27,34 @@
 //! do (tune half: 49.9 mm with 1, 49.6 with 2 or 3) for half the work (one decoder Jacobian
 //! instead of two), so the default is 1: this is what brings a D = 80 segment within the
 //! 2 ms budget.
+//!
+//! **Confidence in the pose term** (measured, not adopted). Given the detector's per-joint
+//! confidences ([`Solver::solve_weighted`], as the pipeline's local solve is), joint `j` of
+//! frame `t` weighs `λJ · (f + (1 − f) · c_tj)` in `E_J`, `f` = [`Weights::pose_floor`]: a
+//! joint the detector is unsure of would be held more by the motion, the prior and its heatmap
+//! than by its detection. With the shipped CNN on the tune clips (`scripts/report_table.py
+//! --role tune --detectors model --rows raw full --full-args='--local-w pose_floor=F'`, 10
+//! clips × 3 seeds, full row Global / PA / BA-MPJPE): 82.8 / 69.4 / 51.1 mm at f = 1 (every
+//! joint alike, the paper's `E_J`), 82.2 / 68.8 / 51.2 at 0.3, 81.8 / 68.4 / 51.3 at 0.03,
+//! 81.8 / 68.3 / 51.3 at 0. The pooled gain is not a robust one: per clip, f = 0 makes PA worse
+//! on 4 of the 10 clips (by up to 2.3 mm), and of the pooled 1.1 mm most comes from one clip
+//! (43_03, −9.3 mm) and the idle clip that holds half the frames; on the demo's walk (a
+//! training clip) it costs 3 mm with the CNN. The CNN's confidence says too little about its error for this (issue 18,
+//! item 5), so the default stays 1. A second iteration gains on 9 of the 10 clips (80.9 / 67.5
+//! / 51.0 mm pooled with f = 0; 82.2 / 68.9 / 50.9 with f = 1) but doubles the local solve, past
+//! the 2 ms budget.
+//!
+//! **The wearer's bone lengths.** [`Config::bone_lengths`] holds `E_B` to given lengths
+//! instead of each segment's mean. Only the global solve's bone term (1 per m²) is firm enough
+//! for it to matter. With the simulated wearer's true lengths (`report_table.py ...
+//! --wearer-bones truth`) the full row above goes from 82.8 / 69.4 / 51.1 to 79.9 / 66.7 /
+//! 51.1 mm in both solves (Global better on 9 of the 10 clips), the same in the global solve
+//! alone, and 82.7 / 69.4 / 51.1 in the local solve alone (with f = 0 too: 79.2 / 66.0 /
+//! 51.1). BA-MPJPE re-targets both skeletons to standard lengths, so it cannot gain. Holding
+//! the bones to the CNN's own medians over the session (`--wearer-bones raw`) makes it worse,
+//! 84.5 / 71.5 / 50.8: the detector's lengths are biased, so this is for a wearer whose
+//! lengths were measured (`[wearer] bone_lengths_m` on the board, `egopose replay
+//! --bone-lengths`).
 //!
 //! **The heatmap term as least squares.** The paper's `E_R = −Σ ‖HM(Π(P))‖²` rewards heatmap
 //! value and is not a sum of squares. egopose uses `r = √λR · (1 − h(u))` with `h` the heatmap
@@ -187,6 +215,10 @@ pub struct Weights {
     pub bone: f32,
     /// Latent `N(0, I)` prior, per latent unit².
     pub latent: f32,
+    /// The share of `λJ` a joint of confidence 0 keeps when the solve is given confidences
+    /// ([`Solver::solve_weighted`]): joint `j` of frame `t` weighs `λJ · (f + (1 − f) · c_tj)`,
+    /// `c_tj` clamped to [0, 1]. 1 weighs every joint alike (the paper's `E_J`).
+    pub pose_floor: f32,
 }
 
 impl Weights {
@@ -199,10 +231,13 @@ impl Weights {
         accel: 1.0,
         bone: 0.01,
         latent: 0.0,
+        pose_floor: 1.0,
     };
 
     /// The defaults: the paper's with `λJ` = 1 per m² and the latent prior at 0.03 per unit²
-    /// (tuned on the validation clips' tune half; see the module doc).
+    /// (tuned on the validation clips' tune half; see the module doc). Every joint's pose term
+    /// weighs alike (`pose_floor` 1): weighing it by confidence was measured and not adopted
+    /// (module doc).
     pub const TUNED: Weights = Weights {
         pose: 1.0,
         latent: 0.03,
@@ -221,6 +256,10 @@ pub struct Config {
     pub lambda_init: f64,
     /// How many times a failed factorisation may raise the damping (×10) before giving up.
     pub max_damping_retries: u32,
+    /// The bone term's target lengths (metres, [`BONES`] order): `None` holds each bone to
+    /// its mean over the segment (the paper's `E_B`); `Some(L)` holds it to `L`, the wearer's
+    /// own lengths.
+    pub bone_lengths: Option<[f32; NUM_BONES]>,
 }
 
 impl Config {
@@ -230,6 +269,7 @@ impl Config {
         iterations: 1,
         lambda_init: 1e-3,
         max_damping_retries: 4,
+        bone_lengths: None,
     };
 }
 
@@ -433,6 +473,9 @@ struct Inputs<'a> {
     obs: Observation<'a>,
     nonzero: [[bool; J]; T],
     w: Weights,
+    bone_lengths: Option<[f32; NUM_BONES]>,
+    /// `√(λJ · share)` of each frame's joints in the pose term.
+    pose_s: [[f32; J]; T],
 }
 
 impl<P: Prior<D>, const D: usize> Solver<P, D> {
@@ -465,6 +508,22 @@ impl<P: Prior<D>, const D: usize> Solver<P, D> {
         cfg: &Config,
         out: &mut Segment,
     ) -> Report {
+        self.solve_weighted(detected, None, obs, cfg, out)
+    }
+
+    /// [`Solver::solve`] with each detected joint's confidence in [0, 1]: the pose term of a
+    /// joint weighs `λJ · (f + (1 − f) · c)` with `f` = [`Weights::pose_floor`], so a joint the
+    /// detector is unsure of is held less to its detection and more to the prior, the motion
+    /// and its heatmap. `None` (or `f` = 1) weighs every joint alike. A non-finite confidence
+    /// counts as 0.
+    pub fn solve_weighted(
+        &mut self,
+        detected: &Segment,
+        confidence: Option<&[[f32; J]; T]>,
+        obs: &Observation<'_>,
+        cfg: &Config,
+        out: &mut Segment,
+    ) -> Report {
         *out = *detected;
         if !is_finite(detected) {
             return Report::flagged(Status::NonFiniteInput);
@@ -485,11 +544,28 @@ impl<P: Prior<D>, const D: usize> Solver<P, D> {
                 return Report::flagged(Status::EmptyHeatmaps);
             }
         }
+        let w = cfg.weights;
+        let mut pose_s = [[libm::sqrtf(w.pose); J]; T];
+        if let Some(conf) = confidence {
+            let f = w.pose_floor;
+            for (row, crow) in pose_s.iter_mut().zip(conf) {
+                for (ps, &c) in row.iter_mut().zip(crow) {
+                    let c = if c.is_finite() {
+                        c.clamp(0.0, 1.0)
+                    } else {
+                        0.0
+                    };
+                    *ps = libm::sqrtf(w.pose * (f + (1.0 - f) * c));
+                }
+            }
+        }
         let inputs = Inputs {
             detected,
             obs: *obs,
             nonzero,
-            w: cfg.weights,
+            w,
+            bone_lengths: cfg.bone_lengths,
+            pose_s,
         };
         let report = self.run(&inputs, cfg);
         if report.status == Status::Solved {
@@ -664,9 +740,9 @@ fn residuals<const D: usize>(
 
     // Pose term E_J.
     if w.pose > 0.0 {
-        let s = libm::sqrtf(w.pose);
         for t in 0..T {
             for j in 0..J {
+                let s = inp.pose_s[t][j];
                 for a in 0..3 {
                     let r = s * (seg[t][j][a] - inp.detected[t][j][a]);
                     if let Some(jac) = jac {
@@ -722,8 +798,11 @@ fn residuals<const D: usize>(
                 }
             }
         }
+        // Against the segment's mean, the target moves with z; against the wearer's lengths it
+        // is a constant, with no gradient.
+        let target = inp.bone_lengths.unwrap_or(mean);
         let mut gmean = [[0.0f32; D]; NUM_BONES];
-        if let Some(g) = bone_g.as_deref() {
+        if let (None, Some(g)) = (inp.bone_lengths, bone_g.as_deref()) {
             for gt in g.iter() {
                 for (m, gb) in gmean.iter_mut().zip(gt) {
                     for (mv, v) in m.iter_mut().zip(gb) {
@@ -734,7 +813,7 @@ fn residuals<const D: usize>(
         }
         for t in 0..T {
             for b in 0..NUM_BONES {
-                let r = s * (len[t][b] - mean[b]);
+                let r = s * (len[t][b] - target[b]);
                 if let Some(g) = bone_g.as_deref() {
                     for d in 0..D {
                         row[d] = s * (g[t][b][d] - gmean[b][d]);
