@@ -182,6 +182,55 @@ fn an_int8_live_run_replays_with_the_int8_model() {
 }
 
 #[test]
+fn a_wearers_bone_lengths_reach_the_solve_and_the_tee() {
+    let d = dir().join("wearer");
+    std::fs::create_dir_all(&d).unwrap();
+    let rec = d.join("walk.mcap");
+    ok(&["sim", "--duration", "2", "--out", s(&rec)]);
+    // A wearer 10 % larger than the standard body, as measured lengths.
+    let own = egopose::skeleton::MEAN3D_BONE_LENGTHS.map(|l| 1.1 * l);
+    let list = own.map(|l| l.to_string());
+    let cfg = d.join("wearer.toml");
+    let text = format!(
+        "[model]\nprecision = \"f32\"\n[wearer]\nbone_lengths_m = [{}]\n",
+        list.join(", ")
+    );
+    std::fs::write(&cfg, text).unwrap();
+    let src = format!("mcap:{}", s(&rec));
+    let (live_csv, tee) = (d.join("live.csv"), d.join("tee.mcap"));
+    #[rustfmt::skip]
+    ok(&["run", "--config", s(&cfg), "--camera", &src, "--imu", &src, "--vo", &src,
+         "--out", s(&live_csv), "--record", s(&tee), "--no-health"]);
+    let t = Recording::open(&tee).unwrap();
+    assert_eq!(
+        t.session().unwrap()[egopose::device::session::WEARER_BONES_KEY],
+        list.join(" ")
+    );
+    // The tee replays to the live records with the wearer's lengths...
+    let (replay, other) = (d.join("replay.csv"), d.join("other.csv"));
+    ok(&[
+        "replay",
+        s(&tee),
+        "--out",
+        s(&replay),
+        "--no-progress",
+        "--precision",
+        "f32",
+    ]);
+    let live = std::fs::read(&live_csv).unwrap();
+    assert!(
+        live == std::fs::read(&replay).unwrap(),
+        "the replay of the tee differs"
+    );
+    // ...and other lengths give other records, so the lengths were used.
+    let standard = egopose::skeleton::MEAN3D_BONE_LENGTHS.map(|l| l.to_string());
+    #[rustfmt::skip]
+    ok(&["replay", s(&tee), "--out", s(&other), "--no-progress", "--precision", "f32",
+         "--bone-lengths", &standard.join(",")]);
+    assert!(live != std::fs::read(&other).unwrap());
+}
+
+#[test]
 fn bad_sources_and_configs_are_clear_errors() {
     let d = dir();
     let err = |args: &[&str]| {

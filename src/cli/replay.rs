@@ -23,7 +23,7 @@ use egopose::device::avatar_out::AvatarOutputs;
 use egopose::device::clock::MonotonicClock;
 use egopose::device::csv::{PoseRow, write_pose_csv};
 use egopose::device::run::{Device, Observer, Outcome, run as run_loop};
-use egopose::device::session::{fusion_config, pipeline_settings};
+use egopose::device::session::{fusion_config, pipeline_settings, wearer_bone_lengths};
 use egopose::device::settings::Settings;
 use egopose::device::sink::{CsvSink, SinkSet, TumSink};
 use egopose::device::tract::{LOCAL_PRECISION_KEY, Precision, PrecisionPolicy, load_embedded};
@@ -88,7 +88,15 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --anchor             the global solve sees the overlap's emitted poses (measured worse; off)
   --global-w NAME=X    a weight of the global solve (pose, accel, bone, latent; units in
                        egopose::solve), e.g. --global-w pose=4; repeatable
-  --local-w NAME=X     the same for the local solve (also heatmap)
+  --local-w NAME=X     the same for the local solve (also heatmap, and pose_floor: the share of
+                       the pose weight a joint of confidence 0 keeps)
+  --local-iterations N the local solve's Levenberg-Marquardt steps (default 1)
+  --bone-lengths L0,...,L13
+                       hold the bone term to these lengths (metres, skeleton::BONES order: the
+                       wearer's own) instead of each segment's mean (default: the recording's
+                       wearer_bone_lengths, from the live run's [wearer] config, else none)
+  --bone-lengths-in local|global|both
+                       which solves --bone-lengths applies to (default both)
   --faults SPEC        inject faults, comma-separated: camera KIND@FRAME[+COUNT] (drop, dup,
                        black, white, size, back, stall, tjump) and drop~P; IMU
                        imu-gap|imu-sat|imu-nan|imu-inf|imu-order@S+S, gyro-bias@S:RAD_PER_S,
@@ -142,6 +150,9 @@ struct Opts {
     anchor: bool,
     global_w: egopose::solve::Weights,
     local_w: egopose::solve::Weights,
+    local_iterations: Option<u32>,
+    bone_lengths: Option<[f32; egopose::skeleton::NUM_BONES]>,
+    bone_lengths_in: (bool, bool),
 }
 
 /// The recording's frame period: the median spacing of its first 101 frames' times (the
@@ -195,6 +206,9 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         anchor: false,
         global_w: Config::DEFAULT.global.weights,
         local_w: Config::DEFAULT.local.weights,
+        local_iterations: None,
+        bone_lengths: None,
+        bone_lengths_in: (true, true),
     };
     let mut out = None;
     while let Some(arg) = p.next()? {
@@ -253,6 +267,20 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
             }
             Long("global-w") => o.global_w.assign(&p.value()?.string()?)?,
             Long("local-w") => o.local_w.assign(&p.value()?.string()?)?,
+            Long("local-iterations") => o.local_iterations = Some(p.value()?.parse()?),
+            Long("bone-lengths") => {
+                let v: String = p.value()?.parse()?;
+                o.bone_lengths = Some(parse_bone_lengths(&v)?);
+            }
+            Long("bone-lengths-in") => {
+                let v: String = p.value()?.parse()?;
+                o.bone_lengths_in = match v.as_str() {
+                    "local" => (true, false),
+                    "global" => (false, true),
+                    "both" => (true, true),
+                    _ => anyhow::bail!("--bone-lengths-in {v:?}: expected local, global or both"),
+                };
+            }
             Long("fusion-set") => o.fusion_set.push(p.value()?.string()?),
             Long("help") | Short('h') => {
                 println!("{USAGE}");
@@ -329,6 +357,9 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         pipeline_settings(&session).map_err(|e| anyhow::anyhow!("{}: {e}", o.rec.display()))?;
     o.hop = o.hop.or(hop);
     o.prepad = o.prepad.or(prepad);
+    let bones =
+        wearer_bone_lengths(&session).map_err(|e| anyhow::anyhow!("{}: {e}", o.rec.display()))?;
+    o.bone_lengths = o.bone_lengths.or(bones);
     let cfg = Config {
         variant: o.variant,
         hop: o.hop.unwrap_or(Config::DEFAULT.hop),
@@ -340,10 +371,15 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         frame_period_ns: frame_period_ns(&rec),
         local: egopose::solve::Config {
             weights: o.local_w,
+            iterations: o
+                .local_iterations
+                .unwrap_or(Config::DEFAULT.local.iterations),
+            bone_lengths: o.bone_lengths.filter(|_| o.bone_lengths_in.0),
             ..Config::DEFAULT.local
         },
         global: egopose::solve::Config {
             weights: o.global_w,
+            bone_lengths: o.bone_lengths.filter(|_| o.bone_lengths_in.1),
             ..Config::DEFAULT.global
         },
         ..Config::DEFAULT
@@ -838,4 +874,18 @@ fn summary(o: &Opts, res: &Replayed) -> String {
         ))
     );
     s
+}
+
+/// `L0,...,L13`: the wearer's length in metres of each bone of `skeleton::BONES`.
+fn parse_bone_lengths(v: &str) -> Result<[f32; egopose::skeleton::NUM_BONES]> {
+    let values: Vec<f32> = v
+        .split(',')
+        .map(|p| {
+            p.trim()
+                .parse()
+                .map_err(|_| anyhow::anyhow!("--bone-lengths: {:?} is not a number", p.trim()))
+        })
+        .collect::<Result<_>>()?;
+    egopose::device::session::bone_lengths(&values)
+        .map_err(|e| anyhow::anyhow!("--bone-lengths: {e}"))
 }

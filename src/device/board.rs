@@ -242,6 +242,11 @@ fn session_info(
         info.extra
             .insert(LOCAL_PRECISION_KEY.into(), p.name().to_string());
     }
+    if let Ok(Some(l)) = cfg.bone_lengths() {
+        let text = l.map(|x| x.to_string()).join(" ");
+        info.extra
+            .insert(super::session::WEARER_BONES_KEY.into(), text);
+    }
     info
 }
 
@@ -453,6 +458,12 @@ pub fn run(o: &RunOptions, stop: &AtomicBool) -> Result<RunSummary> {
     };
     let statuses = Statuses::default();
     let pipe_cfg = cfg.pipeline();
+    match pipe_cfg.global.bone_lengths {
+        Some(l) => log::info!("wearer: bone lengths {l:?} m (config [wearer])"),
+        None => log::info!(
+            "wearer: no bone lengths configured; bones held to their mean over each segment"
+        ),
+    }
     let mut latency = LatencySink::new(MonotonicClock);
     let (outcome, tee_failed) = std::thread::scope(|scope| -> Result<(Outcome, Option<String>)> {
         let result = (|| {

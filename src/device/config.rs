@@ -28,6 +28,9 @@
 //!
 //! [model]
 //! precision = "auto"                          # or "f32", "int8"; auto: the faster, timed at start-up
+//!
+//! [wearer]                                    # optional: the wearer's measured bone lengths
+//! bone_lengths_m = [0.147, 0.220, 0.144, 0.148, 0.225, 0.147, 0.455, 0.362, 0.316, 0.157, 0.458, 0.366, 0.318, 0.153]
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -234,6 +237,17 @@ impl Default for ModelConfig {
     }
 }
 
+/// `[wearer]`: who wears the headset. With `bone_lengths_m` (metres, the 14 bones of
+/// `egopose::skeleton::BONES` in order, as measured on the wearer) the solves' bone term holds
+/// each bone to the wearer's length instead of to its mean over the segment (README, "Report
+/// clips": measured with the true lengths; the detector's own lengths do worse than none).
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WearerConfig {
+    /// The wearer's bone lengths, metres.
+    pub bone_lengths_m: Option<Vec<f32>>,
+}
+
 /// The whole file.
 #[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -250,6 +264,8 @@ pub struct Config {
     pub pipeline: PipelineConfig,
     /// The local model.
     pub model: ModelConfig,
+    /// The wearer.
+    pub wearer: WearerConfig,
 }
 
 impl Config {
@@ -285,6 +301,7 @@ impl Config {
             return Err("camera.width and camera.height must be positive".into());
         }
         self.precision()?;
+        self.bone_lengths()?;
         if !(1..=crate::pipeline::B).contains(&self.pipeline.hop) {
             return Err(format!(
                 "pipeline.hop {}: must be 1..={}",
@@ -342,13 +359,34 @@ impl Config {
             .map_err(|e: String| format!("model.{e}"))
     }
 
-    /// The pipeline's settings: its defaults with this file's frame period, hop and prepad.
+    /// The wearer's bone lengths (`[wearer] bone_lengths_m`), checked.
+    pub fn bone_lengths(&self) -> Result<Option<[f32; crate::skeleton::NUM_BONES]>, String> {
+        self.wearer
+            .bone_lengths_m
+            .as_deref()
+            .map(super::session::bone_lengths)
+            .transpose()
+            .map_err(|e| format!("wearer.bone_lengths_m: {e}"))
+    }
+
+    /// The pipeline's settings: its defaults with this file's frame period, hop, prepad and
+    /// the wearer's bone lengths.
     pub fn pipeline(&self) -> crate::pipeline::Config {
+        let d = crate::pipeline::Config::LIVE;
+        let bones = self.bone_lengths().ok().flatten();
         crate::pipeline::Config {
             hop: self.pipeline.hop,
             prepad: self.pipeline.prepad,
             frame_period_ns: self.frame_period_ns(),
-            ..crate::pipeline::Config::LIVE
+            local: crate::solve::Config {
+                bone_lengths: bones,
+                ..d.local
+            },
+            global: crate::solve::Config {
+                bone_lengths: bones,
+                ..d.global
+            },
+            ..d
         }
     }
 }
@@ -446,6 +484,29 @@ mod tests {
         assert_eq!(
             e("[pipeline]\nhop = 11\n"),
             "e.toml: pipeline.hop 11: must be 1..=10"
+        );
+        // The wearer's bone lengths reach both solves; a wrong count or value is named.
+        let l = crate::skeleton::MEAN3D_BONE_LENGTHS;
+        let list = l.map(|x| x.to_string()).join(", ");
+        let p = Config::parse(&format!("[wearer]\nbone_lengths_m = [{list}]\n"), "e.toml")
+            .unwrap()
+            .pipeline();
+        assert_eq!(
+            (p.local.bone_lengths, p.global.bone_lengths),
+            (Some(l), Some(l))
+        );
+        let p = Config::parse("", "e.toml").unwrap().pipeline();
+        assert_eq!((p.local.bone_lengths, p.global.bone_lengths), (None, None));
+        assert_eq!(
+            e("[wearer]\nbone_lengths_m = [0.1, 0.2]\n"),
+            "e.toml: wearer.bone_lengths_m: 2 values, expected 14 (metres, skeleton::BONES order)"
+        );
+        let mut bad = l.map(|x| x.to_string());
+        bad[0] = "-0.1".into();
+        let bad = bad.join(", ");
+        assert_eq!(
+            e(&format!("[wearer]\nbone_lengths_m = [{bad}]\n")),
+            "e.toml: wearer.bone_lengths_m: bone 0 is -0.1, expected a length in metres (0 to 2)"
         );
         // The shipped example parses.
         let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/deploy/egopose.toml");

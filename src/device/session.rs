@@ -81,6 +81,48 @@ pub fn pipeline_settings(
     Ok((hop, prepad))
 }
 
+/// The session metadata key of the wearer's bone lengths (`[wearer] bone_lengths_m` of the run
+/// that recorded it), metres separated by spaces.
+pub const WEARER_BONES_KEY: &str = "wearer_bone_lengths";
+
+/// Checks a wearer's bone lengths: one length in metres (0 to 2) per bone of
+/// `skeleton::BONES`; the error says what is wrong, for the caller to prefix with where.
+pub fn bone_lengths(values: &[f32]) -> Result<[f32; crate::skeleton::NUM_BONES], String> {
+    let n = crate::skeleton::NUM_BONES;
+    let l: [f32; crate::skeleton::NUM_BONES] = values.try_into().map_err(|_| {
+        format!(
+            "{} values, expected {n} (metres, skeleton::BONES order)",
+            values.len()
+        )
+    })?;
+    if let Some((b, x)) = l
+        .iter()
+        .enumerate()
+        .find(|(_, x)| !(x.is_finite() && **x > 0.0 && **x < 2.0))
+    {
+        return Err(format!(
+            "bone {b} is {x}, expected a length in metres (0 to 2)"
+        ));
+    }
+    Ok(l)
+}
+
+/// The wearer's bone lengths that the session metadata names ([`WEARER_BONES_KEY`]), where it
+/// does; a value that does not parse is an error naming the key.
+pub fn wearer_bone_lengths(
+    session: &BTreeMap<String, String>,
+) -> Result<Option<[f32; crate::skeleton::NUM_BONES]>, String> {
+    let Some(text) = session.get(WEARER_BONES_KEY) else {
+        return Ok(None);
+    };
+    let bad = |e: String| format!("metadata {WEARER_BONES_KEY} {text:?}: {e}");
+    let v: Vec<f32> = text
+        .split_whitespace()
+        .map(|w| w.parse().map_err(|_| bad(format!("{w:?} is not a number"))))
+        .collect::<Result<_, _>>()?;
+    bone_lengths(&v).map(Some).map_err(bad)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -106,6 +148,34 @@ mod tests {
         m.remove("t_cam_imu");
         m.insert("imu_rate_hz".into(), "fast".into());
         assert!(fusion_config(&m).unwrap_err().contains("imu_rate_hz"));
+    }
+
+    #[test]
+    fn the_wearers_bone_lengths_are_read_and_checked() {
+        let mut m = BTreeMap::new();
+        assert_eq!(wearer_bone_lengths(&m), Ok(None));
+        let l = crate::skeleton::MEAN3D_BONE_LENGTHS;
+        let text = l.map(|x| x.to_string()).join(" ");
+        m.insert(WEARER_BONES_KEY.into(), text);
+        assert_eq!(wearer_bone_lengths(&m), Ok(Some(l)));
+        m.insert(WEARER_BONES_KEY.into(), "0.1 0.2".into());
+        assert!(
+            wearer_bone_lengths(&m)
+                .unwrap_err()
+                .contains("2 values, expected 14")
+        );
+        m.insert(WEARER_BONES_KEY.into(), "0.1 x".into());
+        assert!(
+            wearer_bone_lengths(&m)
+                .unwrap_err()
+                .contains("\"x\" is not a number")
+        );
+        let mut v = l.to_vec();
+        v[3] = 0.0;
+        assert_eq!(
+            bone_lengths(&v),
+            Err("bone 3 is 0, expected a length in metres (0 to 2)".into())
+        );
     }
 
     #[test]
