@@ -17,11 +17,17 @@ and the sample sd over seeds of each pooled metric and of each row's change agai
 --sweep-smooth S...: only the raw and +Smooth rows, once per smoothing width S (frames), to
 choose +Smooth's width on the tune clips like the method's weights (`--role tune`).
 
+--wearer-bones truth|raw: the full row with the bone term held to the session's own bone
+lengths (`egopose replay --bone-lengths`): the truth's medians (an oracle: what a wearer's
+measured lengths can give) or the raw row's (the detector's own over the whole session).
+EGOPOSE_EXE names another egopose binary (default target/release/egopose).
+
 Deterministic from the seeds; sessions and replays are kept in --work and reused. Progress on
 stderr.
 
 Usage: python3 scripts/report_table.py [--role report] [--seeds 1 2 3] [--detectors noisy fitted model]
-       [--smooth-sigma X] [--work out/report]
+       [--smooth-sigma X] [--rows ...] [--full-args='...'] [--wearer-bones truth|raw]
+       [--work out/report]
 (needs a release build: cargo build --release; the clips from ../shared/data)
 """
 import argparse
@@ -35,7 +41,7 @@ import tomllib
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-EXE = os.path.join(ROOT, "target", "release", "egopose")
+EXE = os.environ.get("EGOPOSE_EXE", os.path.join(ROOT, "target", "release", "egopose"))
 DATA = os.path.join(ROOT, "..", "shared", "data")
 ROWS = ["raw", "smooth", "no-local", "no-global", "full"]
 NAMES = {"raw": "local + VO (raw)", "smooth": "+ Gaussian smoothing", "no-local": "w/o local optim.",
@@ -71,6 +77,23 @@ def session(work, clip, seed):
 
 
 FULL_ARGS = []
+# --wearer-bones: where the full row's bone term takes the wearer's lengths from (None: each
+# segment's mean, the default).
+WEARER = [None]
+PARENTS = [0, 0, 1, 2, 0, 4, 5, 1, 7, 8, 9, 4, 11, 12, 13]  # skeleton::PARENTS
+
+
+def session_bone_lengths(csv):
+    """Each bone's median length (metres, skeleton::BONES order) over a pose CSV's tracked
+    frames (tracked or coasting): from gt.csv the wearer's true lengths; from the raw row the detector's own."""
+    rows = []
+    for l in open(csv).read().splitlines()[1:]:
+        f = l.split(",")
+        if not f[2].startswith("invalid"):
+            rows.append([float(x) for x in f[3:48]])
+    p = np.array(rows).reshape(-1, 15, 3)
+    return [float(np.median(np.linalg.norm(p[:, j] - p[:, PARENTS[j]], axis=1)))
+            for j in range(1, 15)]
 
 
 def det_tag(det):
@@ -109,9 +132,18 @@ def replay(d, rec, clip, seed, det, row, sigma):
     """The pose CSV of one row (made if missing); the first replay also writes gt.csv."""
     gt = os.path.join(d, "gt.csv")
     tag = f"{det_tag(det)}_{row}" + (f"_sg{sigma:g}" if row == "smooth" else "")
-    extra_full = FULL_ARGS if row == "full" else []
-    if extra_full:
-        tag += "_" + "".join(c if c.isalnum() or c in ".=" else "_" for c in "_".join(extra_full))
+    extra_full = list(FULL_ARGS) if row == "full" else []
+    if row == "full" and WEARER[0]:
+        raw = replay(d, rec, clip, seed, det, "raw", sigma)  # also writes gt.csv
+        src = gt if WEARER[0] == "truth" else raw
+        lengths = session_bone_lengths(src)
+        extra_full += ["--bone-lengths", ",".join(f"{x:.4f}" for x in lengths)]
+        tag_extra = f"_bones_{WEARER[0]}"
+    else:
+        tag_extra = ""
+    if extra_full and FULL_ARGS:
+        tag += "_" + "".join(c if c.isalnum() or c in ".=" else "_" for c in "_".join(FULL_ARGS))
+    tag += tag_extra
     pred = os.path.join(d, tag + ".csv")
     if not os.path.exists(pred):
         print(f"replay {clip} seed {seed} {det} {tag}", file=sys.stderr, flush=True)
@@ -184,8 +216,13 @@ def main():
                          "--full-args='--local-w heatmap=0.03'), for choosing the solve's "
                          "settings on the tune clips")
     ap.add_argument("--rows", nargs="+", default=ROWS)
+    ap.add_argument("--wearer-bones", choices=["truth", "raw"],
+                    help="the full row's bone term held to the session's bone lengths: the "
+                         "truth's (an oracle, the most a wearer's own lengths can give) or the "
+                         "raw row's medians (the detector's own, over the whole session)")
     a = ap.parse_args()
     FULL_ARGS.extend(a.full_args.split())
+    WEARER[0] = a.wearer_bones
     clips = clips_of(a.role)
     min_frames = int(a.min_seconds * 25)
     for det in a.detectors:
