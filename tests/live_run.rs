@@ -148,21 +148,28 @@ fn sigterm_ends_a_live_run_cleanly_with_nothing_lost() {
     assert!(std::fs::read(&live_csv).unwrap() == std::fs::read(&replay_csv).unwrap());
 }
 
-/// A board configured for int8 writes that into its tee, and the replay of the tee runs int8
-/// too (by default it would run f32), so the records agree byte for byte.
-#[test]
-fn an_int8_live_run_replays_with_the_int8_model() {
-    let d = dir().join("int8");
+/// A live run of a 2 s simulated walk under the board config `config`, in `dir()/name`: its
+/// records' bytes and its tee.
+fn tee_run(name: &str, config: &str) -> (PathBuf, Vec<u8>, PathBuf) {
+    let d = dir().join(name);
     std::fs::create_dir_all(&d).unwrap();
     let rec = d.join("walk.mcap");
     ok(&["sim", "--duration", "2", "--out", s(&rec)]);
-    let cfg = d.join("int8.toml");
-    std::fs::write(&cfg, "[model]\nprecision = \"int8\"\n").unwrap();
+    let cfg = d.join("board.toml");
+    std::fs::write(&cfg, config).unwrap();
     let src = format!("mcap:{}", s(&rec));
     let (live_csv, tee) = (d.join("live.csv"), d.join("tee.mcap"));
     #[rustfmt::skip]
     ok(&["run", "--config", s(&cfg), "--camera", &src, "--imu", &src, "--vo", &src,
          "--out", s(&live_csv), "--record", s(&tee), "--no-health"]);
+    (d, std::fs::read(&live_csv).unwrap(), tee)
+}
+
+/// A board configured for int8 writes that into its tee, and the replay of the tee runs int8
+/// too (by default it would run f32), so the records agree byte for byte.
+#[test]
+fn an_int8_live_run_replays_with_the_int8_model() {
+    let (d, live, tee) = tee_run("int8", "[model]\nprecision = \"int8\"\n");
     let t = Recording::open(&tee).unwrap();
     assert_eq!(
         t.session().unwrap()[egopose::device::tract::LOCAL_PRECISION_KEY],
@@ -170,7 +177,6 @@ fn an_int8_live_run_replays_with_the_int8_model() {
     );
     let (replay, replay_f32) = (d.join("replay.csv"), d.join("replay_f32.csv"));
     ok(&["replay", s(&tee), "--out", s(&replay), "--no-progress"]);
-    let live = std::fs::read(&live_csv).unwrap();
     assert!(
         live == std::fs::read(&replay).unwrap(),
         "the replay of an int8 tee differs"
@@ -181,51 +187,32 @@ fn an_int8_live_run_replays_with_the_int8_model() {
     assert!(live != std::fs::read(&replay_f32).unwrap());
 }
 
+/// A board configured with the wearer's bone lengths writes them into its tee, and the replay
+/// of the tee holds the bone term to them, so the records agree byte for byte.
 #[test]
 fn a_wearers_bone_lengths_reach_the_solve_and_the_tee() {
-    let d = dir().join("wearer");
-    std::fs::create_dir_all(&d).unwrap();
-    let rec = d.join("walk.mcap");
-    ok(&["sim", "--duration", "2", "--out", s(&rec)]);
     // A wearer 10 % larger than the standard body, as measured lengths.
-    let own = egopose::skeleton::MEAN3D_BONE_LENGTHS.map(|l| 1.1 * l);
-    let list = own.map(|l| l.to_string());
-    let cfg = d.join("wearer.toml");
-    let text = format!(
+    let own = egopose::skeleton::MEAN3D_BONE_LENGTHS.map(|l| (1.1 * l).to_string());
+    let config = format!(
         "[model]\nprecision = \"f32\"\n[wearer]\nbone_lengths_m = [{}]\n",
-        list.join(", ")
+        own.join(", ")
     );
-    std::fs::write(&cfg, text).unwrap();
-    let src = format!("mcap:{}", s(&rec));
-    let (live_csv, tee) = (d.join("live.csv"), d.join("tee.mcap"));
-    #[rustfmt::skip]
-    ok(&["run", "--config", s(&cfg), "--camera", &src, "--imu", &src, "--vo", &src,
-         "--out", s(&live_csv), "--record", s(&tee), "--no-health"]);
+    let (d, live, tee) = tee_run("wearer", &config);
     let t = Recording::open(&tee).unwrap();
     assert_eq!(
         t.session().unwrap()[egopose::device::session::WEARER_BONES_KEY],
-        list.join(" ")
+        own.join(" ")
     );
-    // The tee replays to the live records with the wearer's lengths...
     let (replay, other) = (d.join("replay.csv"), d.join("other.csv"));
-    ok(&[
-        "replay",
-        s(&tee),
-        "--out",
-        s(&replay),
-        "--no-progress",
-        "--precision",
-        "f32",
-    ]);
-    let live = std::fs::read(&live_csv).unwrap();
+    ok(&["replay", s(&tee), "--out", s(&replay), "--no-progress"]);
     assert!(
         live == std::fs::read(&replay).unwrap(),
         "the replay of the tee differs"
     );
-    // ...and other lengths give other records, so the lengths were used.
+    // Other lengths give other records, so the lengths were used.
     let standard = egopose::skeleton::MEAN3D_BONE_LENGTHS.map(|l| l.to_string());
     #[rustfmt::skip]
-    ok(&["replay", s(&tee), "--out", s(&other), "--no-progress", "--precision", "f32",
+    ok(&["replay", s(&tee), "--out", s(&other), "--no-progress",
          "--bone-lengths", &standard.join(",")]);
     assert!(live != std::fs::read(&other).unwrap());
 }
