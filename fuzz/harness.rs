@@ -97,6 +97,21 @@ pub fn config(data: &[u8]) {
     let Some(t) = text(data) else { return };
     if let Ok(c) = egopose::device::config::Config::parse(t, "fuzz.toml") {
         let _ = c.fusion();
+        // A config that parses has checked wearer lengths, and they reach both solves.
+        let p = c.pipeline();
+        if let Some(l) = p.global.bone_lengths {
+            assert!(l.iter().all(|x| x.is_finite() && *x > 0.0));
+            assert_eq!(p.local.bone_lengths, Some(l));
+        }
+    }
+    // The same text as a recording's wearer_bone_lengths metadata.
+    let mut m = std::collections::BTreeMap::new();
+    m.insert(
+        egopose::device::session::WEARER_BONES_KEY.to_string(),
+        t.to_string(),
+    );
+    if let Ok(Some(l)) = egopose::device::session::wearer_bone_lengths(&m) {
+        assert!(l.iter().all(|x| x.is_finite() && *x > 0.0));
     }
     for role in ["camera", "imu", "vo"] {
         let _ = egopose::device::config::Source::parse(role, t);

@@ -17,16 +17,17 @@ and the sample sd over seeds of each pooled metric and of each row's change agai
 --sweep-smooth S...: only the raw and +Smooth rows, once per smoothing width S (frames), to
 choose +Smooth's width on the tune clips like the method's weights (`--role tune`).
 
---wearer-bones truth|raw: the full row with the bone term held to the session's own bone
-lengths (`egopose replay --bone-lengths`): the truth's medians (an oracle: what a wearer's
-measured lengths can give) or the raw row's (the detector's own over the whole session).
+--wearer-bones truth|height|raw: the full row with the bone term held to the session's own
+bone lengths (`egopose replay --bone-lengths`): the truth's medians (an oracle: what a wearer's
+measured lengths can give), the standard body's lengths scaled to the truth's total (what a
+wearer's height can give), or the raw row's (the detector's own over the whole session).
 EGOPOSE_EXE names another egopose binary (default target/release/egopose).
 
 Deterministic from the seeds; sessions and replays are kept in --work and reused. Progress on
 stderr.
 
 Usage: python3 scripts/report_table.py [--role report] [--seeds 1 2 3] [--detectors noisy fitted model]
-       [--smooth-sigma X] [--rows ...] [--full-args='...'] [--wearer-bones truth|raw]
+       [--smooth-sigma X] [--rows ...] [--full-args='...'] [--wearer-bones truth|height|raw]
        [--work out/report]
 (needs a release build: cargo build --release; the clips from ../shared/data)
 """
@@ -39,6 +40,8 @@ import sys
 import tomllib
 
 import numpy as np
+
+from gain_breakdown import MEAN3D_BONE_LENGTHS, PARENTS  # skeleton's constants, copied once
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXE = os.environ.get("EGOPOSE_EXE", os.path.join(ROOT, "target", "release", "egopose"))
@@ -80,7 +83,6 @@ FULL_ARGS = []
 # --wearer-bones: where the full row's bone term takes the wearer's lengths from (None: each
 # segment's mean, the default).
 WEARER = [None]
-PARENTS = [0, 0, 1, 2, 0, 4, 5, 1, 7, 8, 9, 4, 11, 12, 13]  # skeleton::PARENTS
 
 
 def session_bone_lengths(csv):
@@ -135,8 +137,13 @@ def replay(d, rec, clip, seed, det, row, sigma):
     extra_full = list(FULL_ARGS) if row == "full" else []
     if row == "full" and WEARER[0]:
         raw = replay(d, rec, clip, seed, det, "raw", sigma)  # also writes gt.csv
-        src = gt if WEARER[0] == "truth" else raw
+        src = raw if WEARER[0] == "raw" else gt
         lengths = session_bone_lengths(src)
+        if WEARER[0] == "height":
+            # The standard body's proportions scaled to the wearer's size (all bones' sum), as
+            # from a height the wearer enters.
+            k = sum(lengths) / sum(MEAN3D_BONE_LENGTHS)
+            lengths = [k * x for x in MEAN3D_BONE_LENGTHS]
         extra_full += ["--bone-lengths", ",".join(f"{x:.4f}" for x in lengths)]
         tag_extra = f"_bones_{WEARER[0]}"
     else:
@@ -216,10 +223,12 @@ def main():
                          "--full-args='--local-w heatmap=0.03'), for choosing the solve's "
                          "settings on the tune clips")
     ap.add_argument("--rows", nargs="+", default=ROWS)
-    ap.add_argument("--wearer-bones", choices=["truth", "raw"],
+    ap.add_argument("--wearer-bones", choices=["truth", "height", "raw"],
                     help="the full row's bone term held to the session's bone lengths: the "
-                         "truth's (an oracle, the most a wearer's own lengths can give) or the "
-                         "raw row's medians (the detector's own, over the whole session)")
+                         "truth's (an oracle, the most a wearer's own lengths can give), the "
+                         "standard body scaled to the truth's size (what a wearer's height "
+                         "gives), or the raw row's medians (the detector's own, over the "
+                         "whole session)")
     a = ap.parse_args()
     FULL_ARGS.extend(a.full_args.split())
     WEARER[0] = a.wearer_bones
