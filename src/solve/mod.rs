@@ -50,10 +50,13 @@
 //! --wearer-bones truth`) the full row above goes from 82.8 / 69.4 / 51.1 to 79.9 / 66.7 /
 //! 51.1 mm in both solves (Global better on 9 of the 10 clips), the same in the global solve
 //! alone, and 82.7 / 69.4 / 51.1 in the local solve alone (with f = 0 too: 79.2 / 66.0 /
-//! 51.1). BA-MPJPE re-targets both skeletons to standard lengths, so it cannot gain. Holding
+//! 51.1). BA-MPJPE re-targets both skeletons to standard lengths, so lengths move it only
+//! through the joint angles they imply (not at all here, 1.5 mm on the report clips). Holding
 //! the bones to the CNN's own medians over the session (`--wearer-bones raw`) makes it worse,
-//! 84.5 / 71.5 / 50.8: the detector's lengths are biased, so this is for a wearer whose
-//! lengths were measured (`[wearer] bone_lengths_m` on the board, `egopose replay
+//! 84.5 / 71.5 / 50.8: the detector's lengths are biased; so does the standard body scaled
+//! to the wearer's size (`--wearer-bones height`, what a height gives: 80.5 / 67.7 / 54.3, BA
+//! 3.2 mm worse), as it forces standard proportions. This is for a wearer whose lengths were
+//! measured (`[wearer] bone_lengths_m` on the board, `egopose replay
 //! --bone-lengths`).
 //!
 //! **The heatmap term as least squares.** The paper's `E_R = −Σ ‖HM(Π(P))‖²` rewards heatmap
