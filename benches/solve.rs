@@ -113,6 +113,20 @@ fn benches(c: &mut Criterion) {
     c.bench_function("solve/local", |b| {
         b.iter(|| local.solve(black_box(&seg), &obs, &cfg, &mut out))
     });
+    // The pipeline's call: with each joint's confidence (the pose term weighed by it; the
+    // default pose_floor 1 weighs every joint alike, so this times the extra work alone).
+    let conf = [[0.8f32; J]; T];
+    c.bench_function("solve/local, with confidences", |b| {
+        b.iter(|| local.solve_weighted(black_box(&seg), Some(&conf), &obs, &cfg, &mut out))
+    });
+    // A second Levenberg-Marquardt step in the local solve alone (README, "Report clips").
+    let cfg2 = Config {
+        iterations: 2,
+        ..Config::DEFAULT
+    };
+    c.bench_function("solve/local, 2 iterations", |b| {
+        b.iter(|| local.solve(black_box(&seg), &obs, &cfg2, &mut out))
+    });
     c.bench_function("solve/global", |b| {
         b.iter(|| global.solve_global(black_box(&world), 0.3, [0.5, 1.0, 1.6], &cfg, &mut out))
     });
