@@ -37,12 +37,12 @@
 //! clips × 3 seeds, full row Global / PA / BA-MPJPE): 82.8 / 69.4 / 51.1 mm at f = 1 (every
 //! joint alike, the paper's `E_J`), 82.2 / 68.8 / 51.2 at 0.3, 81.8 / 68.4 / 51.3 at 0.03,
 //! 81.8 / 68.3 / 51.3 at 0. The pooled gain is not a robust one: per clip, f = 0 makes PA worse
-//! on 4 of the 10 clips (by up to 2.3 mm), and of the pooled 1.1 mm most comes from one clip
-//! (43_03, −9.3 mm) and the idle clip that holds half the frames; on the demo's walk (a
-//! training clip) it costs 3 mm with the CNN. The CNN's confidence says too little about its error for this (issue 18,
-//! item 5), so the default stays 1. A second iteration gains on 9 of the 10 clips (80.9 / 67.5
-//! / 51.0 mm pooled with f = 0; 82.2 / 68.9 / 50.9 with f = 1) but doubles the local solve, past
-//! the 2 ms budget.
+//! on 3 of the 10 clips (by up to 2.3 mm) and Global on 4, and of the pooled 1.1 mm most comes
+//! from one clip (43_03, −9.3 mm) and the idle clip that holds half the frames; on the demo's
+//! walk (a training clip) it costs 3 mm with the CNN. The CNN's confidence says too little
+//! about its error for this (issue 18, item 5), so the default stays 1. A second iteration
+//! gains on 9 of the 10 clips (82.2 / 68.9 / 50.9 mm pooled at f = 1; 80.9 / 67.5 / 51.0 at
+//! f = 0) but doubles the local solve, past the 2 ms budget.
 //!
 //! **The wearer's bone lengths.** [`Config::bone_lengths`] holds `E_B` to given lengths
 //! instead of each segment's mean. Only the global solve's bone term (1 per m²) is firm enough
