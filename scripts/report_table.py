@@ -41,7 +41,7 @@ import tomllib
 
 import numpy as np
 
-from gain_breakdown import MEAN3D_BONE_LENGTHS, PARENTS  # skeleton's constants, copied once
+from gain_breakdown import MEAN3D_BONE_LENGTHS, PARENTS, read  # skeleton's constants, the CSV reader
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXE = os.environ.get("EGOPOSE_EXE", os.path.join(ROOT, "target", "release", "egopose"))
@@ -86,14 +86,9 @@ WEARER = [None]
 
 
 def session_bone_lengths(csv):
-    """Each bone's median length (metres, skeleton::BONES order) over a pose CSV's tracked
-    frames (tracked or coasting): from gt.csv the wearer's true lengths; from the raw row the detector's own."""
-    rows = []
-    for l in open(csv).read().splitlines()[1:]:
-        f = l.split(",")
-        if not f[2].startswith("invalid"):
-            rows.append([float(x) for x in f[3:48]])
-    p = np.array(rows).reshape(-1, 15, 3)
+    """Each bone's median length (metres, skeleton::BONES order) over a pose CSV's frames that
+    are not invalid: from gt.csv the wearer's true lengths; from the raw row the detector's own."""
+    p = np.array([pose for status, pose in read(csv).values() if not status.startswith("invalid")])
     return [float(np.median(np.linalg.norm(p[:, j] - p[:, PARENTS[j]], axis=1)))
             for j in range(1, 15)]
 

@@ -7,18 +7,28 @@
 mod pipeline_support;
 
 use egopose::camera::Calibration;
+use egopose::hal::recording::GroundTruth;
 use egopose::hal::{PoseRecord, TrackStatus};
+use egopose::local::LocalModel;
 use egopose::pipeline::{Config, Variant};
 use egopose::tools::detections::{
     CaptureDetections, DetectionsModel, parse_detections, write_detections,
 };
 use pipeline_support::{Fate, ScriptedCamera, drive_model, long_truth, noisy_detector};
 
-fn cfg(variant: Variant) -> Config {
-    Config {
+/// The pipeline's records for `gt` in `variant`, with `model` as the local model and the
+/// truth's camera.
+fn replay<M: LocalModel>(
+    variant: Variant,
+    gt: &[GroundTruth],
+    model: M,
+    fate: impl Fn(u64) -> Fate,
+) -> Vec<(usize, PoseRecord)> {
+    let cfg = Config {
         variant,
         ..Config::DEFAULT
-    }
+    };
+    drive_model(&cfg, gt, ScriptedCamera::plain(gt), model, fate)
 }
 
 #[test]
@@ -28,25 +38,13 @@ fn a_detectors_output_replayed_from_its_file_gives_the_same_records() {
     let calib = Calibration::default_egowholemocap();
     let capture = CaptureDetections::new(noisy_detector(&gt, 9, |_| true), &calib);
     let rows = std::rc::Rc::clone(&capture.rows);
-    let direct = drive_model(
-        &cfg(Variant::Raw),
-        &gt,
-        ScriptedCamera::plain(&gt),
-        capture,
-        fate,
-    );
+    let direct = replay(Variant::Raw, &gt, capture, fate);
     let mut file = vec![];
     write_detections(&mut file, &rows.borrow()).unwrap();
     let rows = parse_detections(std::str::from_utf8(&file).unwrap(), "det.csv").unwrap();
     assert_eq!(rows.len(), 119, "one row per captured frame");
     let model = DetectionsModel::new(rows.clone(), &calib);
-    let via_file = drive_model(
-        &cfg(Variant::Raw),
-        &gt,
-        ScriptedCamera::plain(&gt),
-        model,
-        fate,
-    );
+    let via_file = replay(Variant::Raw, &gt, model, fate);
     assert_eq!(direct.len(), via_file.len());
     let mut tracked = 0;
     for ((_, a), (_, b)) in direct.iter().zip(&via_file) {
@@ -66,10 +64,9 @@ fn a_detectors_output_replayed_from_its_file_gives_the_same_records() {
 
     // The full method runs on the file's heatmaps and stays close to the detector's own (its
     // heatmaps had the detector's widths, the file's have the CNN's training width).
-    let a = drive_model(
-        &cfg(Variant::Full),
+    let a = replay(
+        Variant::Full,
         &gt,
-        ScriptedCamera::plain(&gt),
         DetectionsModel::new(rows.clone(), &calib),
         fate,
     );
@@ -83,13 +80,7 @@ fn a_detectors_output_replayed_from_its_file_gives_the_same_records() {
 
     // A frame the file has no row for is the model's failure, and nothing else is lost.
     let fewer: Vec<_> = rows.iter().copied().filter(|r| r.frame != 70).collect();
-    let b = drive_model(
-        &cfg(Variant::Raw),
-        &gt,
-        ScriptedCamera::plain(&gt),
-        DetectionsModel::new(fewer, &calib),
-        fate,
-    );
+    let b = replay(Variant::Raw, &gt, DetectionsModel::new(fewer, &calib), fate);
     assert_eq!(b.len(), direct.len());
     let r70 = b.iter().find(|(_, r)| r.seq == 70).unwrap().1;
     assert_eq!(
@@ -120,13 +111,7 @@ fn a_detectors_heatmaps_replayed_from_npy_give_the_full_methods_records() {
         error: None,
     };
     let good = |_| Fate::Good;
-    let direct = drive_model(
-        &cfg(Variant::Full),
-        &gt,
-        ScriptedCamera::plain(&gt),
-        capture,
-        good,
-    );
+    let direct = replay(Variant::Full, &gt, capture, good);
     let sink = maps.borrow_mut().writer.take().unwrap();
     assert_eq!(sink.finish().unwrap(), rows.borrow().len());
     let mut file = vec![];
@@ -136,17 +121,10 @@ fn a_detectors_heatmaps_replayed_from_npy_give_the_full_methods_records() {
     let with_maps = DetectionsModel::new(rows.clone(), &calib)
         .with_heatmaps(F32Rows::open(&npy, &tail).unwrap(), "maps.npy")
         .unwrap();
-    let via_npy = drive_model(
-        &cfg(Variant::Full),
+    let via_npy = replay(Variant::Full, &gt, with_maps, good);
+    let drawn = replay(
+        Variant::Full,
         &gt,
-        ScriptedCamera::plain(&gt),
-        with_maps,
-        good,
-    );
-    let drawn = drive_model(
-        &cfg(Variant::Full),
-        &gt,
-        ScriptedCamera::plain(&gt),
         DetectionsModel::new(rows.clone(), &calib),
         good,
     );

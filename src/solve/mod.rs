@@ -549,7 +549,8 @@ impl<P: Prior<D>, const D: usize> Solver<P, D> {
         }
         let w = cfg.weights;
         let mut pose_s = [[libm::sqrtf(w.pose); J]; T];
-        if let Some(conf) = confidence {
+        // At a floor of 1 every joint weighs λJ whatever its confidence: nothing to compute.
+        if let (Some(conf), false) = (confidence, w.pose_floor == 1.0) {
             let f = w.pose_floor;
             for (row, crow) in pose_s.iter_mut().zip(conf) {
                 for (ps, &c) in row.iter_mut().zip(crow) {
