@@ -37,7 +37,7 @@ fn npy(path: &Path) -> (String, Vec<u8>) {
 
 fn run(out: &Path, cfg: &DatasetConfig, clips: &[PathBuf]) -> (Vec<bool>, usize) {
     let frames = AtomicUsize::new(0);
-    let shards = write_dataset(clips, out, cfg, &mut |_, _| {}, &|| {
+    let shards = write_dataset(clips, out, cfg, &[], &mut |_, _| {}, &|| {
         frames.fetch_add(1, Ordering::Relaxed);
     })
     .unwrap();
@@ -158,18 +158,151 @@ fn bad_requests_are_refused_by_name() {
         ..DatasetConfig::default()
     };
     let bad = data("bad/zero_frames.bvh");
-    let e = write_dataset(&[bad], &out, &cfg, &mut |_, _| {}, &|| {}).unwrap_err();
+    let e = write_dataset(&[bad], &out, &cfg, &[], &mut |_, _| {}, &|| {}).unwrap_err();
     assert!(format!("{e:#}").contains("zero_frames.bvh"), "{e:#}");
     let missing = data("no_such_clip.bvh");
-    let e = write_dataset(&[missing], &out, &cfg, &mut |_, _| {}, &|| {}).unwrap_err();
+    let e = write_dataset(&[missing], &out, &cfg, &[], &mut |_, _| {}, &|| {}).unwrap_err();
     assert!(format!("{e:#}").contains("no_such_clip.bvh"), "{e:#}");
     let walk = data("humanoid3d_walk.txt");
-    let e = write_dataset(&[walk.clone(), walk], &out, &cfg, &mut |_, _| {}, &|| {}).unwrap_err();
+    let e = write_dataset(
+        &[walk.clone(), walk],
+        &out,
+        &cfg,
+        &[],
+        &mut |_, _| {},
+        &|| {},
+    )
+    .unwrap_err();
     assert!(format!("{e:#}").contains("same file name"), "{e:#}");
     let zero = DatasetConfig {
         frames_per_clip: 0,
         ..cfg
     };
-    assert!(write_dataset(&[], &out, &zero, &mut |_, _| {}, &|| {}).is_err());
+    assert!(write_dataset(&[], &out, &zero, &[], &mut |_, _| {}, &|| {}).is_err());
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The `f32` values of a `.npy` file's data.
+fn f32s(b: &[u8]) -> Vec<f32> {
+    b.chunks(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect()
+}
+
+#[test]
+fn mixed_limbs_keep_the_body_and_spare_held_out_clips() {
+    use egopose::skeleton::BONES;
+    let clips = vec![
+        data("humanoid3d_walk.txt"),
+        data("humanoid3d_run.txt"),
+        data("cmu_135_03_daz_3s.bvh"),
+        data("cmu_001_01_cc3_10s.bvh"),
+    ];
+    let held_out = vec!["cmu_daz/cmu_135_03_daz_3s.bvh".to_string()];
+    let plain = DatasetConfig {
+        seed: 5,
+        side: 48,
+        frames_per_clip: 6,
+        variants: 1,
+        val_fraction: 0.0,
+        test_fraction: 0.0,
+        ..DatasetConfig::default()
+    };
+    let mixed_cfg = DatasetConfig {
+        mix_limbs: 1.0,
+        ..plain
+    };
+    let (a, b) = (tmp("mix_plain"), tmp("mix"));
+    let nothing = &mut |_: &str, _: usize| {};
+    write_dataset(&clips, &a, &plain, &[], nothing, &|| {}).unwrap();
+    write_dataset(&clips, &b, &mixed_cfg, &held_out, nothing, &|| {}).unwrap();
+    let index: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(b.join("dataset.json")).unwrap()).unwrap();
+    assert_eq!(index["mix_limbs"]["donor_clips"], 3, "{index}");
+
+    // The held-out clip's shard is the plain one, byte for byte, and says nothing of a mix.
+    let ho = "cmu_135_03_daz_3s_v0";
+    assert_eq!(
+        std::fs::read(a.join(ho).join("images.npy")).unwrap(),
+        std::fs::read(b.join(ho).join("images.npy")).unwrap()
+    );
+    assert!(!b.join(ho).join("mixed.npy").exists());
+
+    let (mut frames, mut mixed_frames, mut moved) = (0, 0, 0);
+    for shard in [
+        "humanoid3d_walk_v0",
+        "humanoid3d_run_v0",
+        "cmu_001_01_cc3_10s_v0",
+    ] {
+        let (_, mask) = npy(&b.join(shard).join("mixed.npy"));
+        let pj = f32s(&npy(&a.join(shard).join("joints_cam.npy")).1);
+        let mj = f32s(&npy(&b.join(shard).join("joints_cam.npy")).1);
+        for (k, &m) in mask.iter().enumerate() {
+            frames += 1;
+            let p = |v: &[f32], j: usize| glam::Vec3::from_slice(&v[45 * k + 3 * j..][..3]);
+            // Every bone keeps the recorded body's length; the neck and the shoulders, which
+            // never move, stay where the camera saw them (the camera rides with the body).
+            for &(pa, ch) in BONES.iter() {
+                let (lp, lm) = (
+                    (p(&pj, ch) - p(&pj, pa)).length(),
+                    (p(&mj, ch) - p(&mj, pa)).length(),
+                );
+                assert!(
+                    (lp - lm).abs() < 1e-4,
+                    "{shard} frame {k} bone {pa}-{ch}: {lp} vs {lm}"
+                );
+            }
+            for j in [0, 1, 4, 7, 11] {
+                assert!(
+                    (p(&pj, j) - p(&mj, j)).length() < 1e-4,
+                    "{shard} frame {k} joint {j}"
+                );
+            }
+            if m != 0 {
+                mixed_frames += 1;
+                // A limb that came from a donor has moved (this rig's donors are other clips).
+                let limb_tip = [3, 6, 10, 14];
+                if (0..4).any(|l| {
+                    m & (1 << l) != 0 && (p(&pj, limb_tip[l]) - p(&mj, limb_tip[l])).length() > 0.02
+                }) {
+                    moved += 1;
+                }
+            } else {
+                assert_eq!(pj[45 * k..45 * k + 45], mj[45 * k..45 * k + 45]);
+            }
+        }
+    }
+    assert!(
+        mixed_frames * 10 >= frames * 8,
+        "{mixed_frames} of {frames} mixed at fraction 1"
+    );
+    assert!(
+        moved * 10 >= mixed_frames * 8,
+        "{moved} of {mixed_frames} moved a limb"
+    );
+
+    // A rerun keeps every shard; a mix fraction that differs rewrites the mixed ones only.
+    let (skipped, _) = {
+        let shards = write_dataset(&clips, &b, &mixed_cfg, &held_out, nothing, &|| {}).unwrap();
+        (shards.iter().map(|s| s.skipped).collect::<Vec<_>>(), 0)
+    };
+    assert_eq!(skipped, vec![true; 4]);
+    let half = DatasetConfig {
+        mix_limbs: 0.5,
+        ..mixed_cfg
+    };
+    let shards = write_dataset(&clips, &b, &half, &held_out, nothing, &|| {}).unwrap();
+    assert_eq!(
+        shards.iter().map(|s| s.skipped).collect::<Vec<_>>(),
+        vec![false, false, true, false]
+    );
+    // A fraction outside [0, 1] is refused by name.
+    let bad = DatasetConfig {
+        mix_limbs: 1.5,
+        ..plain
+    };
+    let e = write_dataset(&clips, &b, &bad, &held_out, nothing, &|| {}).unwrap_err();
+    assert!(format!("{e:#}").contains("mix-limbs"), "{e:#}");
+    std::fs::remove_dir_all(&a).unwrap();
+    std::fs::remove_dir_all(&b).unwrap();
 }

@@ -790,12 +790,16 @@ def export(args):
     st = pickle.load(open(os.path.join(args.run, "ckpt.pkl"), "rb"))
     p = st["params"]
     summary, s32, s8 = export_model(p, args.out, args.data, args.goldens)
-    summary["test"] = evaluate_sessions(args.data, {"f32": s32, "int8": s8}, args.eval_stride)
+    if args.score_test:
+        summary["test"] = evaluate_sessions(args.data, {"f32": s32, "int8": s8}, args.eval_stride)
+    index = json.load(open(os.path.join(st["cfg"]["data"], "dataset.json")))
+    train_data = {k: index[k] for k in ("seed", "frames_per_clip", "variants")}
+    if "mix_limbs" in index:
+        train_data["mix_limbs"] = index["mix_limbs"]
     summary.update(seed=st["cfg"]["seed"], steps=st["step"], batch=st["cfg"]["batch"],
                    train_seconds=round(st["train_seconds"]), history=st["history"],
                    n_train=st["cfg"]["n_train"], train_command=st["command"],
-                   train_data={k: json.load(open(os.path.join(st["cfg"]["data"], "dataset.json")))[k]
-                               for k in ("seed", "frames_per_clip", "variants")},
+                   train_data=train_data,
                    export_command="python " + " ".join([RECIPE] + sys.argv[1:]))
     json.dump(summary, open(os.path.join(args.run, "export.json"), "w"), indent=1)
     log(json.dumps({k: v for k, v in summary.items() if k != "history"}))
@@ -826,6 +830,9 @@ def main():
     e.add_argument("--out", default="models/local")
     e.add_argument("--goldens", default="tests/data/local")
     e.add_argument("--eval-stride", type=int, default=2)
+    e.add_argument("--no-test", dest="score_test", action="store_false",
+                   help="do not score the test split (a candidate that is not final: compare "
+                        "candidates on validation with `egopose local eval --split val`)")
     rq = sub.add_parser("requant")
     rq.add_argument("--data", required=True)
     rq.add_argument("--run", required=True)

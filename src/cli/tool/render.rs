@@ -38,8 +38,12 @@ usage: egopose render <sheet|compare|dataset> [options]
       through the same calibration (nominal subject, clean sensor).
   render dataset CLIP... --out DIR [--seed N] [--frames-per-clip K] [--variants V]
                  [--side S] [--calib FILE] [--threads T] [--val F] [--test F]
+                 [--mix-limbs F [--held-out SPLIT]]
       the local model's training set (docs/dataset.md): one shard per clip and variant;
-      shards already complete are kept, so an interrupted run resumes.
+      shards already complete are kept, so an interrupted run resumes. --mix-limbs F takes
+      limbs from other training clips' frames in a share F of the training frames (new
+      bodies from the same motion); donors never come from the val or test split nor from
+      the clips of SPLIT (default models/train/split.toml), and those shards are not mixed.
 
   render bench CLIP [--frames N] [--threads T] [--seed N] [--side S]
       renders N frames (default 400) of CLIP on T threads (default 1), each with its own
@@ -416,6 +420,7 @@ pub fn dataset_cmd(args: Vec<OsString>) -> anyhow::Result<()> {
     let mut c = Common::new();
     let mut cfg = DatasetConfig::default();
     let mut clips: Vec<PathBuf> = Vec::new();
+    let mut held_out_file: Option<PathBuf> = None;
     while let Some(arg) = p.next()? {
         match arg {
             Long(n) if Common::is_common(n) => {
@@ -427,6 +432,8 @@ pub fn dataset_cmd(args: Vec<OsString>) -> anyhow::Result<()> {
             Long("threads") => cfg.threads = p.value()?.parse()?,
             Long("val") => cfg.val_fraction = p.value()?.parse()?,
             Long("test") => cfg.test_fraction = p.value()?.parse()?,
+            Long("mix-limbs") => cfg.mix_limbs = p.value()?.parse()?,
+            Long("held-out") => held_out_file = Some(PathBuf::from(p.value()?)),
             Short('h') | Long("help") => {
                 print!("{HELP}");
                 return Ok(());
@@ -444,6 +451,17 @@ pub fn dataset_cmd(args: Vec<OsString>) -> anyhow::Result<()> {
     cfg.seed = c.seed;
     cfg.side = c.side;
     cfg.calib = c.calib;
+    // The held-out clips: read whenever mixing, so no held-out pose can reach a training frame.
+    let held_out: Vec<String> = if cfg.mix_limbs > 0.0 {
+        let f = held_out_file.unwrap_or_else(|| PathBuf::from("models/train/split.toml"));
+        let split = egopose::tools::split::Split::read(&f)
+            .map_err(|e| anyhow::anyhow!("--mix-limbs needs the held-out clips: {e}"))?;
+        split.clips().map(str::to_string).collect()
+    } else if held_out_file.is_some() {
+        bail!("--held-out only matters with --mix-limbs");
+    } else {
+        Vec::new()
+    };
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -456,6 +474,7 @@ pub fn dataset_cmd(args: Vec<OsString>) -> anyhow::Result<()> {
         &clips,
         &out,
         &cfg,
+        &held_out,
         &mut |name, frames| {
             bar.inc_length(frames as u64);
             bar.set_message(name.rsplit(['/', '\\']).next().unwrap_or(name).to_string());

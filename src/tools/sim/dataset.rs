@@ -12,6 +12,9 @@
 //! DIR/<shard>/depth_m.npy           float32 (K, 15)     distance from the camera centre, metres
 //! DIR/<shard>/joints_cam.npy        float32 (K, 15, 3)  camera frame, metres
 //! DIR/<shard>/frame_index.npy       int32   (K,)        frame of the imported clip (25 fps)
+//! DIR/<shard>/mixed.npy             uint8   (K,)        limbs taken from other clips (bit l
+//!                                                       for mix::LIMBS[l]); only in the
+//!                                                       training shards of a mixed set
 //! DIR/<shard>/meta.json             written last: a shard is complete iff it exists and matches
 //! ```
 //!
@@ -26,6 +29,7 @@
 //! split across seeds and variants: `u = (clip_id >> 11) / 2^53`; test if `u < test`, val if
 //! `u < test + val`, else train.
 use super::clip_id;
+use super::mix::LimbPool;
 use super::render::{FrameLabels, Renderer};
 use super::scene::Scene;
 use crate::camera::Calibration;
@@ -56,6 +60,9 @@ pub struct DatasetConfig {
     pub test_fraction: f64,
     /// The camera.
     pub calib: Calibration,
+    /// Fraction of the training shards' frames whose limbs are taken from other training clips
+    /// ([`super::mix`]); 0 (the default) renders every frame as recorded.
+    pub mix_limbs: f32,
 }
 
 impl Default for DatasetConfig {
@@ -69,6 +76,7 @@ impl Default for DatasetConfig {
             val_fraction: 0.1,
             test_fraction: 0.1,
             calib: Calibration::default_egowholemocap(),
+            mix_limbs: 0.0,
         }
     }
 }
@@ -172,9 +180,10 @@ fn meta_json(
     cfg: &DatasetConfig,
     split: Split,
     frames: usize,
+    pool: Option<&LimbPool>,
 ) -> serde_json::Value {
     let p = cfg.calib.params();
-    serde_json::json!({
+    let mut meta = serde_json::json!({
         "format_version": FORMAT_VERSION,
         "clip": base_name(&clip.name),
         "clip_id": format!("{:016x}", variant_clip_id(&clip.name, variant)),
@@ -192,17 +201,26 @@ fn meta_json(
             "centre": p.centre,
             "image_circle_radius": p.image_circle_radius,
         },
-    })
+    });
+    // Only a mixed shard names the mix, so unmixed shards of a mixed set match (and are kept
+    // from) a set made without it.
+    if let Some(pool) = pool {
+        meta["mix_limbs"] = serde_json::json!(cfg.mix_limbs);
+        meta["mix_pool"] = serde_json::json!(format!("{:016x}", pool.fingerprint()));
+    }
+    meta
 }
 
 /// Renders and writes one shard of `clip` (variant `variant`) under `out`, unless a complete
-/// shard of the same request is there. `on_frame` is called once per frame rendered (from the
-/// rendering threads).
+/// shard of the same request is there. With `pool`, a `cfg.mix_limbs` share of its frames take
+/// limbs from the pool's clips ([`super::mix`]). `on_frame` is called once per frame rendered
+/// (from the rendering threads).
 pub fn write_shard(
     out: &Path,
     clip: &Clip,
     variant: u32,
     cfg: &DatasetConfig,
+    pool: Option<&LimbPool>,
     on_frame: &(dyn Fn() + Sync),
 ) -> anyhow::Result<ShardInfo> {
     use anyhow::Context;
@@ -210,7 +228,8 @@ pub fn write_shard(
     let dir = out.join(&dir_name);
     let split = split_of(base_name(&clip.name), cfg.val_fraction, cfg.test_fraction);
     let idx = frame_indices(clip.frames.len(), cfg.frames_per_clip);
-    let meta = meta_json(clip, variant, cfg, split, idx.len());
+    let pool = pool.filter(|_| cfg.mix_limbs > 0.0);
+    let meta = meta_json(clip, variant, cfg, split, idx.len(), pool);
     let meta_path = dir.join("meta.json");
     let info = ShardInfo {
         dir: dir_name,
@@ -239,27 +258,46 @@ pub fn write_shard(
     let k = idx.len();
     let mut images = vec![0u8; k * s2];
     let mut labels: Vec<Option<FrameLabels>> = vec![None; k];
+    let mut mixed = vec![0u8; k];
+    let shard_clip = variant_clip_id(&clip.name, variant);
     let threads = cfg.threads.clamp(1, 64);
     let per = k.div_ceil(threads).max(1);
     let proto = Renderer::new(&cfg.calib, cfg.side);
     std::thread::scope(|sc| -> anyhow::Result<()> {
         let mut handles = Vec::new();
-        for ((img_chunk, lab_chunk), idx_chunk) in images
+        for (((img_chunk, lab_chunk), mix_chunk), idx_chunk) in images
             .chunks_mut(per * s2)
             .zip(labels.chunks_mut(per))
+            .zip(mixed.chunks_mut(per))
             .zip(idx.chunks(per))
         {
             let mut r = proto.clone();
             let scene = &scene;
             handles.push(sc.spawn(move || -> anyhow::Result<()> {
-                for ((img, lab), &f) in img_chunk
+                for (((img, lab), mix), &f) in img_chunk
                     .chunks_mut(s2)
                     .zip(lab_chunk.iter_mut())
+                    .zip(mix_chunk.iter_mut())
                     .zip(idx_chunk)
                 {
                     let fr = &clip.frames[f];
+                    let (mut joints, mut cam) = (fr.joints_world, fr.t_world_cam);
+                    if let Some(m) = pool.and_then(|p| {
+                        p.mix(
+                            &joints,
+                            &clip.name,
+                            cfg.seed,
+                            shard_clip,
+                            f as u64,
+                            cfg.mix_limbs,
+                        )
+                    }) {
+                        joints = m.joints_world;
+                        cam.translation.z += m.lift_m as f64;
+                        *mix = m.limbs;
+                    }
                     let l = r
-                        .render(scene, &fr.joints_world, &fr.t_world_cam, f as u64, img)
+                        .render(scene, &joints, &cam, f as u64, img)
                         .with_context(|| format!("{}: frame {f}", clip.name))?;
                     *lab = Some(l);
                     on_frame();
@@ -312,6 +350,9 @@ pub fn write_shard(
     )?;
     let fi: Vec<u8> = idx.iter().flat_map(|&f| (f as i32).to_le_bytes()).collect();
     w("frame_index.npy", Dtype::I32, &[k], &fi)?;
+    if pool.is_some() {
+        w("mixed.npy", Dtype::U8, &[k], &mixed)?;
+    }
     let tmp = dir.join("meta.json.tmp");
     std::fs::write(&tmp, serde_json::to_string_pretty(&meta)? + "\n")
         .with_context(|| format!("writing {}", tmp.display()))?;
@@ -323,10 +364,15 @@ pub fn write_shard(
 /// Imports each clip, writes its `variants` shards, then `dataset.json`. `on_frame` is called
 /// per frame rendered; `on_clip` once a clip is imported, with its name and the number of
 /// frames its shards will hold (for a progress bar).
+///
+/// With `cfg.mix_limbs > 0`, the training shards' frames may take limbs from the frames of
+/// the *donor* clips: those in the training split that `held_out` (file names, e.g. the clips
+/// of `models/train/split.toml`) does not name. Val, test and held-out shards are never mixed.
 pub fn write_dataset(
     clips: &[PathBuf],
     out: &Path,
     cfg: &DatasetConfig,
+    held_out: &[String],
     on_clip: &mut dyn FnMut(&str, usize),
     on_frame: &(dyn Fn() + Sync),
 ) -> anyhow::Result<Vec<ShardInfo>> {
@@ -346,12 +392,54 @@ pub fn write_dataset(
             cfg.test_fraction
         );
     }
+    if !(0.0..=1.0).contains(&cfg.mix_limbs) {
+        anyhow::bail!(
+            "mix-limbs fraction {} must be between 0 and 1",
+            cfg.mix_limbs
+        );
+    }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut shards = Vec::new();
     let mut seen = std::collections::HashSet::new();
-    for path in clips {
-        let clip =
-            import_path(path, &ImportOptions::default()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let import = |path: &PathBuf| -> anyhow::Result<Clip> {
+        import_path(path, &ImportOptions::default()).map_err(|e| anyhow::anyhow!("{e}"))
+    };
+    let mixing = cfg.mix_limbs > 0.0;
+    // Mixing needs every donor before the first shard; otherwise clips are imported one at a
+    // time, so memory holds one clip.
+    let all: Vec<Clip> = if mixing {
+        clips.iter().map(import).collect::<anyhow::Result<_>>()?
+    } else {
+        Vec::new()
+    };
+    let trains = |c: &Clip| {
+        let base = base_name(&c.name);
+        split_of(base, cfg.val_fraction, cfg.test_fraction) == Split::Train
+            && !held_out.iter().any(|h| base_name(h) == base)
+    };
+    let frames_of: Vec<Vec<[[f32; 3]; NUM_JOINTS]>> = all
+        .iter()
+        .map(|c| c.frames.iter().map(|f| f.joints_world).collect())
+        .collect();
+    let pool = LimbPool::new(
+        all.iter()
+            .zip(&frames_of)
+            .filter(|(c, _)| trains(c))
+            .map(|(c, f)| (base_name(&c.name), f.as_slice())),
+    );
+    if mixing && pool.is_empty() {
+        anyhow::bail!(
+            "mix-limbs: no training clip to take limbs from (all are val, test or held out)"
+        );
+    }
+    for (i, path) in clips.iter().enumerate() {
+        let owned;
+        let clip = if mixing {
+            &all[i]
+        } else {
+            owned = import(path)?;
+            &owned
+        };
         if !seen.insert(shard_name(&clip.name, 0)) {
             anyhow::bail!(
                 "{}: another clip has the same file name; shards are named by it",
@@ -360,11 +448,12 @@ pub fn write_dataset(
         }
         let k = frame_indices(clip.frames.len(), cfg.frames_per_clip).len();
         on_clip(&clip.name, k * cfg.variants as usize);
+        let shard_pool = (mixing && trains(clip)).then_some(&pool);
         for v in 0..cfg.variants {
-            shards.push(write_shard(out, &clip, v, cfg, on_frame)?);
+            shards.push(write_shard(out, clip, v, cfg, shard_pool, on_frame)?);
         }
     }
-    let index = serde_json::json!({
+    let mut index = serde_json::json!({
         "format_version": FORMAT_VERSION,
         "seed": cfg.seed,
         "side": cfg.side,
@@ -376,6 +465,14 @@ pub fn write_dataset(
             "dir": s.dir, "clip": s.clip, "variant": s.variant, "split": s.split.name(), "frames": s.frames,
         })).collect::<Vec<_>>(),
     });
+    if mixing {
+        index["mix_limbs"] = serde_json::json!({
+            "fraction": cfg.mix_limbs,
+            "donor_clips": pool.clips(),
+            "donor_frames": pool.len(),
+            "pool": format!("{:016x}", pool.fingerprint()),
+        });
+    }
     let p = out.join("dataset.json");
     std::fs::write(&p, serde_json::to_string_pretty(&index)? + "\n")
         .with_context(|| format!("writing {}", p.display()))?;

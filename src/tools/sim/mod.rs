@@ -6,7 +6,8 @@
 //! - [`render`]: the ray-casting renderer through the calibrated OCam model, at the local
 //!   model's input geometry (the image circle's bounding square scaled to `S x S`), with the
 //!   labels (2D joints in crop pixels, visibility, depth).
-//! - [`dataset`]: the training-set writer (one shard of `.npy` files per clip, resumable).
+//! - [`dataset`]: the training-set writer (one shard of `.npy` files per clip, resumable), and
+//!   [`mix`], the new bodies it can make by taking limbs from other clips' frames.
 //! - Sensors: the continuous camera trajectory every stream is sampled from ([`trajectory`]),
 //!   the head-mounted IMU ([`imu`]), the monocular visual odometry ([`vo`]) and the
 //!   convenience that runs them over a clip ([`sensors`]). Frames, IMU, VO and ground truth of
@@ -32,6 +33,7 @@
 pub mod dataset;
 pub mod detector;
 pub mod imu;
+pub mod mix;
 pub mod render;
 pub mod scene;
 pub mod sensors;
@@ -54,6 +56,8 @@ pub enum Stream {
     Sensor = 3,
     /// Per-frame pixel noise (one ChaCha stream per image row).
     PixelNoise = 4,
+    /// Per-frame limb mixing of the training set ([`mix`]).
+    Mix = 5,
 }
 
 /// The 32-byte ChaCha key of `(seed, clip_id, index, stream)`: the four numbers little-endian.
