@@ -154,14 +154,24 @@ def split_of(shard, test_names):
     return "val" if shard["split"] == "val" else "train"
 
 
-def load_split(data, split, stride=1):
+def split_dirs(data, split):
+    """(shard directory, shard entry) of every shard of `split`, in the index's order."""
     index = json.load(open(os.path.join(data, "dataset.json")))
     test_names = split_toml_clips()
+    return [(os.path.join(data, s["dir"]), s) for s in index["shards"]
+            if split_of(s, test_names) == split]
+
+
+def load_visibility(data, split, stride=1):
+    """visibility.npy of `split`, in load_split's frame order (docs/dataset.md: 0 visible,
+    1 hidden by the body, 2 outside the image, 3 hidden by a room object)."""
+    return np.concatenate([np.load(os.path.join(d, "visibility.npy"))[::stride]
+                           for d, _ in split_dirs(data, split)])
+
+
+def load_split(data, split, stride=1):
     imgs, uvs, depths, clips = [], [], [], []
-    for s in index["shards"]:
-        if split_of(s, test_names) != split:
-            continue
-        d = os.path.join(data, s["dir"])
+    for d, s in split_dirs(data, split):
         imgs.append(np.load(os.path.join(d, "images.npy"))[::stride])
         uvs.append(np.load(os.path.join(d, "joints_px.npy"))[::stride])
         depths.append(np.load(os.path.join(d, "depth_m.npy"))[::stride])
@@ -171,8 +181,9 @@ def load_split(data, split, stride=1):
     return np.concatenate(imgs), np.concatenate(uvs), np.concatenate(depths), clips
 
 
-def targets(uv):
-    """uv [B,J,2] crop px (NaN = not projected) -> heatmaps [B,J,W,W] f32."""
+def targets(uv, amp=None):
+    """uv [B,J,2] crop px (NaN = not projected) -> heatmaps [B,J,W,W] f32; with amp [B,J],
+    each Gaussian's peak is amp instead of 1 (`train --hidden-peak`)."""
     h = (uv + 0.5) / 4.0 - 0.5
     g = np.arange(W, dtype=np.float32)
     dx = g[None, None, :] - h[..., 0:1]
@@ -180,6 +191,8 @@ def targets(uv):
     gx = np.exp(-dx * dx / (2 * SIGMA**2))
     gy = np.exp(-dy * dy / (2 * SIGMA**2))
     t = gy[..., :, None] * gx[..., None, :]
+    if amp is not None:
+        t = t * amp[..., None, None]
     return np.nan_to_num(t, nan=0.0).astype(np.float32)
 
 
@@ -187,7 +200,7 @@ def targets(uv):
 MIRROR = [0, 4, 5, 6, 1, 2, 3, 11, 12, 13, 14, 7, 8, 9, 10]
 
 
-def mirror_half(img_u8, uv, depth, rng):
+def mirror_half(img_u8, uv, depth, rng, amp=None):
     """Mirrors each sample with probability 1/2: the image left-right about the crop centre, u
     to S - u, left and right joints exchanged. Valid because the crop is centred on the
     fisheye's distortion centre and the projection is radial (the calibration's affine part is
@@ -205,7 +218,10 @@ def mirror_half(img_u8, uv, depth, rng):
     m[..., 0] = S - m[..., 0]
     uv[flip] = m
     depth[flip] = depth[flip][:, MIRROR]
-    return img, uv, depth
+    if amp is not None:
+        amp = amp.copy()
+        amp[flip] = amp[flip][:, MIRROR]
+    return img, uv, depth, amp
 
 
 def roll_half(img_u8, uv, rng, max_deg):
@@ -291,6 +307,13 @@ def train(args):
     xv, uvv, depv, _ = load_split(args.data, "val", stride=4)
     n = x.shape[0]
     log(f"{n} train frames, {xv.shape[0]} val frames (every 4th); {macs() / 1e9:.3f} GMAC/frame")
+    amp_all = None
+    if args.hidden_peak != 1.0:
+        # issue 18 item 5: a hidden joint's target peak is lower, so the peak (the confidence
+        # before calibration) says "hidden" while the argmax still says where
+        hidden = np.isin(load_visibility(args.data, "train"), (1, 3))
+        amp_all = np.where(hidden, np.float32(args.hidden_peak), np.float32(1.0))
+        log(f"hidden joints ({hidden.mean() * 100:.1f} % of the train joints) peak at {args.hidden_peak}")
     sched = optax.warmup_cosine_decay_schedule(0.0, args.lr, min(300, args.steps // 20), args.steps,
                                                args.lr * 0.02)
     opt = optax.adam(sched)
@@ -299,6 +322,8 @@ def train(args):
                init=args.init and os.path.abspath(args.init), mirror=args.mirror)
     if args.roll:  # (absent when off, so runs saved before the option still resume)
         cfg["roll"] = args.roll
+    if args.hidden_peak != 1.0:  # (likewise)
+        cfg["hidden_peak"] = args.hidden_peak
     ckpt = os.path.join(args.run, "ckpt.pkl")
     base, base_command = None, ""
     if args.init and args.init.endswith(".onnx"):
@@ -370,12 +395,13 @@ def train(args):
         rng = np.random.default_rng([args.seed, it])
         idx = rng.integers(0, n, args.batch)
         xb, uvb, db = x[idx], uv[idx], dep[idx]
+        ab = None if amp_all is None else amp_all[idx]
         if args.mirror:
-            xb, uvb, db = mirror_half(xb, uvb, db, rng)
+            xb, uvb, db, ab = mirror_half(xb, uvb, db, rng, ab)
         if args.roll:
             xb, uvb = roll_half(xb, uvb, rng, args.roll)
         xb = augment(xb, rng)
-        params, ostate, l, (lh, ld) = step(params, ostate, xb, targets(uvb), db)
+        params, ostate, l, (lh, ld) = step(params, ostate, xb, targets(uvb, ab), db)
         acc[0] += float(l); acc[1] += float(lh); acc[2] += float(ld)
         done = it + 1
         if done % args.log_every == 0:
@@ -822,6 +848,9 @@ def main():
                    help="mirror half of each batch (image, u, left/right joints)")
     t.add_argument("--roll", type=float, default=0.0,
                    help="roll half of each batch by up to this many degrees about the optical axis")
+    t.add_argument("--hidden-peak", type=float, default=1.0,
+                   help="target heatmap peak of joints the renderer labels hidden (visibility 1 "
+                        "or 3); 1 = as visible (issue 18 item 5)")
     t.add_argument("--log-every", type=int, default=50)
     t.add_argument("--ckpt-every", type=int, default=500)
     e = sub.add_parser("export")

@@ -349,8 +349,9 @@ pub fn body_occlusion(joints_cam: &[[f32; 3]; J]) -> [bool; J] {
 }
 
 /// Shortest distance between segments `[p0, p1]` and `[q0, q1]`, and the parameter along the
-/// first one (0..1) of the closest point.
-fn segment_distance(p0: Vec3, p1: Vec3, q0: Vec3, q1: Vec3) -> (f32, f32) {
+/// first one (0..1) of the closest point (Ericson, Real-Time Collision Detection, 5.1.9). Also
+/// the limb-mixing check of [`super::mix`].
+pub fn segment_distance(p0: Vec3, p1: Vec3, q0: Vec3, q1: Vec3) -> (f32, f32) {
     let d1 = p1 - p0;
     let d2 = q1 - q0;
     let r = p0 - q0;

@@ -29,6 +29,7 @@
 //!   limb is then taken with probability 1/2, at least one. Every draw comes from the ChaCha
 //!   stream `(seed, shard clip id, frame, Stream::Mix)`, so a shard is the same on every run and
 //!   any number of threads.
+use super::detector::segment_distance;
 use super::{Stream, clip_id, rng};
 use crate::skeleton::NUM_JOINTS;
 use glam::{Mat3, Vec3};
@@ -188,46 +189,10 @@ pub struct Mixed {
     pub limbs: u8,
 }
 
-/// Least distance between segments `[p0, p1]` and `[q0, q1]`.
-pub fn segment_distance(p0: Vec3, p1: Vec3, q0: Vec3, q1: Vec3) -> f32 {
-    // Closest points of two segments (Ericson, Real-Time Collision Detection, 5.1.9).
-    let (d1, d2, r) = (p1 - p0, q1 - q0, p0 - q0);
-    let (a, e, f) = (d1.dot(d1), d2.dot(d2), d2.dot(r));
-    let eps = 1e-12;
-    let (s, t) = if a <= eps && e <= eps {
-        (0.0, 0.0)
-    } else if a <= eps {
-        (0.0, (f / e).clamp(0.0, 1.0))
-    } else {
-        let c = d1.dot(r);
-        if e <= eps {
-            ((-c / a).clamp(0.0, 1.0), 0.0)
-        } else {
-            let b = d1.dot(d2);
-            let denom = a * e - b * b;
-            let mut s = if denom > eps {
-                ((b * f - c * e) / denom).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            let mut t = (b * s + f) / e;
-            if t < 0.0 {
-                t = 0.0;
-                s = (-c / a).clamp(0.0, 1.0);
-            } else if t > 1.0 {
-                t = 1.0;
-                s = ((b - c) / a).clamp(0.0, 1.0);
-            }
-            (s, t)
-        }
-    };
-    ((p0 + s * d1) - (q0 + t * d2)).length()
-}
-
 fn chains_apart(j: &[Vec3; NUM_JOINTS], a: &[usize], b: &[usize], clearance: f32) -> bool {
     a.windows(2).all(|sa| {
         b.windows(2)
-            .all(|sb| segment_distance(j[sa[0]], j[sa[1]], j[sb[0]], j[sb[1]]) >= clearance)
+            .all(|sb| segment_distance(j[sa[0]], j[sa[1]], j[sb[0]], j[sb[1]]).0 >= clearance)
     })
 }
 
@@ -263,7 +228,7 @@ impl LimbPool {
         fraction: f32,
     ) -> Option<Mixed> {
         let mut r = rng(seed, shard_clip, frame, Stream::Mix);
-        if self.donors.is_empty() || !(r.random::<f32>() < fraction) {
+        if self.donors.is_empty() || fraction.is_nan() || r.random::<f32>() >= fraction {
             return None;
         }
         let own = clip_id(clip_name);
@@ -338,25 +303,6 @@ mod tests {
             p(-0.1, 0.0, 0.08),
             p(-0.1, 0.15, 0.02),
         ]
-    }
-
-    #[test]
-    fn segment_distance_of_known_pairs() {
-        let v = Vec3::new;
-        // Parallel, 1 apart.
-        let d = segment_distance(v(0., 0., 0.), v(1., 0., 0.), v(0., 1., 0.), v(1., 1., 0.));
-        assert!((d - 1.0).abs() < 1e-6, "{d}");
-        // Crossing.
-        let d = segment_distance(
-            v(-1., 0., 0.),
-            v(1., 0., 0.),
-            v(0., -1., 0.5),
-            v(0., 1., 0.5),
-        );
-        assert!((d - 0.5).abs() < 1e-6, "{d}");
-        // Closest at endpoints.
-        let d = segment_distance(v(0., 0., 0.), v(1., 0., 0.), v(2., 0., 0.), v(3., 0., 0.));
-        assert!((d - 1.0).abs() < 1e-6, "{d}");
     }
 
     #[test]
