@@ -43,11 +43,11 @@ def main():
         m = np.load(os.path.join(a.mixed, s["dir"], "mixed.npy"))
         k = np.flatnonzero(m)
         if len(k):
-            picks.append((s["dir"], int(k[rng.integers(len(k))]), int(m[k[0]]) and None))
+            picks.append((s["dir"], int(k[rng.integers(len(k))])))
     cols = 4
     rows = (a.pairs + cols // 2 - 1) // (cols // 2)
     fig, axes = plt.subplots(rows, cols, figsize=(cols * 2.6, rows * 2.9))
-    for n, (d, k, _) in enumerate(picks):
+    for n, (d, k) in enumerate(picks):
         mask = int(np.load(os.path.join(a.mixed, d, "mixed.npy"))[k])
         for side, root in enumerate((a.plain, a.mixed)):
             ax = axes.flat[2 * n + side]

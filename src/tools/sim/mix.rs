@@ -42,8 +42,8 @@ pub const LIMBS: [&[usize]; 4] = [&[1, 2, 3], &[4, 5, 6], &[7, 8, 9, 10], &[11, 
 /// Names of [`LIMBS`], for logs and docs.
 pub const LIMB_NAMES: [&str; 4] = ["right arm", "left arm", "right leg", "left leg"];
 
-/// Least distance between a leg's bones and the other leg's, metres (two shins' capsule radii
-/// in `scene` are about 5 cm each; legs crossed at the ankles touch, they do not pass through).
+/// Least distance between a leg's bones and the other leg's, metres (set by reasoning, not
+/// tuned: legs crossed at the ankles may touch, they may not pass through each other).
 pub const LEG_CLEARANCE_M: f32 = 0.06;
 
 /// Least distance between an arm's bones and the other arm's, metres.
