@@ -306,3 +306,93 @@ fn mixed_limbs_keep_the_body_and_spare_held_out_clips() {
     std::fs::remove_dir_all(&a).unwrap();
     std::fs::remove_dir_all(&b).unwrap();
 }
+
+#[test]
+fn desks_hide_joints_without_moving_the_body() {
+    let clips = vec![
+        data("humanoid3d_walk.txt"),
+        data("cmu_135_03_daz_3s.bvh"),
+        data("cmu_001_01_cc3_10s.bvh"),
+    ];
+    let plain = DatasetConfig {
+        seed: 3,
+        side: 64,
+        frames_per_clip: 8,
+        variants: 1,
+        val_fraction: 0.0,
+        test_fraction: 0.0,
+        ..DatasetConfig::default()
+    };
+    let desk_cfg = DatasetConfig {
+        desks: 1.0,
+        ..plain
+    };
+    let (a, b) = (tmp("desk_plain"), tmp("desk"));
+    run(&a, &plain, &clips);
+    run(&b, &desk_cfg, &clips);
+    let index: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(b.join("dataset.json")).unwrap()).unwrap();
+    assert_eq!(index["desks"]["fraction"], 1.0, "{index}");
+    let (mut behind, mut changed_images) = (0, 0);
+    for shard in [
+        "humanoid3d_walk_v0",
+        "cmu_135_03_daz_3s_v0",
+        "cmu_001_01_cc3_10s_v0",
+    ] {
+        let meta: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(b.join(shard).join("meta.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(meta["desks"], 1.0);
+        // The body and its labels are the plain set's: a desk is scenery.
+        for f in ["joints_px.npy", "joints_cam.npy", "depth_m.npy"] {
+            assert_eq!(
+                npy(&a.join(shard).join(f)),
+                npy(&b.join(shard).join(f)),
+                "{shard} {f}"
+            );
+        }
+        let (_, vp) = npy(&a.join(shard).join("visibility.npy"));
+        let (_, vd) = npy(&b.join(shard).join("visibility.npy"));
+        assert!(!vp.contains(&3), "{shard}: the plain rooms hide no joint");
+        for (p, d) in vp.iter().zip(&vd) {
+            // Only a joint the plain frame showed can go behind the desk; hidden by the body
+            // and outside the image stay as they were.
+            match (p, d) {
+                (0, 3) => behind += 1,
+                (p, d) => assert_eq!(p, d, "{shard}"),
+            }
+        }
+        let (_, ip) = npy(&a.join(shard).join("images.npy"));
+        let (_, id) = npy(&b.join(shard).join("images.npy"));
+        let s2 = 64 * 64;
+        changed_images += ip
+            .chunks(s2)
+            .zip(id.chunks(s2))
+            .filter(|(x, y)| x != y)
+            .count();
+    }
+    assert!(behind >= 10, "{behind} joints behind a desk");
+    assert!(
+        changed_images >= 20,
+        "{changed_images} of 24 frames show a desk"
+    );
+
+    // A rerun keeps every shard; no desks is the plain request again, so all are rewritten.
+    let (skipped, _) = run(&b, &desk_cfg, &clips);
+    assert_eq!(skipped, vec![true; 3]);
+    let (skipped, _) = run(&b, &plain, &clips);
+    assert_eq!(skipped, vec![false; 3]);
+    assert_eq!(
+        npy(&a.join("humanoid3d_walk_v0").join("images.npy")),
+        npy(&b.join("humanoid3d_walk_v0").join("images.npy"))
+    );
+    let bad = DatasetConfig {
+        desks: -0.1,
+        ..plain
+    };
+    let e = write_dataset(&clips, &b, &bad, &[], &mut |_, _| {}, &|| {}).unwrap_err();
+    assert!(format!("{e:#}").contains("desks"), "{e:#}");
+    std::fs::remove_dir_all(&a).unwrap();
+    std::fs::remove_dir_all(&b).unwrap();
+}

@@ -38,12 +38,14 @@ usage: egopose render <sheet|compare|dataset> [options]
       through the same calibration (nominal subject, clean sensor).
   render dataset CLIP... --out DIR [--seed N] [--frames-per-clip K] [--variants V]
                  [--side S] [--calib FILE] [--threads T] [--val F] [--test F]
-                 [--mix-limbs F [--held-out SPLIT]]
+                 [--mix-limbs F [--held-out SPLIT]] [--desks F]
       the local model's training set (docs/dataset.md): one shard per clip and variant;
       shards already complete are kept, so an interrupted run resumes. --mix-limbs F takes
       limbs from other training clips' frames in a share F of the training frames (new
       bodies from the same motion); donors never come from the val or test split nor from
       the clips of SPLIT (default models/train/split.toml), and those shards are not mixed.
+      --desks F puts a desk in front of the wearer in a share F of every shard's frames, so
+      that room objects hide the legs (visibility code 3).
 
   render bench CLIP [--frames N] [--threads T] [--seed N] [--side S]
       renders N frames (default 400) of CLIP on T threads (default 1), each with its own
@@ -433,6 +435,7 @@ pub fn dataset_cmd(args: Vec<OsString>) -> anyhow::Result<()> {
             Long("val") => cfg.val_fraction = p.value()?.parse()?,
             Long("test") => cfg.test_fraction = p.value()?.parse()?,
             Long("mix-limbs") => cfg.mix_limbs = p.value()?.parse()?,
+            Long("desks") => cfg.desks = p.value()?.parse()?,
             Long("held-out") => held_out_file = Some(PathBuf::from(p.value()?)),
             Short('h') | Long("help") => {
                 print!("{HELP}");

@@ -30,6 +30,7 @@
 //! `u < test + val`, else train.
 use super::clip_id;
 use super::mix::LimbPool;
+use super::occluder::desk;
 use super::render::{FrameLabels, Renderer};
 use super::scene::Scene;
 use crate::camera::Calibration;
@@ -63,6 +64,10 @@ pub struct DatasetConfig {
     /// Fraction of the training shards' frames whose limbs are taken from other training clips
     /// ([`super::mix`]); 0 (the default) renders every frame as recorded.
     pub mix_limbs: f32,
+    /// Fraction of every shard's frames (all splits: a desk is part of the scene, not an
+    /// augmentation) that get a desk in front of the wearer ([`super::occluder`]); 0 (the
+    /// default): none.
+    pub desks: f32,
 }
 
 impl Default for DatasetConfig {
@@ -77,6 +82,7 @@ impl Default for DatasetConfig {
             test_fraction: 0.1,
             calib: Calibration::default_egowholemocap(),
             mix_limbs: 0.0,
+            desks: 0.0,
         }
     }
 }
@@ -208,6 +214,10 @@ fn meta_json(
         meta["mix_limbs"] = serde_json::json!(cfg.mix_limbs);
         meta["mix_pool"] = serde_json::json!(format!("{:016x}", pool.fingerprint()));
     }
+    // Likewise: a set without desks keeps the meta (and the shards) of one made before them.
+    if cfg.desks > 0.0 {
+        meta["desks"] = serde_json::json!(cfg.desks);
+    }
     meta
 }
 
@@ -295,6 +305,22 @@ pub fn write_shard(
                         joints = m.joints_world;
                         cam.translation.z += m.lift_m as f64;
                         *mix = m.limbs;
+                    }
+                    let mut with_desk;
+                    let mut scene = scene;
+                    if let Some(d) = desk(
+                        &joints,
+                        cam.translation.z as f32,
+                        cfg.seed,
+                        shard_clip,
+                        f as u64,
+                        cfg.desks,
+                    ) {
+                        with_desk = *scene;
+                        let room = &mut with_desk.room;
+                        room.boxes[room.num_boxes] = d;
+                        room.num_boxes += 1;
+                        scene = &with_desk;
                     }
                     let l = r
                         .render(scene, &joints, &cam, f as u64, img)
@@ -398,6 +424,9 @@ pub fn write_dataset(
             cfg.mix_limbs
         );
     }
+    if !(0.0..=1.0).contains(&cfg.desks) {
+        anyhow::bail!("desks fraction {} must be between 0 and 1", cfg.desks);
+    }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut shards = Vec::new();
     let mut seen = std::collections::HashSet::new();
@@ -472,6 +501,9 @@ pub fn write_dataset(
             "donor_frames": pool.len(),
             "pool": format!("{:016x}", pool.fingerprint()),
         });
+    }
+    if cfg.desks > 0.0 {
+        index["desks"] = serde_json::json!({"fraction": cfg.desks});
     }
     let p = out.join("dataset.json");
     std::fs::write(&p, serde_json::to_string_pretty(&index)? + "\n")

@@ -34,6 +34,7 @@ pub mod dataset;
 pub mod detector;
 pub mod imu;
 pub mod mix;
+pub mod occluder;
 pub mod render;
 pub mod scene;
 pub mod sensors;
@@ -58,6 +59,8 @@ pub enum Stream {
     PixelNoise = 4,
     /// Per-frame limb mixing of the training set ([`mix`]).
     Mix = 5,
+    /// Per-frame desks in front of the wearer ([`occluder`]).
+    Occluder = 6,
 }
 
 /// The 32-byte ChaCha key of `(seed, clip_id, index, stream)`: the four numbers little-endian.

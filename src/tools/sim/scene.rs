@@ -229,8 +229,10 @@ pub struct RoomBox {
     pub albedo: f32,
 }
 
-/// Most boxes in a room.
-pub const MAX_BOXES: usize = 6;
+/// Most boxes a sampled room stands along its walls.
+pub const MAX_ROOM_BOXES: usize = 6;
+/// Most boxes a room holds: the sampled ones and a frame's desk ([`super::occluder`]).
+pub const MAX_BOXES: usize = MAX_ROOM_BOXES + 1;
 
 /// The room: an axis-aligned box in the world (z up) with objects, and its lights.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -308,7 +310,7 @@ impl Room {
         let wall_fold_m = u(0.12, 0.5);
         let wall_fold_contrast = if u(0.0, 1.0) < 0.6 { u(0.1, 0.4) } else { 0.0 };
         let ceiling_albedo = u(0.3, 0.8);
-        let num_boxes = rng.random_range(0..=MAX_BOXES);
+        let num_boxes = rng.random_range(0..=MAX_ROOM_BOXES);
         let mut boxes = [RoomBox {
             min: Vec3::ZERO,
             max: Vec3::ZERO,
@@ -545,7 +547,7 @@ mod tests {
             assert!(r.min.x <= -2.5 && r.min.x >= -5.0, "{}", r.min.x);
             assert!(r.max.y >= 4.0 && r.max.y <= 6.5);
             assert_eq!(r.min.z, -s.subject.foot_r);
-            assert!(r.num_boxes <= MAX_BOXES);
+            assert!(r.num_boxes <= MAX_ROOM_BOXES);
             for b in &r.boxes[..r.num_boxes] {
                 assert!(b.min.cmpge(r.min - 1e-4).all() && b.max.cmple(r.max + 1e-4).all());
                 assert!(b.min.cmplt(b.max).all());
