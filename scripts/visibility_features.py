@@ -28,7 +28,7 @@ import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "models", "train"))
-from train_local import JOINTS, split_of, split_toml_clips  # noqa: E402  (the split rule)
+from train_local import JOINTS, auroc, split_of, split_toml_clips  # noqa: E402  (the split rule)
 
 W = 64
 NAMES = ["peak", "spread", "cells above half", "second peak", "mass"]
@@ -48,20 +48,6 @@ def features(hm):
         far = (xx - px) ** 2 + (yy - py) ** 2 > 25
         out[j] = [pk, spread, (h > 0.5 * pk).sum(), h[far].max() / max(pk, 1e-6), m]
     return out
-
-
-def auroc(s, y):
-    """P(score of a positive > score of a negative), ties half."""
-    o = np.argsort(s, kind="stable")
-    r = np.empty(len(s))
-    r[o] = np.arange(1, len(s) + 1)
-    # average ranks of ties
-    _, inv, cnt = np.unique(s, return_inverse=True, return_counts=True)
-    sums = np.bincount(inv, weights=r)
-    r = (sums / cnt)[inv]
-    n1 = y.sum()
-    n0 = len(y) - n1
-    return (r[y == 1].sum() - n1 * (n1 + 1) / 2) / (n1 * n0)
 
 
 def logistic(x, y, iters=800, lr=0.5, l2=1e-3):

@@ -89,6 +89,8 @@ def exact_graph(m, inits, image):
             out = (e / e.sum(axis=-1, keepdims=True)).astype(np.float32)
         elif n.op_type == "ReduceSum":
             out = i[0].sum(axis=tuple(int(d) for d in i[1]), dtype=np.float32)
+        elif n.op_type == "Sigmoid":  # the optional visibility head's output (f32 after dequant)
+            out = (1.0 / (1.0 + np.exp(-i[0].astype(np.float64)))).astype(np.float32)
         else:
             raise SystemExit(f"{n.name}: no exact reference for {n.op_type}")
         v[n.output[0]] = out

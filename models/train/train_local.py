@@ -85,8 +85,25 @@ LAYERS = [
 ]
 
 
-def macs():
-    return sum(side * side * k * k * ci * co for _, ci, co, k, _, side in LAYERS)
+# Optional third head (`train --vis-weight`, issue 18 item 5): a 1x1 16->15 map of visibility
+# logits, read out like the depth at the predicted heatmap, sigmoid: P(joint visible).
+VIS_LAYER = ("head_vis", 16, J, 1, 1, 64)
+
+
+def macs(vis=False):
+    layers = LAYERS + [VIS_LAYER] if vis else LAYERS
+    return sum(side * side * k * k * ci * co for _, ci, co, k, _, side in layers)
+
+
+def init_vis(p, seed):
+    """Adds the visibility head to params `p` (a model trained without it): small weights, and
+    a bias at the prior log-odds of a visible joint (about 60 % of the training joints)."""
+    rng = np.random.default_rng([seed, 8])
+    n, ci, co, k, _, _ = VIS_LAYER
+    p = dict(p)
+    p[n + ".w"] = (rng.standard_normal((co, ci, k, k)) * np.sqrt(2.0 / ci) * 0.3).astype(np.float32)
+    p[n + ".b"] = np.full((co,), np.log(0.6 / 0.4), np.float32)
+    return p
 
 
 def init_params(seed):
@@ -104,6 +121,13 @@ def init_params(seed):
 def forward(p, x):
     """x: [B,1,S,S] in [0,1] (NCHW, as the ONNX input). Returns heatmaps [B,J,W,W], depth [B,J],
     depth maps [B,J,W,W]. Computed in NHWC (XLA's fast CPU layout); weights are stored OIHW."""
+    return forward_all(p, x)[:3]
+
+
+def forward_all(p, x):
+    """forward's three outputs, then the visibility logit [B,J] read out at the predicted heatmap
+    (None without a visibility head). The read-out weights are held constant for its gradient
+    (stop_gradient), so the visibility loss never moves the heatmaps directly."""
     import jax
     import jax.numpy as jnp
 
@@ -135,7 +159,11 @@ def forward(p, x):
     B = hm.shape[0]
     wts = jax.nn.softmax(BETA * hm.reshape(B, J, W * W), axis=-1)
     depth = (wts * dmap.reshape(B, J, W * W)).sum(-1)
-    return hm, depth, dmap
+    vis = None
+    if "head_vis.w" in p:
+        vmap = jnp.transpose(conv("head_vis", x), (0, 3, 1, 2))
+        vis = (jax.lax.stop_gradient(wts) * vmap.reshape(B, J, W * W)).sum(-1)
+    return hm, depth, dmap, vis
 
 
 # ---------------------------------------------------------------- data
@@ -289,6 +317,28 @@ def decode_argmax(hm):
     return np.stack([(hx + 0.5) * 4 - 0.5, (hy + 0.5) * 4 - 0.5], -1), peak
 
 
+def auroc(s, y):
+    """P(score of a positive > score of a negative), ties counting one half; y in {0, 1}."""
+    o = np.argsort(s, kind="stable")
+    r = np.empty(len(s))
+    r[o] = np.arange(1, len(s) + 1)
+    _, inv, cnt = np.unique(s, return_inverse=True, return_counts=True)
+    r = (np.bincount(inv, weights=r) / cnt)[inv]  # average ranks of ties
+    n1 = y.sum()
+    n0 = len(y) - n1
+    return float((r[y == 1].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
+
+
+def auroc_visible(score, codes):
+    """AUROC of `score` [N,J] separating visible joints (code 0) from joints hidden by the body or
+    a room object (codes 1, 3); joints outside the image are left out."""
+    s, c = score.ravel(), codes.ravel()
+    keep = (c == 0) | (c == 1) | (c == 3)
+    if (c[keep] == 0).all() or (c[keep] != 0).all():
+        return float("nan")
+    return auroc(s[keep], (c[keep] == 0).astype(float))
+
+
 def pck_2d(pred_px, uv, thr_px=10.0):
     ok = np.isfinite(uv[..., 0])
     err = np.linalg.norm(pred_px - np.nan_to_num(uv), axis=-1)
@@ -306,7 +356,8 @@ def train(args):
     x, uv, dep, _ = load_split(args.data, "train")
     xv, uvv, depv, _ = load_split(args.data, "val", stride=4)
     n = x.shape[0]
-    log(f"{n} train frames, {xv.shape[0]} val frames (every 4th); {macs() / 1e9:.3f} GMAC/frame")
+    vis_on = args.vis_weight > 0
+    log(f"{n} train frames, {xv.shape[0]} val frames (every 4th); {macs(vis_on) / 1e9:.3f} GMAC/frame")
     amp_all = None
     if args.hidden_peak != 1.0:
         # issue 18 item 5: a hidden joint's target peak is lower, so the peak (the confidence
@@ -314,16 +365,26 @@ def train(args):
         hidden = np.isin(load_visibility(args.data, "train"), (1, 3))
         amp_all = np.where(hidden, np.float32(args.hidden_peak), np.float32(1.0))
         log(f"hidden joints ({hidden.mean() * 100:.1f} % of the train joints) peak at {args.hidden_peak}")
+    vis_all = visv = None
+    if vis_on:
+        # issue 18 item 5: the visibility head's target is 1 for a visible joint (code 0), 0 for
+        # one hidden by the body or a room object or outside the image (codes 1, 3, 2)
+        vis_all = (load_visibility(args.data, "train") == 0).astype(np.float32)
+        visv = load_visibility(args.data, "val", stride=4)
+        log(f"visibility head, loss weight {args.vis_weight}: {vis_all.mean() * 100:.1f} % of the "
+            f"train joints visible")
     sched = optax.warmup_cosine_decay_schedule(0.0, args.lr, min(300, args.steps // 20), args.steps,
                                                args.lr * 0.02)
     opt = optax.adam(sched)
     cfg = dict(data=os.path.abspath(args.data), steps=args.steps, seed=args.seed, batch=args.batch,
-               lr=args.lr, n_train=int(n), macs=macs(), depth_weight=args.depth_weight,
+               lr=args.lr, n_train=int(n), macs=macs(vis_on), depth_weight=args.depth_weight,
                init=args.init and os.path.abspath(args.init), mirror=args.mirror)
     if args.roll:  # (absent when off, so runs saved before the option still resume)
         cfg["roll"] = args.roll
     if args.hidden_peak != 1.0:  # (likewise)
         cfg["hidden_peak"] = args.hidden_peak
+    if vis_on:  # (likewise)
+        cfg["vis_weight"] = args.vis_weight
     ckpt = os.path.join(args.run, "ckpt.pkl")
     base, base_command = None, ""
     if args.init and args.init.endswith(".onnx"):
@@ -346,18 +407,23 @@ def train(args):
     else:
         if args.init:
             # stage 2: start from another run's weights (fresh optimizer and schedule)
-            params = jax.tree_util.tree_map(jnp.asarray, base["params"])
+            init_p = base["params"]
+            if vis_on and "head_vis.w" not in init_p:
+                init_p = init_vis(init_p, args.seed)
+                log("visibility head added, initialised at the prior")
+            params = jax.tree_util.tree_map(jnp.asarray, init_p)
             log(f"initialised from {args.init} (step {base['step']})")
 
         else:
-            params = jax.tree_util.tree_map(jnp.asarray, init_params(args.seed))
+            init_p = init_params(args.seed)
+            params = jax.tree_util.tree_map(jnp.asarray, init_vis(init_p, args.seed) if vis_on else init_p)
         ostate = opt.init(params)
         step0, secs0, hist = 0, 0.0, []
 
     command = base_command + "python " + " ".join([RECIPE] + sys.argv[1:])
 
-    def loss_fn(p, xb, tb, db):
-        hm, _, dmap = forward(p, xb)
+    def loss_fn(p, xb, tb, db, vb):
+        hm, _, dmap, vis = forward_all(p, xb)
         # foreground-weighted squared error: without the weight the net sits for thousands of
         # steps at the all-zero output (the background is 99.5 % of the cells)
         lh = ((1.0 + FG_WEIGHT * tb) * (hm - tb) ** 2).sum((2, 3)).mean()
@@ -366,43 +432,55 @@ def train(args):
         d_at_true = (wn * dmap).sum((2, 3))
         valid = (wsum > 1e-3)
         ld = (jnp.abs(d_at_true - db) * valid).sum() / jnp.maximum(valid.sum(), 1)
-        return lh + args.depth_weight * ld, (lh, ld)
+        lv = 0.0
+        if vis is not None:
+            lv = optax.sigmoid_binary_cross_entropy(vis, vb).mean()
+        return lh + args.depth_weight * ld + args.vis_weight * lv, (lh, ld, lv)
 
     @jax.jit
-    def step(p, s, xb, tb, db):
-        (l, aux), g = jax.value_and_grad(loss_fn, has_aux=True)(p, xb, tb, db)
+    def step(p, s, xb, tb, db, vb):
+        (l, aux), g = jax.value_and_grad(loss_fn, has_aux=True)(p, xb, tb, db, vb)
         u, s = opt.update(g, s, p)
         return optax.apply_updates(p, u), s, l, aux
 
     @jax.jit
     def predict(p, xb):
-        hm, d, _ = forward(p, xb)
-        return hm, d
+        hm, d, _, vis = forward_all(p, xb)
+        return hm, d, (jnp.zeros_like(d) if vis is None else jax.nn.sigmoid(vis))
 
     def evaluate(p):
-        pxs, ds = [], []
+        pxs, ds, vs = [], [], []
         for i in range(0, len(xv), 32):
-            hm, d = predict(p, xv[i:i + 32, None].astype(np.float32) / 255.0)
+            hm, d, v = predict(p, xv[i:i + 32, None].astype(np.float32) / 255.0)
             pxs.append(decode_argmax(np.asarray(hm))[0])
             ds.append(np.asarray(d))
+            vs.append(np.asarray(v))
         px, d = np.concatenate(pxs), np.concatenate(ds)
         pck, med = pck_2d(px, uvv)
-        return pck, med, float(np.abs(d - depv).mean() * 1000)
+        auc = auroc_visible(np.concatenate(vs), visv) if vis_on else None
+        return pck, med, float(np.abs(d - depv).mean() * 1000), auc
 
     t0 = time.time()
-    acc = [0.0, 0.0, 0.0]
+    acc = [0.0, 0.0, 0.0, 0.0]
     for it in range(step0, args.steps):
         rng = np.random.default_rng([args.seed, it])
         idx = rng.integers(0, n, args.batch)
         xb, uvb, db = x[idx], uv[idx], dep[idx]
         ab = None if amp_all is None else amp_all[idx]
+        vb = np.ones((args.batch, J), np.float32) if vis_all is None else vis_all[idx]
         if args.mirror:
-            xb, uvb, db, ab = mirror_half(xb, uvb, db, rng, ab)
+            # the visibility labels are per joint like the peaks: mirrored with them
+            if vis_all is None:
+                xb, uvb, db, ab = mirror_half(xb, uvb, db, rng, ab)
+            elif ab is None:
+                xb, uvb, db, vb = mirror_half(xb, uvb, db, rng, vb)
+            else:
+                sys.exit("--hidden-peak and --vis-weight together: not supported")
         if args.roll:
             xb, uvb = roll_half(xb, uvb, rng, args.roll)
         xb = augment(xb, rng)
-        params, ostate, l, (lh, ld) = step(params, ostate, xb, targets(uvb, ab), db)
-        acc[0] += float(l); acc[1] += float(lh); acc[2] += float(ld)
+        params, ostate, l, (lh, ld, lv) = step(params, ostate, xb, targets(uvb, ab), db, vb)
+        acc[0] += float(l); acc[1] += float(lh); acc[2] += float(ld); acc[3] += float(lv)
         done = it + 1
         if done % args.log_every == 0:
             m = args.log_every
@@ -410,13 +488,17 @@ def train(args):
             rate = (done - step0) * args.batch / el
             eta = (args.steps - done) * args.batch / rate
             log(f"step {done}/{args.steps} loss {acc[0] / m:.3f} heatmap {acc[1] / m:.3f} "
-                f"depth {acc[2] / m * 1000:.1f} mm | {rate:.1f} img/s, eta {eta / 60:.1f} min")
-            acc = [0.0, 0.0, 0.0]
+                f"depth {acc[2] / m * 1000:.1f} mm" + (f" visibility {acc[3] / m:.3f}" if vis_on else "")
+                + f" | {rate:.1f} img/s, eta {eta / 60:.1f} min")
+            acc = [0.0, 0.0, 0.0, 0.0]
         last = done == args.steps
         if done % args.ckpt_every == 0 or last:
-            pck, med, dmae = evaluate(params)
+            pck, med, dmae, auc = evaluate(params)
             hist.append(dict(step=done, val_pck10=pck, val_median_px=med, val_depth_mae_mm=dmae))
-            log(f"  val: PCK@10px {pck * 100:.1f} %, median 2D error {med:.2f} px, depth MAE {dmae:.1f} mm")
+            if auc is not None:
+                hist[-1]["val_vis_auroc"] = auc
+            log(f"  val: PCK@10px {pck * 100:.1f} %, median 2D error {med:.2f} px, depth MAE {dmae:.1f} mm"
+                + (f", visibility AUROC {auc:.3f}" if auc is not None else ""))
             with open(ckpt + ".tmp", "wb") as f:
                 pickle.dump({"cfg": cfg, "step": done, "history": hist,
                              "params": jax.tree_util.tree_map(np.asarray, params),
@@ -517,11 +599,20 @@ def build_onnx(p):
     prod = op("Mul", [wts, d_flat], "depth_weighted")
     nodes.append(helper.make_node("ReduceSum", [prod, init("axes_last", np.array([-1], np.int64))],
                                   ["depth"], name="depth_readout", keepdims=0))
+    outputs = [helper.make_tensor_value_info("heatmaps", TensorProto.FLOAT, [1, J, W, W]),
+               helper.make_tensor_value_info("depth", TensorProto.FLOAT, [1, J])]
+    if "head_vis.w" in p:
+        # a third output the device runner ignores unless it asks for it (ARCHITECTURE.md,
+        # Contracts: outputs are found by name)
+        v_flat = op("Reshape", [conv("head_vis", x), flat_shape], "vis_flat")
+        vprod = op("Mul", [wts, v_flat], "vis_weighted")
+        nodes.append(helper.make_node("ReduceSum", [vprod, "axes_last"], ["vis_logit"],
+                                      name="vis_readout", keepdims=0))
+        nodes.append(helper.make_node("Sigmoid", ["vis_logit"], ["visibility"], name="visibility_out"))
+        outputs.append(helper.make_tensor_value_info("visibility", TensorProto.FLOAT, [1, J]))
     graph = helper.make_graph(
         nodes, "egopose_local_pose",
-        [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 1, S, S])],
-        [helper.make_tensor_value_info("heatmaps", TensorProto.FLOAT, [1, J, W, W]),
-         helper.make_tensor_value_info("depth", TensorProto.FLOAT, [1, J])], inits)
+        [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 1, S, S])], outputs, inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)],
                               producer_name="egopose models/train/train_local.py")
     model.ir_version = 9
@@ -789,7 +880,7 @@ def export_model(p, out, data, goldens, run=None):
                    ops_f32=ops_of(f32)[0], ops_int8=ops_of(i8)[0], opset=18,
                    int8_layout=QUANT_LAYOUT["s8"],
                    int8_output_steps=steps, ort_vs_jax_heatmap_max_abs=diff,
-                   ort_vs_jax_depth_max_abs=ddiff, macs=macs(),
+                   ort_vs_jax_depth_max_abs=ddiff, macs=macs("head_vis.w" in p),
                    params=int(sum(v.size for v in p.values())))
     return summary, s32, s8
 
@@ -851,6 +942,9 @@ def main():
     t.add_argument("--hidden-peak", type=float, default=1.0,
                    help="target heatmap peak of joints the renderer labels hidden (visibility 1 "
                         "or 3); 1 = as visible (issue 18 item 5)")
+    t.add_argument("--vis-weight", type=float, default=0.0,
+                   help="add the visibility head (a third output, `visibility`: P(joint visible)) "
+                        "with this weight on its binary cross-entropy; 0 = no head (issue 18 item 5)")
     t.add_argument("--log-every", type=int, default=50)
     t.add_argument("--ckpt-every", type=int, default=500)
     e = sub.add_parser("export")
