@@ -371,6 +371,10 @@ fn bad_model_files_are_clear_errors() {
         ),
         ("wrong_output_name.onnx", "no output named \"heatmaps\""),
         (
+            "wrong_visibility_shape.onnx",
+            "output \"visibility\" has shape [1, 14], expected [1, 15]",
+        ),
+        (
             "wrong_input_name.onnx",
             "input is named \"input\", expected \"image\"",
         ),
@@ -580,6 +584,40 @@ fn decode_handles_corners_bad_depths_and_nans() {
     dec.decode(&out, &mut pose).unwrap();
     assert_eq!((pose.confidence[2], pose.confidence[5]), (0.0, 0.0));
     assert!(pose.confidence[6] > 0.9);
+    // A visibility head's P(visible) is carried beside the confidence, clamped to [0, 1], and
+    // leaves the confidence alone; a model without one reads 1; NaN is NonFinite.
+    assert_eq!(pose.visibility, [1.0; J]);
+    let before = pose.confidence;
+    out.visibility[6] = 0.25;
+    out.visibility[7] = 1.5;
+    out.visibility[8] = -0.5;
+    dec.decode(&out, &mut pose).unwrap();
+    assert_eq!(pose.confidence, before);
+    assert_eq!(&pose.visibility[6..9], &[0.25, 1.0, 0.0]);
+    out.visibility[8] = f32::NAN;
+    assert_eq!(dec.decode(&out, &mut pose), Err(LocalError::NonFinite));
+}
+
+/// The optional third output: found by name and copied (here `sigmoid(depth)`, a tiny graph of
+/// `make_contract_cases.py`); a model without it (the shipped one) says 1 for every joint.
+#[test]
+fn a_visibility_output_is_read_when_the_model_has_one() {
+    let bytes = std::fs::read(data("with_visibility.onnx")).unwrap();
+    let mut m = TractModel::from_onnx_bytes(&bytes, "with_visibility.onnx", &calib()).unwrap();
+    let mut rng = Lcg(11);
+    let img: Vec<u8> = (0..S * S).map(|_| rng.byte()).collect();
+    let f = frame(S as u32, S as u32, S as u32, PixelFormat::Grey8, &img);
+    let mut out = Box::new(LocalOutput::zeroed());
+    m.infer(&f, &mut out).unwrap();
+    for j in 0..J {
+        let want = 1.0 / (1.0 + (-out.depth_m[j]).exp());
+        assert!((out.visibility[j] - want).abs() < 1e-6, "joint {j}");
+        assert!(out.visibility[j] < 0.99, "joint {j}: {}", out.visibility[j]);
+    }
+    let mut shipped = TractModel::from_embedded(Precision::F32, &calib()).unwrap();
+    out.visibility = [0.5; J];
+    shipped.infer(&f, &mut out).unwrap();
+    assert_eq!(out.visibility, [1.0; J]);
 }
 
 #[derive(serde::Deserialize)]

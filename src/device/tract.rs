@@ -11,8 +11,9 @@
 //!
 //! Then the graph is checked against the contract (module [`super`]): one input named `image`,
 //! f32 `[1, 1, S, S]` (a declared shape must be that one; an open one is fixed to it), outputs
-//! found **by name** `heatmaps` f32 `[1, 15, S/4, S/4]` and `depth` f32 `[1, 15]` (any order,
-//! other outputs ignored). The model is then optimised once (`into_optimized`) and made runnable;
+//! found **by name** `heatmaps` f32 `[1, 15, S/4, S/4]` and `depth` f32 `[1, 15]`, and, where
+//! the model has a visibility head, `visibility` f32 `[1, 15]` (any order, other outputs
+//! ignored; without `visibility` every joint's visibility is 1). The model is then optimised once (`into_optimized`) and made runnable;
 //! a [`tract_onnx::prelude::TypedSimpleState`] is kept and reused for every frame. Every failure
 //! is a [`ModelError`] naming the file and what is wrong; nothing here panics on bad bytes.
 //!
@@ -52,6 +53,8 @@ pub const INPUT_NAME: &str = "image";
 pub const HEATMAPS_NAME: &str = "heatmaps";
 /// Name of the depth output.
 pub const DEPTH_NAME: &str = "depth";
+/// Name of the optional visibility output (P(joint visible), f32 `[1, 15]`).
+pub const VISIBILITY_NAME: &str = "visibility";
 
 /// Which of the two shipped exports.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -238,6 +241,7 @@ pub struct TractModel {
     input: Arc<Tensor>,
     heatmaps_ix: usize,
     depth_ix: usize,
+    visibility_ix: Option<usize>,
     pre: Preprocessor,
     confidence: Option<ConfidenceMap>,
 }
@@ -416,6 +420,7 @@ impl TractModel {
             .ok_or_else(|| contract(format!("no output named {HEATMAPS_NAME:?}")))?;
         let depth_ix =
             named(DEPTH_NAME).ok_or_else(|| contract(format!("no output named {DEPTH_NAME:?}")))?;
+        let visibility_ix = named(VISIBILITY_NAME);
 
         let typed = inf.into_typed().map_err(optimize)?;
         for (ix, name, want) in [
@@ -425,7 +430,10 @@ impl TractModel {
                 &[1usize, J, HEATMAP_SIDE, HEATMAP_SIDE][..],
             ),
             (depth_ix, DEPTH_NAME, &[1usize, J][..]),
-        ] {
+        ]
+        .into_iter()
+        .chain(visibility_ix.map(|ix| (ix, VISIBILITY_NAME, &[1usize, J][..])))
+        {
             let f = typed.output_fact(ix).map_err(optimize)?;
             if f.datum_type != f32::datum_type() {
                 return Err(contract(format!(
@@ -463,6 +471,7 @@ impl TractModel {
             input,
             heatmaps_ix,
             depth_ix,
+            visibility_ix,
             pre,
             confidence,
         })
@@ -525,6 +534,10 @@ impl TractModel {
         out.heatmaps
             .copy_from_slice(get(self.heatmaps_ix, HEATMAP_LEN)?);
         out.depth_m.copy_from_slice(get(self.depth_ix, J)?);
+        match self.visibility_ix {
+            Some(ix) => out.visibility.copy_from_slice(get(ix, J)?),
+            None => out.visibility = [1.0; J],
+        }
         if out.is_finite() {
             Ok(())
         } else {

@@ -25,6 +25,13 @@
 //! should give a flat, low map. A joint whose depth is not positive gets confidence 0 (its 3D
 //! point is meaningless).
 //!
+//! `visibility[j]` is a second, separate answer: the model's P(joint in sight), from an optional
+//! visibility head (`LocalOutput::visibility`; 1 for a model without one), clamped to `[0, 1]`.
+//! It is not folded into the confidence, because the two answer different questions: on the
+//! validation shards a joint hidden by the body is still within 10 px 79 % of the time, and the
+//! product of peak and P(visible) ranks right against wrong joints worse than the peak alone
+//! (AUROC 0.755 against 0.838; `models/train/README.md`, "Visibility head").
+//!
 //! # Lift
 //!
 //! `p_cam = unproject(pixel) · depth`: the depth output is the distance from the camera centre
@@ -46,6 +53,9 @@ pub struct LocalPose {
     pub pixels: [[f32; 2]; J],
     /// Per-joint confidence in `[0, 1]` (module doc).
     pub confidence: [f32; J],
+    /// Per-joint P(visible) in `[0, 1]` from the model's visibility head; 1 where it has none
+    /// (module doc, Confidence).
+    pub visibility: [f32; J],
 }
 
 impl LocalPose {
@@ -55,6 +65,7 @@ impl LocalPose {
             joints_cam: [[0.0; 3]; J],
             pixels: [[0.0; 2]; J],
             confidence: [0.0; J],
+            visibility: [1.0; J],
         }
     }
 }
@@ -155,13 +166,13 @@ impl Decoder {
         self.crop
     }
 
-    /// Decodes `out` into `pose` (every field). [`LocalError::NonFinite`] when a heatmap cell
-    /// or a depth is NaN or infinite (`pose` is then unspecified).
+    /// Decodes `out` into `pose` (every field). [`LocalError::NonFinite`] when a heatmap cell,
+    /// a depth or a visibility is NaN or infinite (`pose` is then unspecified).
     pub fn decode(&self, out: &LocalOutput, pose: &mut LocalPose) -> Result<(), LocalError> {
         for j in 0..J {
             let p = peak(out.map(j), HEATMAP_SIDE).ok_or(LocalError::NonFinite)?;
             let depth = out.depth_m[j];
-            if !depth.is_finite() {
+            if !depth.is_finite() || !out.visibility[j].is_finite() {
                 return Err(LocalError::NonFinite);
             }
             let mut pixel = self.crop.to_image(heatmap_to_crop(p.at));
@@ -172,6 +183,7 @@ impl Decoder {
             }
             let ray = self.calib.unproject(pixel).unwrap_or(glam::Vec3::Z);
             pose.pixels[j] = pixel.to_array();
+            pose.visibility[j] = out.visibility[j].clamp(0.0, 1.0);
             pose.joints_cam[j] = (ray * depth).to_array();
             pose.confidence[j] = if depth > 0.0 {
                 p.value.clamp(0.0, 1.0)

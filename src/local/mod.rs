@@ -4,7 +4,10 @@
 //! quarter of the input side and 15 joint depths (distance from the camera centre, metres). The
 //! ONNX contract (ARCHITECTURE.md, Contracts): input `1 × 1 × S × S` grey in `[0, 1]` (the image
 //! circle's bounding square, [`crate::camera::CropMap`]; 0 outside the circle), outputs
-//! `heatmaps` `1 × 15 × S/4 × S/4` and `depth` `1 × 15`. Joint order: [`crate::skeleton::Joint`].
+//! `heatmaps` `1 × 15 × S/4 × S/4` and `depth` `1 × 15`, and optionally `visibility` `1 × 15`
+//! (P(joint in sight), a head `models/train/train_local.py train --vis-weight` adds; the
+//! shipped model has none, and a model without it reads 1 for every joint). Joint order:
+//! [`crate::skeleton::Joint`].
 //!
 //! The core never names the runtime: the pipeline calls [`LocalModel`], which the std edge
 //! implements with tract (the shipped CNN) and the simulator implements with a detector
@@ -24,7 +27,8 @@
 //!   black or blown-out frame does not; the pipeline then skips the model).
 //! - [`decode`] (core, no heap): heatmap arg-max with a log-parabola subpixel refinement (exact
 //!   for the Gaussian training targets), confidence = the peak's height clamped to `[0, 1]`
-//!   (targets are unit-peak Gaussians), lift `p_cam = unproject(pixel) · depth` ([`LocalPose`]).
+//!   (targets are unit-peak Gaussians) times the model's P(visible) where it has a visibility
+//!   head, lift `p_cam = unproject(pixel) · depth` ([`LocalPose`]).
 //! - [`confidence`] (core, no heap): the model's calibration from peak height to the
 //!   probability that the joint is within 100 mm ([`ConfidenceMap`]); the pipeline applies the
 //!   model's map ([`LocalModel::confidence_map`]) to what the records carry.
@@ -69,21 +73,26 @@ pub const HEATMAP_LEN: usize = J * HEATMAP_SIDE * HEATMAP_SIDE;
 ///
 /// `heatmaps[(j · W + row) · W + col]`, `W` = [`HEATMAP_SIDE`], cell centres at integer
 /// coordinates; a crop pixel `q` maps to cell `(q + 0.5) / 4 − 0.5` (see
-/// [`crate::solve::heatmap`]). `depth_m[j]` is `|p_cam|` of joint `j`.
+/// [`crate::solve::heatmap`]). `depth_m[j]` is `|p_cam|` of joint `j`. `visibility[j]` is the
+/// model's probability that joint `j` is in sight (not behind the body or an object), from an
+/// optional third ONNX output `visibility` `1 × 15`; a model without one writes 1.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LocalOutput {
     /// Heatmaps, joint-major (layout above).
     pub heatmaps: [f32; HEATMAP_LEN],
     /// Joint distance from the camera centre, metres.
     pub depth_m: [f32; J],
+    /// P(joint visible), `[0, 1]`; 1 from a model that does not say.
+    pub visibility: [f32; J],
 }
 
 impl LocalOutput {
-    /// All zeros (no joint seen anywhere).
+    /// All heatmaps and depths zero (no joint seen anywhere), visibility 1 (not said).
     pub const fn zeroed() -> LocalOutput {
         LocalOutput {
             heatmaps: [0.0; HEATMAP_LEN],
             depth_m: [0.0; J],
+            visibility: [1.0; J],
         }
     }
 
@@ -95,7 +104,9 @@ impl LocalOutput {
 
     /// True when every heatmap cell and depth is finite.
     pub fn is_finite(&self) -> bool {
-        self.heatmaps.iter().all(|v| v.is_finite()) && self.depth_m.iter().all(|v| v.is_finite())
+        self.heatmaps.iter().all(|v| v.is_finite())
+            && self.depth_m.iter().all(|v| v.is_finite())
+            && self.visibility.iter().all(|v| v.is_finite())
     }
 }
 

@@ -324,6 +324,10 @@ impl LocalModel for DetectionsModel {
             return Err(LocalError::Runtime);
         };
         let row = &self.rows[i];
+        // A row's confidence is in its heatmap (drawn at that peak, or the detector's own map),
+        // so no separate visibility: for a model with a visibility head, the captured maps
+        // carry its peaks only, and a replay of them gives the peak as the raw confidence.
+        out.visibility = [1.0; J];
         if let Some(maps) = &mut self.heatmaps {
             if let Err(e) = maps.read_row(i, &mut out.heatmaps) {
                 log::warn!("{e}");

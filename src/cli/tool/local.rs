@@ -35,7 +35,9 @@ eval      PCK@10px (256 crop), median 2D error, MPJPE and PA-MPJPE of the lifted
           MAE, per joint and per motion type, on a dataset of `egopose render dataset`; the test
           split is the clips of models/train/split.toml (as the training recipe).
           --stride N evaluates every N-th frame of each shard (default 1).
-overlay   draws the decoded skeleton on real fisheye JPEGs (PNG per image, plus the model input).
+overlay   draws the decoded skeleton on real fisheye JPEGs (PNG per image, plus the model input);
+          a model with a visibility head draws the joints it calls hidden (P < 0.5) as rings
+          and prints its P(visible) per joint.
 time      tract alone, one thread: 3 warm-up runs, then --runs N (default 200) timed runs on
           the fixed input of egopose::device::tract::timing_input; one JSON line per precision
           (wall-clock per run: median, 10th and 90th percentile; thread CPU time per run over
@@ -208,7 +210,15 @@ fn time(o: Opts) -> Result<()> {
 
 // ---------------------------------------------------------------- overlay
 
-fn draw_skeleton(canvas: &mut Canvas, px: &[[f32; 2]; J], conf: &[f32; J], scale: f32) {
+/// Bones by side, joints as discs sized by confidence; a joint the model's visibility head
+/// calls hidden (P(visible) < 0.5) is a ring.
+fn draw_skeleton(
+    canvas: &mut Canvas,
+    px: &[[f32; 2]; J],
+    conf: &[f32; J],
+    visible: &[f32; J],
+    scale: f32,
+) {
     for &(a, b) in BONES.iter() {
         let col = if side_colour(b) == colour::GREEN {
             side_colour(a)
@@ -221,6 +231,9 @@ fn draw_skeleton(canvas: &mut Canvas, px: &[[f32; 2]; J], conf: &[f32; J], scale
         let r = scale * (2.0 + 6.0 * conf[j]);
         canvas.disc(px[j][0], px[j][1], r + scale, colour::WHITE);
         canvas.disc(px[j][0], px[j][1], r, side_colour(j));
+        if visible[j] < 0.5 {
+            canvas.disc(px[j][0], px[j][1], 0.5 * r, colour::BLACK);
+        }
     }
 }
 
@@ -276,7 +289,13 @@ fn overlay(o: Opts) -> Result<()> {
 
         // The sensor image with the circle and the skeleton.
         canvas.circle(c.centre().x, c.centre().y, c.radius(), 3.0, colour::YELLOW);
-        draw_skeleton(&mut canvas, &pose.pixels, &pose.confidence, 2.0);
+        draw_skeleton(
+            &mut canvas,
+            &pose.pixels,
+            &pose.confidence,
+            &pose.visibility,
+            2.0,
+        );
         let dst = out.join(format!("{name}.png"));
         canvas
             .write_png(&dst)
@@ -300,7 +319,7 @@ fn overlay(o: Opts) -> Result<()> {
             let q = crop.to_crop(Vec2::from(pose.pixels[j]));
             cpx[j] = [(q.x + 0.5) * k as f32 - 0.5, (q.y + 0.5) * k as f32 - 0.5];
         }
-        draw_skeleton(&mut small, &cpx, &pose.confidence, 1.0);
+        draw_skeleton(&mut small, &cpx, &pose.confidence, &pose.visibility, 1.0);
         let dst = out.join(format!("{name}_input.png"));
         small
             .write_png(&dst)
@@ -324,6 +343,15 @@ fn overlay(o: Opts) -> Result<()> {
             pose.pixels[14][1],
             depth.join(", ")
         );
+        if pose.visibility.iter().any(|&v| v != 1.0) {
+            let vis: Vec<String> = (0..J)
+                .map(|j| format!("{} {:.2}", egopose::skeleton::NAMES[j], pose.visibility[j]))
+                .collect();
+            println!(
+                "  P(visible), the model's visibility head: {}",
+                vis.join(", ")
+            );
+        }
     }
     Ok(())
 }

@@ -18,6 +18,8 @@
 //!   separates visible joints from hidden ones (codes 1 and 3): the area under the ROC curve,
 //!   pooled and per joint (0.5: no better than chance, 1: every visible joint above every
 //!   hidden one).
+//!   For a model with a visibility head (`LocalOutput::visibility`) the same table again for
+//!   its P(visible).
 //!
 //! **Splits** are the training recipe's (models/train/train_local.py): a shard whose clip file
 //! name is listed in the split file ([`crate::tools::split`]) is TEST; otherwise a shard the
@@ -282,6 +284,9 @@ pub struct PrecisionReport {
     pub by_source: Vec<GroupScore>,
     /// Confidence by visibility (`None`: the dataset has no visibility labels).
     pub visibility: Option<VisibilityReport>,
+    /// The visibility head's P(visible) by visibility (`None`: no labels, or a model without a
+    /// visibility head, whose every joint reads 1).
+    pub visibility_head: Option<VisibilityReport>,
 }
 
 /// The evaluation's result.
@@ -358,11 +363,20 @@ impl fmt::Display for LocalEvalReport {
                     )?;
                 }
             }
-            if let Some(v) = &p.visibility {
+            for (v, what) in [
+                (&p.visibility, "confidence"),
+                (&p.visibility_head, "visibility head"),
+            ] {
+                let Some(v) = v else { continue };
                 writeln!(
                     f,
                     "{:<32} {:>7} {:>9} {:>9} {:>9} {:>7}",
-                    "visibility (confidence)", "joints", "mean", "median", ">= 0.5 %", "PCK %"
+                    format!("visibility ({what})"),
+                    "joints",
+                    "mean",
+                    "median",
+                    ">= 0.5 %",
+                    "PCK %"
                 )?;
                 for c in &v.codes {
                     writeln!(
@@ -379,7 +393,7 @@ impl fmt::Display for LocalEvalReport {
                 let show = |a: Option<f64>| a.map_or("n/a".to_string(), |a| format!("{a:.3}"));
                 writeln!(
                     f,
-                    "confidence separates visible from hidden joints: AUROC {} (0.5 = chance)",
+                    "{what} separates visible from hidden joints: AUROC {} (0.5 = chance)",
                     show(v.auroc)
                 )?;
                 let per: Vec<String> = (0..J)
@@ -440,10 +454,17 @@ struct Predictions {
     pixels_crop: Vec<[[f32; 2]; J]>,
     joints: Vec<[[f32; 3]; J]>,
     conf: Vec<[f32; J]>,
+    /// The visibility head's P(visible) (1 without one).
+    visible: Vec<[f32; J]>,
 }
 
-/// Confidence by visibility code over every frame (`None` unless every shard has labels).
-fn visibility_report(labels: &[Labels], preds: &Predictions) -> Option<VisibilityReport> {
+/// A per-joint score (`score[i][j]` for the i-th scored frame) by visibility code over every
+/// frame (`None` unless every shard has labels), with the PCK of `preds`.
+fn visibility_report(
+    labels: &[Labels],
+    preds: &Predictions,
+    score: &[[f32; J]],
+) -> Option<VisibilityReport> {
     let mut conf: BTreeMap<u8, Vec<f32>> = BTreeMap::new();
     let mut pck: BTreeMap<u8, (usize, usize)> = BTreeMap::new();
     let (mut vis_j, mut hid_j) = (vec![Vec::new(); J], vec![Vec::new(); J]);
@@ -452,7 +473,7 @@ fn visibility_report(labels: &[Labels], preds: &Predictions) -> Option<Visibilit
         let v = l.vis.as_ref()?;
         for k in 0..l.uv.len() {
             for j in 0..J {
-                let (c, code) = (preds.conf[i][j], v[k][j]);
+                let (c, code) = (score[i][j], v[k][j]);
                 conf.entry(code).or_default().push(c);
                 if l.uv[k][j][0].is_finite() && l.uv[k][j][1].is_finite() {
                     let e = (Vec2::from(preds.pixels_crop[i][j]) - Vec2::from(l.uv[k][j])).length();
@@ -633,6 +654,7 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
             pixels_crop: Vec::with_capacity(frames),
             joints: Vec::with_capacity(frames),
             conf: Vec::with_capacity(frames),
+            visible: Vec::with_capacity(frames),
         };
         let bar = indicatif::ProgressBar::new(frames as u64);
         let t0 = std::time::Instant::now();
@@ -657,6 +679,7 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
                 preds.pixels_crop.push(px);
                 preds.joints.push(pose.joints_cam);
                 preds.conf.push(pose.confidence);
+                preds.visible.push(pose.visibility);
                 bar.inc(1);
             }
         }
@@ -695,7 +718,11 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
                 depth_mm: 1e3 * overall.depth_abs[j] / overall.frames as f64,
             })
             .collect();
-        let visibility = visibility_report(&labels, &preds);
+        let visibility = visibility_report(&labels, &preds, &preds.conf);
+        let has_head = preds.visible.iter().flatten().any(|&v| v != 1.0);
+        let visibility_head = has_head
+            .then(|| visibility_report(&labels, &preds, &preds.visible))
+            .flatten();
         report.precisions.push(PrecisionReport {
             precision,
             label: model.label().to_string(),
@@ -705,6 +732,7 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
             by_motion: by_group.iter_mut().map(|(n, a)| a.group(n)).collect(),
             by_source: by_source.iter_mut().map(|(n, a)| a.group(n)).collect(),
             visibility,
+            visibility_head,
         });
         all_preds.insert(precision.name(), preds);
     }

@@ -194,6 +194,9 @@ impl NoisyDetector {
             libm::sqrtf(1.0 - c.white_fraction),
         );
         out.heatmaps.fill(0.0);
+        // What a joint's visibility does to it is in its heatmap's peak (the model's own
+        // error process), as for a CNN without a visibility head.
+        out.visibility = [1.0; J];
         for j in 0..J {
             // Every draw is taken for every joint, in a fixed order: the stream's position
             // never depends on the data.
