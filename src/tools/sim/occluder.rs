@@ -48,7 +48,7 @@ pub fn desk(
     fraction: f32,
 ) -> Option<RoomBox> {
     let mut r = rng(seed, clip_id, frame, Stream::Occluder);
-    if r.random::<f32>() >= fraction {
+    if fraction.is_nan() || r.random::<f32>() >= fraction {
         return None;
     }
     let j = |k: Joint| Vec3::from(joints_world[k as usize]);
@@ -120,6 +120,7 @@ mod tests {
         assert!((160..240).contains(&n), "{n}");
         assert_eq!(desk(&p, 1.6, 3, 9, 7, 0.5), desk(&p, 1.6, 3, 9, 7, 0.5));
         assert!(desk(&p, 1.6, 3, 9, 7, 0.0).is_none());
+        assert!((0..50).all(|f| desk(&p, 1.6, 3, 9, f, f32::NAN).is_none()));
     }
 
     #[test]
