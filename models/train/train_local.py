@@ -228,7 +228,7 @@ def targets(uv, amp=None):
 MIRROR = [0, 4, 5, 6, 1, 2, 3, 11, 12, 13, 14, 7, 8, 9, 10]
 
 
-def mirror_half(img_u8, uv, depth, rng, amp=None):
+def mirror_half(img_u8, uv, depth, rng, *per_joint):
     """Mirrors each sample with probability 1/2: the image left-right about the crop centre, u
     to S - u, left and right joints exchanged. Valid because the crop is centred on the
     fisheye's distortion centre and the projection is radial (the calibration's affine part is
@@ -246,10 +246,14 @@ def mirror_half(img_u8, uv, depth, rng, amp=None):
     m[..., 0] = S - m[..., 0]
     uv[flip] = m
     depth[flip] = depth[flip][:, MIRROR]
-    if amp is not None:
-        amp = amp.copy()
-        amp[flip] = amp[flip][:, MIRROR]
-    return img, uv, depth, amp
+    # further [B, J] arrays (target peaks, visibility labels) follow their joints; None passes
+    out = []
+    for a in per_joint:
+        if a is not None:
+            a = a.copy()
+            a[flip] = a[flip][:, MIRROR]
+        out.append(a)
+    return (img, uv, depth, *out)
 
 
 def roll_half(img_u8, uv, rng, max_deg):
@@ -469,13 +473,7 @@ def train(args):
         ab = None if amp_all is None else amp_all[idx]
         vb = np.ones((args.batch, J), np.float32) if vis_all is None else vis_all[idx]
         if args.mirror:
-            # the visibility labels are per joint like the peaks: mirrored with them
-            if vis_all is None:
-                xb, uvb, db, ab = mirror_half(xb, uvb, db, rng, ab)
-            elif ab is None:
-                xb, uvb, db, vb = mirror_half(xb, uvb, db, rng, vb)
-            else:
-                sys.exit("--hidden-peak and --vis-weight together: not supported")
+            xb, uvb, db, ab, vb = mirror_half(xb, uvb, db, rng, ab, vb)
         if args.roll:
             xb, uvb = roll_half(xb, uvb, rng, args.roll)
         xb = augment(xb, rng)
