@@ -11,6 +11,12 @@ desk. Each pair shows the plain frame (left) and the one with the desk (right), 
 the renderer's visibility label (green visible, yellow hidden by the body, magenta hidden by a room
 object, i.e. the desk). The frames are drawn, by a seeded generator, from those with at least one
 joint hidden by a room object, so a rerun gives the same sheet.
+
+With `--pick any` the pairs are any frames of the validation shards and the right-hand set may
+be any rendering of the same request, e.g. the skinned body (docs/dataset.md, The skinned body):
+
+    out/venv/bin/python scripts/desk_sheet.py --plain out/local_data --other out/local_data_mesh \
+        --pick any --names capsules,mesh --out docs/img/mesh_body.png
 """
 import argparse
 import json
@@ -25,7 +31,9 @@ COLOURS = {0: "lime", 1: "yellow", 2: "red", 3: "magenta"}
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--plain", required=True)
-    ap.add_argument("--desks", required=True)
+    ap.add_argument("--desks", "--other", dest="desks", required=True)
+    ap.add_argument("--pick", choices=["desk", "any"], default="desk")
+    ap.add_argument("--names", default="no desk,desk", help="titles of the left and right sets")
     ap.add_argument("--out", required=True)
     ap.add_argument("--pairs", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
@@ -38,9 +46,15 @@ def main():
     cands = []
     for s in index["shards"]:
         v = np.load(os.path.join(a.desks, s["dir"], "visibility.npy"))
-        cands += [(s["dir"], int(f)) for f in np.nonzero((v == 3).any(1))[0]]
+        if a.pick == "desk":
+            cands += [(s["dir"], int(f)) for f in np.nonzero((v == 3).any(1))[0]]
+        elif s["split"] == "val":
+            cands += [(s["dir"], f) for f in range(len(v))]
     if not cands:
-        raise SystemExit(f"{a.desks}: no frame has a joint hidden by a room object")
+        raise SystemExit(f"{a.desks}: no frame to draw ({a.pick})")
+    names = a.names.split(",")
+    if len(names) != 2:
+        raise SystemExit(f"--names {a.names!r}: two titles, comma-separated")
     rng = np.random.default_rng(a.seed)
     picks = [cands[i] for i in sorted(rng.choice(len(cands), min(a.pairs, len(cands)), replace=False))]
     cols = 4
@@ -59,17 +73,22 @@ def main():
             for j in range(15):
                 if np.isfinite(uv[j]).all():
                     ax.plot(uv[j, 0], uv[j, 1], "o", ms=3.5, color=COLOURS[int(vis[j])])
-            n3 = int((vis == 3).sum())
-            ax.set_title(f"{d} f{f}" + (f": desk, {n3} joints behind it" if side else ": no desk"),
-                         fontsize=7)
+            n3, n1 = int((vis == 3).sum()), int((vis == 1).sum())
+            if a.pick == "desk":
+                what = f"desk, {n3} joints behind it" if side else "no desk"
+            else:
+                what = f"{names[side]}, {n1} hidden by the body"
+            ax.set_title(f"{d} f{f}: {what}", fontsize=7)
             ax.set_xlim(0, img.shape[1]); ax.set_ylim(img.shape[0], 0); ax.axis("off")
     for ax in axes.flat[2 * len(picks):]:
         ax.axis("off")
-    fig.suptitle("desks (render dataset --desks): green visible, yellow hidden by the body, "
-                 "magenta hidden by the desk", fontsize=9)
+    title = ("desks (render dataset --desks)" if a.pick == "desk"
+             else f"{names[0]} (left) and {names[1]} (right), the same frames")
+    fig.suptitle(f"{title}: green visible, yellow hidden by the body, magenta hidden by a room "
+                 "object", fontsize=9)
     fig.tight_layout()
     fig.savefig(a.out, dpi=80)
-    print(f"wrote {a.out} ({len(picks)} pairs of {len(cands)} frames with a joint behind a desk)")
+    print(f"wrote {a.out} ({len(picks)} pairs of {len(cands)} candidate frames)")
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ use egopose::camera::Calibration;
 use egopose::skeleton::{Joint, MEAN3D_CAM, NUM_JOINTS};
 use egopose::tools::mocap::{Clip, ImportOptions, import_path};
 use egopose::tools::sim::clip_id;
+use egopose::tools::sim::mesh::BodyMesh;
 use egopose::tools::sim::render::{
     Aux, FrameLabels, ID_OUTSIDE, ID_ROOM, OWN_PARTS, Part, RenderError, Renderer, SIDE,
     Visibility, standing_pose_from_cam,
@@ -73,10 +74,21 @@ fn pixel(l: &FrameLabels, j: usize) -> usize {
 /// pixel shows the body (and mostly the joint's own part); an occluded joint's pixel shows
 /// another part, nearer than the joint; an outside joint projects outside the image circle.
 #[test]
-#[allow(clippy::needless_range_loop)]
 fn labels_agree_with_the_rendered_pixels_over_clips() {
     let calib = Calibration::default_egowholemocap();
-    let mut r = Renderer::new(&calib, SIDE);
+    labels_agree(Renderer::new(&calib, SIDE));
+}
+
+/// The same with the skinned body (`--body mesh`), whose labels come from its depth buffer.
+#[test]
+fn mesh_labels_agree_with_the_rendered_pixels_over_clips() {
+    let calib = Calibration::default_egowholemocap();
+    let mesh = BodyMesh::shared().unwrap();
+    labels_agree(Renderer::new(&calib, SIDE).with_mesh(mesh));
+}
+
+#[allow(clippy::needless_range_loop)]
+fn labels_agree(mut r: Renderer) {
     let (mut vis, mut vis_body, mut vis_own) = (0usize, 0usize, 0usize);
     let (mut occ, mut occ_ok) = (0usize, 0usize);
     let mut outside = 0usize;

@@ -396,3 +396,66 @@ fn desks_hide_joints_without_moving_the_body() {
     std::fs::remove_dir_all(&a).unwrap();
     std::fs::remove_dir_all(&b).unwrap();
 }
+
+/// `body_mesh` (`render dataset --body mesh`): the shards say so and hold the skinned body's
+/// images with the plain set's geometry (the same joints, pixels and depths; visibility from the
+/// mesh), a rerun keeps them, and capsules again rewrite them to the plain bytes.
+#[test]
+fn the_mesh_body_is_recorded_and_its_shards_resume() {
+    let clips = vec![data("humanoid3d_walk.txt"), data("cmu_135_03_daz_3s.bvh")];
+    let plain = DatasetConfig {
+        seed: 5,
+        side: 64,
+        frames_per_clip: 6,
+        variants: 1,
+        val_fraction: 0.0,
+        test_fraction: 0.0,
+        ..DatasetConfig::default()
+    };
+    let mesh = DatasetConfig {
+        body_mesh: true,
+        ..plain
+    };
+    let (a, b) = (tmp("mesh_plain"), tmp("mesh"));
+    run(&a, &plain, &clips);
+    run(&b, &mesh, &clips);
+    let index: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(b.join("dataset.json")).unwrap()).unwrap();
+    assert_eq!(index["body"], "makehuman-hm08", "{index}");
+    let plain_index: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("dataset.json")).unwrap()).unwrap();
+    assert!(plain_index.get("body").is_none(), "{plain_index}");
+    let mut changed = 0;
+    for shard in ["humanoid3d_walk_v0", "cmu_135_03_daz_3s_v0"] {
+        let meta: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(b.join(shard).join("meta.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(meta["body"], "makehuman-hm08");
+        for f in ["joints_px.npy", "joints_cam.npy", "depth_m.npy"] {
+            assert_eq!(
+                npy(&a.join(shard).join(f)),
+                npy(&b.join(shard).join(f)),
+                "{shard} {f}"
+            );
+        }
+        let (_, ip) = npy(&a.join(shard).join("images.npy"));
+        let (_, im) = npy(&b.join(shard).join("images.npy"));
+        changed += ip
+            .chunks(64 * 64)
+            .zip(im.chunks(64 * 64))
+            .filter(|(x, y)| x != y)
+            .count();
+    }
+    assert_eq!(changed, 12, "every frame shows the mesh");
+    let (skipped, _) = run(&b, &mesh, &clips);
+    assert_eq!(skipped, vec![true; 2]);
+    let (skipped, _) = run(&b, &plain, &clips);
+    assert_eq!(skipped, vec![false; 2]);
+    assert_eq!(
+        npy(&a.join("humanoid3d_walk_v0").join("images.npy")),
+        npy(&b.join("humanoid3d_walk_v0").join("images.npy"))
+    );
+    std::fs::remove_dir_all(&a).unwrap();
+    std::fs::remove_dir_all(&b).unwrap();
+}

@@ -17,6 +17,7 @@ use egopose::camera::{Calibration, CropMap};
 use egopose::skeleton::{BONES, MEAN3D_CAM};
 use egopose::tools::mocap::{ImportOptions, import_path};
 use egopose::tools::sim::dataset::{self, DatasetConfig};
+use egopose::tools::sim::mesh::BodyMesh;
 use egopose::tools::sim::render::{
     Aux, FrameLabels, ID_OUTSIDE, ID_ROOM, Renderer, SIDE, Visibility, standing_pose_from_cam,
 };
@@ -38,7 +39,7 @@ usage: egopose render <sheet|compare|dataset> [options]
       through the same calibration (nominal subject, clean sensor).
   render dataset CLIP... --out DIR [--seed N] [--frames-per-clip K] [--variants V]
                  [--side S] [--calib FILE] [--threads T] [--val F] [--test F]
-                 [--mix-limbs F [--held-out SPLIT]] [--desks F]
+                 [--mix-limbs F [--held-out SPLIT]] [--desks F] [--body B]
       the local model's training set (docs/dataset.md): one shard per clip and variant;
       shards already complete are kept, so an interrupted run resumes. --mix-limbs F takes
       limbs from other training clips' frames in a share F of the training frames (new
@@ -46,6 +47,8 @@ usage: egopose render <sheet|compare|dataset> [options]
       the clips of SPLIT (default models/train/split.toml), and those shards are not mixed.
       --desks F puts a desk in front of the wearer in a share F of every shard's frames, so
       that room objects hide the legs (visibility code 3).
+      --body mesh draws the skinned MakeHuman body instead of capsules (meta.json and
+      dataset.json then say body makehuman-hm08).
 
   render bench CLIP [--frames N] [--threads T] [--seed N] [--side S]
       renders N frames (default 400) of CLIP on T threads (default 1), each with its own
@@ -56,6 +59,7 @@ usage: egopose render <sheet|compare|dataset> [options]
   --side S       crop side in pixels (default 256)
   --seed N       seed (default 0)
   --scale K      integer zoom of the PNG (default 2 for sheet, 2 for compare)
+  --body B       capsules (default) or mesh: the skinned MakeHuman body (src/tools/sim/mesh.rs)
 ";
 
 /// Entry point of `egopose render`.
@@ -85,6 +89,8 @@ struct Common {
     seed: u64,
     scale: u32,
     out: Option<PathBuf>,
+    /// `--body mesh`: the skinned MakeHuman body instead of capsules.
+    mesh: bool,
 }
 
 impl Common {
@@ -95,12 +101,23 @@ impl Common {
             seed: 0,
             scale: 2,
             out: None,
+            mesh: false,
         }
+    }
+
+    /// A renderer for `calib` at side `side`, with the body `--body` asked for.
+    fn renderer(&self, calib: &Calibration, side: u32) -> anyhow::Result<Renderer> {
+        let r = Renderer::new(calib, side);
+        Ok(if self.mesh {
+            r.with_mesh(BodyMesh::shared()?)
+        } else {
+            r
+        })
     }
 
     /// Whether `--name` is one of the common options.
     fn is_common(name: &str) -> bool {
-        matches!(name, "calib" | "side" | "seed" | "scale" | "out")
+        matches!(name, "calib" | "side" | "seed" | "scale" | "out" | "body")
     }
 
     /// Reads the value of common option `--name`.
@@ -126,6 +143,13 @@ impl Common {
                 }
             }
             "out" => self.out = Some(p.value()?.into()),
+            "body" => {
+                self.mesh = match p.value()?.to_str() {
+                    Some("mesh") => true,
+                    Some("capsules") => false,
+                    other => bail!("--body must be `capsules` or `mesh`, got {other:?}"),
+                }
+            }
             other => bail!("--{other} is not a common option"),
         }
         Ok(())
@@ -208,7 +232,7 @@ fn sheet(args: Vec<OsString>) -> anyhow::Result<()> {
     let clip =
         import_path(&clip_path, &ImportOptions::default()).map_err(|e| anyhow::anyhow!("{e}"))?;
     let scene = Scene::for_clip(c.seed, &clip, 0);
-    let mut r = Renderer::new(&c.calib, c.side);
+    let mut r = c.renderer(&c.calib, c.side)?;
     let (s, k) = (c.side, c.scale);
     let gap = 4;
     let cell = s * k + gap;
@@ -360,7 +384,7 @@ fn compare(args: Vec<OsString>) -> anyhow::Result<()> {
         .with_context(|| format!("{}: calibration does not fit the image", real.display()))?;
     let (s, k) = (c.side, c.scale);
     let real_crop = crop_grey(&calib, w, h, &grey, s);
-    let mut r = Renderer::new(&calib, s);
+    let mut r = c.renderer(&calib, s)?;
     let (joints_world, t_world_cam) = standing_pose_from_cam(&MEAN3D_CAM);
     let scene = Scene::nominal(c.seed);
     let mut sim = vec![0u8; (s * s) as usize];
@@ -454,6 +478,7 @@ pub fn dataset_cmd(args: Vec<OsString>) -> anyhow::Result<()> {
     cfg.seed = c.seed;
     cfg.side = c.side;
     cfg.calib = c.calib;
+    cfg.body_mesh = c.mesh;
     // The held-out clips: read whenever mixing, so no held-out pose can reach a training frame.
     let held_out: Vec<String> = if cfg.mix_limbs > 0.0 {
         let f = held_out_file.unwrap_or_else(|| PathBuf::from("models/train/split.toml"));
@@ -550,7 +575,7 @@ fn bench(args: Vec<OsString>) -> anyhow::Result<()> {
     let clip =
         import_path(&clip_path, &ImportOptions::default()).map_err(|e| anyhow::anyhow!("{e}"))?;
     let scene = Scene::for_clip(c.seed, &clip, 0);
-    let proto = Renderer::new(&c.calib, c.side);
+    let proto = c.renderer(&c.calib, c.side)?;
     let n = clip.frames.len();
     let s2 = (c.side * c.side) as usize;
     let cpu0 = process_cpu_s();

@@ -29,6 +29,7 @@
 //! split across seeds and variants: `u = (clip_id >> 11) / 2^53`; test if `u < test`, val if
 //! `u < test + val`, else train.
 use super::clip_id;
+use super::mesh::BodyMesh;
 use super::mix::LimbPool;
 use super::occluder::desk;
 use super::render::{FrameLabels, Renderer};
@@ -41,6 +42,9 @@ use std::path::{Path, PathBuf};
 
 /// Version of the on-disk format (bump on any change of layout or meaning).
 pub const FORMAT_VERSION: u32 = 1;
+
+/// The `body` of `meta.json` and `dataset.json` when the body is the skinned mesh.
+pub const BODY_MESH_NAME: &str = "makehuman-hm08";
 
 /// What to write.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -68,6 +72,8 @@ pub struct DatasetConfig {
     /// augmentation) that get a desk in front of the wearer ([`super::occluder`]); 0 (the
     /// default): none.
     pub desks: f32,
+    /// Draw the body as the skinned MakeHuman mesh ([`super::mesh`]) instead of capsules.
+    pub body_mesh: bool,
 }
 
 impl Default for DatasetConfig {
@@ -83,6 +89,7 @@ impl Default for DatasetConfig {
             calib: Calibration::default_egowholemocap(),
             mix_limbs: 0.0,
             desks: 0.0,
+            body_mesh: false,
         }
     }
 }
@@ -218,6 +225,10 @@ fn meta_json(
     if cfg.desks > 0.0 {
         meta["desks"] = serde_json::json!(cfg.desks);
     }
+    // And a capsule body is the default that older metas do not name.
+    if cfg.body_mesh {
+        meta["body"] = serde_json::json!(BODY_MESH_NAME);
+    }
     meta
 }
 
@@ -272,7 +283,10 @@ pub fn write_shard(
     let shard_clip = variant_clip_id(&clip.name, variant);
     let threads = cfg.threads.clamp(1, 64);
     let per = k.div_ceil(threads).max(1);
-    let proto = Renderer::new(&cfg.calib, cfg.side);
+    let mut proto = Renderer::new(&cfg.calib, cfg.side);
+    if cfg.body_mesh {
+        proto = proto.with_mesh(BodyMesh::shared()?);
+    }
     std::thread::scope(|sc| -> anyhow::Result<()> {
         let mut handles = Vec::new();
         for (((img_chunk, lab_chunk), mix_chunk), idx_chunk) in images
@@ -501,6 +515,9 @@ pub fn write_dataset(
             "donor_frames": pool.len(),
             "pool": format!("{:016x}", pool.fingerprint()),
         });
+    }
+    if cfg.body_mesh {
+        index["body"] = serde_json::json!(BODY_MESH_NAME);
     }
     if cfg.desks > 0.0 {
         index["desks"] = serde_json::json!({"fraction": cfg.desks});

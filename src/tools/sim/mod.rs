@@ -33,6 +33,7 @@
 pub mod dataset;
 pub mod detector;
 pub mod imu;
+pub mod mesh;
 pub mod mix;
 pub mod occluder;
 pub mod render;

@@ -22,6 +22,11 @@
 //! real rigs). The room is an axis-aligned box (floor, four walls, ceiling) with boxes standing
 //! in it, intersected in the world frame.
 //!
+//! With [`Renderer::with_mesh`] (`--body mesh`) the body from the neck down is instead the
+//! skinned MakeHuman mesh ([`super::mesh`]), rasterised into a depth buffer before the ray
+//! casting; each pixel takes the nearer of the mesh and the ray-cast head, neck, room and boxes,
+//! and the mesh's triangles carry the part ids and materials of the primitives they replace.
+//!
 //! # Speed: tile culling
 //!
 //! The crop is cut into 16 x 16 tiles; each tile's rays fit in a cone (axis, half-angle),
@@ -63,6 +68,7 @@
 //! part that is not one of the joint's own ([`OWN_PARTS`]) before `depth − r`, `r` the joint's
 //! own limb radius; `OccludedByScene` when a room box is in front of it; else `Visible`. An id
 //! buffer (part per pixel) and a depth buffer can be rendered too, for tests and masks.
+use super::mesh::{BodyMesh, MeshFrame};
 use super::scene::{FloorKind, MAX_BOXES, Material, Pattern, Scene, Subject};
 use super::{Stream, rng};
 use crate::camera::{Calibration, CropMap};
@@ -72,6 +78,7 @@ use core::fmt;
 use glam::{Mat3, Quat, Vec2, Vec3};
 use rand::RngExt;
 use rand_distr::StandardNormal;
+use std::sync::Arc;
 
 /// The local model's input side, crop pixels.
 pub const SIDE: u32 = 256;
@@ -362,7 +369,13 @@ pub struct Renderer {
     last_pose: (Mat3, Vec3),
     /// Tile culling on (off: every pixel tests every primitive).
     cull: bool,
+    /// The skinned body and its per-frame buffers ([`Renderer::with_mesh`]); `None`: capsules.
+    mesh: Option<(Arc<BodyMesh>, MeshFrame)>,
 }
+
+/// The body primitives the skinned mesh replaces: all but the camera-fixed head and the neck
+/// capsule below it (the mesh's own neck is drawn too; the capsule closes the gap to the head).
+const MESH_REPLACES: u32 = ((1u32 << NUM_PARTS) - 1) & !(Part::Head.bit() | Part::Neck.bit());
 
 /// Entries of the gamma lookup table over linear `[0, 1]`.
 const LUT_SIZE: usize = 4096;
@@ -453,7 +466,23 @@ impl Renderer {
             lut_gamma: f32::NAN,
             last_pose: (Mat3::IDENTITY, Vec3::ZERO),
             cull: true,
+            mesh: None,
         }
+    }
+
+    /// Draws the body as the skinned MakeHuman mesh ([`super::mesh`]) instead of capsules and
+    /// ellipsoids; the head stays the camera-fixed ellipsoid. The labels then come from the
+    /// mesh's depth buffer: a joint is hidden by the body when a triangle of a part that is not
+    /// its own ([`OWN_PARTS`]) lies in front of it at its pixel by more than its limb's radius.
+    pub fn with_mesh(mut self, mesh: Arc<BodyMesh>) -> Renderer {
+        let frame = mesh.frame(self.side);
+        self.mesh = Some((mesh, frame));
+        self
+    }
+
+    /// Whether the body is the skinned mesh.
+    pub fn has_mesh(&self) -> bool {
+        self.mesh.is_some()
     }
 
     /// Turns tile culling on (the default) or off. Off, every pixel tests every primitive: the
@@ -544,7 +573,17 @@ impl Renderer {
         let joints_cam: [Vec3; NUM_JOINTS] = joints_world.map(|p| r_cw * (Vec3::from(p) - cam_w));
         self.last_pose = (r_wc, cam_w);
         self.build_prims(scene, &joints_cam);
+        if let Some((mesh, frame)) = self.mesh.as_mut() {
+            mesh.pose(&joints_cam, neck_top(scene), &scene.subject, frame);
+            let (calib, crop) = (&self.calib, &self.crop);
+            mesh.raster(frame, self.side, |p| {
+                calib.project(p).map(|px| crop.to_crop(px))
+            });
+        }
         self.bin_tiles(r_cw, cam_w, scene);
+        if self.mesh.is_some() {
+            self.masks.iter_mut().for_each(|m| *m &= !MESH_REPLACES);
+        }
         self.shade(scene, r_wc, r_cw, cam_w, &mut aux);
         self.finish(scene, frame_index, grey);
         Ok(self.labels(&joints_cam))
@@ -576,7 +615,7 @@ impl Renderer {
         let mount_inv = Mat3::from_quat(scene.mount.inverse());
         let head_c = mount_inv * s.head_centre_cam;
         let head_m = Mat3::from_diagonal(s.head_semi_axes.recip()) * Mat3::from_quat(scene.mount);
-        let neck_top = mount_inv * (s.head_centre_cam + Vec3::new(0.0, 0.03, 0.04));
+        let neck_top = neck_top(scene);
         let hand = |w: Vec3, e: Vec3| w + (w - e).try_normalize().unwrap_or(up * -1.0) * s.hand_len;
         let p = &mut self.prims;
         p[Part::Head as usize] = ellipsoid_m(head_m, head_c, Vec3::Y, Vec3::X, skin, Part::Head);
@@ -811,7 +850,32 @@ impl Renderer {
                         best = k;
                     }
                 }
-                let (radiance, id) = if best == usize::MAX {
+                let mesh_hit =
+                    self.mesh
+                        .as_ref()
+                        .filter(|(_, f)| f.zbuf[i] < best_t)
+                        .map(|(mesh, f)| {
+                            let k = f.tri[i] as usize;
+                            let [a, b, c] = mesh.tri(k).map(|v| v as usize);
+                            let [w1, w2] = f.bary[i];
+                            let w0 = 1.0 - w1 - w2;
+                            let nrm =
+                                (f.nrm[a] * w0 + f.nrm[b] * w1 + f.nrm[c] * w2).normalize_or(-d);
+                            let (pa, pb, pc) = (mesh.pattern(a), mesh.pattern(b), mesh.pattern(c));
+                            let s = pa[0] * w0 + pb[0] * w1 + pc[0] * w2;
+                            let q = pa[1] * w0 + pb[1] * w1 + pc[1] * w2;
+                            let part = mesh.tri_part(k);
+                            let albedo = pattern_albedo(&self.prims[part as usize].material, s, q);
+                            (
+                                albedo * light(nrm, key_c, fill_c, down_c),
+                                part.id(),
+                                f.zbuf[i],
+                            )
+                        });
+                let (radiance, id) = if let Some((rad, id, t)) = mesh_hit {
+                    best_t = t;
+                    (rad, id)
+                } else if best == usize::MAX {
                     // Room surface.
                     let p = cam_w + dw * best_t;
                     let (nrm, albedo) = if best_t == tz {
@@ -942,8 +1006,25 @@ impl Renderer {
             let dir = p / d;
             let limit = d - self.own_radius(j);
             let mut vis = Visibility::Visible;
+            if let Some((mesh, f)) = &self.mesh {
+                let [u, v] = out.joints_px[j];
+                let (col, row) = (u.round(), v.round());
+                let n = self.side as f32;
+                if (0.0..n).contains(&col) && (0.0..n).contains(&row) {
+                    let i = row as usize * self.side + col as usize;
+                    let part = mesh.tri_part(f.tri[i] as usize);
+                    if f.zbuf[i] < limit && OWN_PARTS[j] & part.bit() == 0 {
+                        vis = Visibility::OccludedByBody;
+                    }
+                }
+            }
             for k in 0..NUM_PARTS {
-                if OWN_PARTS[j] & (1 << k) != 0 {
+                if vis != Visibility::Visible {
+                    break;
+                }
+                if OWN_PARTS[j] & (1 << k) != 0
+                    || (self.mesh.is_some() && MESH_REPLACES & (1 << k) != 0)
+                {
                     continue;
                 }
                 if intersect(
@@ -995,6 +1076,12 @@ impl Renderer {
             _ => 0.0,
         }
     }
+}
+
+/// The top of the neck, below the camera-fixed head, in the rendered (mounted) camera's frame.
+fn neck_top(scene: &Scene) -> Vec3 {
+    Mat3::from_quat(scene.mount.inverse())
+        * (scene.subject.head_centre_cam + Vec3::new(0.0, 0.03, 0.04))
 }
 
 fn check_len(buffer: &'static str, expected: usize, got: usize) -> Result<(), RenderError> {
