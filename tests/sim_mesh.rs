@@ -2,63 +2,13 @@
 //! else, is as deterministic as the capsules, follows the joints, and bad asset files are
 //! refused by name.
 #![cfg(feature = "tools")] // the tools build (simulator, mocap, evaluation)
+mod render_support;
 use egopose::camera::Calibration;
 use egopose::skeleton::NUM_JOINTS;
-use egopose::tools::mocap::{Clip, ImportOptions, import_path};
-use egopose::tools::sim::clip_id;
 use egopose::tools::sim::mesh::{BodyMesh, bundled_dir};
-use egopose::tools::sim::render::{Aux, FrameLabels, ID_OUTSIDE, ID_ROOM, Part, Renderer, SIDE};
-use egopose::tools::sim::scene::{Scene, trajectory_extent};
+use egopose::tools::sim::render::{ID_OUTSIDE, ID_ROOM, Part, Renderer, SIDE};
+use render_support::{Frame, N, S, clip, render, scene_for};
 use std::path::Path;
-
-const S: usize = SIDE as usize;
-const N: usize = S * S;
-
-fn clip(name: &str) -> Clip {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data/mocap")
-        .join(name);
-    import_path(&p, &ImportOptions::default()).unwrap()
-}
-
-fn scene_for(c: &Clip, seed: u64) -> Scene {
-    let (lo, hi) = trajectory_extent(c.frames.iter().map(|f| {
-        let t = f.t_world_cam.translation;
-        [t.x as f32, t.y as f32, t.z as f32]
-    }));
-    Scene::sample(seed, clip_id(&c.name), lo, hi)
-}
-
-struct Frame {
-    grey: Vec<u8>,
-    ids: Vec<u8>,
-    depth: Vec<f32>,
-    labels: FrameLabels,
-}
-
-fn render(r: &mut Renderer, scene: &Scene, c: &Clip, f: usize) -> Frame {
-    let (mut grey, mut ids, mut depth) = (vec![0u8; N], vec![0u8; N], vec![0f32; N]);
-    let fr = &c.frames[f];
-    let labels = r
-        .render_aux(
-            scene,
-            &fr.joints_world,
-            &fr.t_world_cam,
-            f as u64,
-            &mut grey,
-            Aux {
-                ids: Some(&mut ids),
-                depth_m: Some(&mut depth),
-            },
-        )
-        .unwrap();
-    Frame {
-        grey,
-        ids,
-        depth,
-        labels,
-    }
-}
 
 fn is_body(id: u8) -> bool {
     id != ID_ROOM && id != ID_OUTSIDE
