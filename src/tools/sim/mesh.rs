@@ -4,7 +4,8 @@
 //! # What is read
 //!
 //! The three CC0 files in `tests/data/makehuman/` (`ATTRIBUTION.md` there): the base mesh
-//! `base.obj` (its `body` group only: 13,378 quads, cut into 26,756 triangles), the default rig
+//! `base.obj` (its `body` group only: 13,378 quads, cut into 26,756 triangles, of which the
+//! 18,606 below the head are drawn, on 9,340 vertices), the default rig
 //! `default.mhskel` (whose joints are centres of vertex groups of the mesh) and its skinning
 //! weights `default_weights.mhw`. The mesh is in decimetres, y up, facing +z; it is kept in
 //! those axes (in metres) as the rest pose, since every transform below is built from the rest
@@ -792,7 +793,8 @@ mod tests {
     fn every_bone_has_a_part_and_the_head_is_dropped() {
         let m = mesh();
         let (nv, nt) = m.size();
-        assert!(nv > 10_000 && nt > 20_000, "{nv} vertices, {nt} triangles");
+        // 26,756 triangles in the `body` group; the head's 8,150 go.
+        assert_eq!((nv, nt), (9_340, 18_606), "vertices, triangles");
         assert!(m.tri_part.iter().all(|&p| p != Part::Head));
         // Every part with a transform draws some triangles.
         for p in [
