@@ -35,6 +35,27 @@ fn npy(path: &Path) -> (String, Vec<u8>) {
     )
 }
 
+/// Shard `shard` of sets `a` and `b` holds the same joints, pixels and depths.
+fn assert_same_geometry(a: &Path, b: &Path, shard: &str) {
+    for f in ["joints_px.npy", "joints_cam.npy", "depth_m.npy"] {
+        assert_eq!(
+            npy(&a.join(shard).join(f)),
+            npy(&b.join(shard).join(f)),
+            "{shard} {f}"
+        );
+    }
+}
+
+/// How many of shard `shard`'s images (`s2` pixels each) differ between sets `a` and `b`.
+fn changed_frames(a: &Path, b: &Path, shard: &str, s2: usize) -> usize {
+    let (_, ia) = npy(&a.join(shard).join("images.npy"));
+    let (_, ib) = npy(&b.join(shard).join("images.npy"));
+    ia.chunks(s2)
+        .zip(ib.chunks(s2))
+        .filter(|(x, y)| x != y)
+        .count()
+}
+
 fn run(out: &Path, cfg: &DatasetConfig, clips: &[PathBuf]) -> (Vec<bool>, usize) {
     let frames = AtomicUsize::new(0);
     let shards = write_dataset(clips, out, cfg, &[], &mut |_, _| {}, &|| {
@@ -345,13 +366,7 @@ fn desks_hide_joints_without_moving_the_body() {
         .unwrap();
         assert_eq!(meta["desks"], 1.0);
         // The body and its labels are the plain set's: a desk is scenery.
-        for f in ["joints_px.npy", "joints_cam.npy", "depth_m.npy"] {
-            assert_eq!(
-                npy(&a.join(shard).join(f)),
-                npy(&b.join(shard).join(f)),
-                "{shard} {f}"
-            );
-        }
+        assert_same_geometry(&a, &b, shard);
         let (_, vp) = npy(&a.join(shard).join("visibility.npy"));
         let (_, vd) = npy(&b.join(shard).join("visibility.npy"));
         assert!(!vp.contains(&3), "{shard}: the plain rooms hide no joint");
@@ -363,14 +378,7 @@ fn desks_hide_joints_without_moving_the_body() {
                 (p, d) => assert_eq!(p, d, "{shard}"),
             }
         }
-        let (_, ip) = npy(&a.join(shard).join("images.npy"));
-        let (_, id) = npy(&b.join(shard).join("images.npy"));
-        let s2 = 64 * 64;
-        changed_images += ip
-            .chunks(s2)
-            .zip(id.chunks(s2))
-            .filter(|(x, y)| x != y)
-            .count();
+        changed_images += changed_frames(&a, &b, shard, 64 * 64);
     }
     assert!(behind >= 10, "{behind} joints behind a desk");
     assert!(
@@ -432,20 +440,8 @@ fn the_mesh_body_is_recorded_and_its_shards_resume() {
         )
         .unwrap();
         assert_eq!(meta["body"], "makehuman-hm08");
-        for f in ["joints_px.npy", "joints_cam.npy", "depth_m.npy"] {
-            assert_eq!(
-                npy(&a.join(shard).join(f)),
-                npy(&b.join(shard).join(f)),
-                "{shard} {f}"
-            );
-        }
-        let (_, ip) = npy(&a.join(shard).join("images.npy"));
-        let (_, im) = npy(&b.join(shard).join("images.npy"));
-        changed += ip
-            .chunks(64 * 64)
-            .zip(im.chunks(64 * 64))
-            .filter(|(x, y)| x != y)
-            .count();
+        assert_same_geometry(&a, &b, shard);
+        changed += changed_frames(&a, &b, shard, 64 * 64);
     }
     assert_eq!(changed, 12, "every frame shows the mesh");
     let (skipped, _) = run(&b, &mesh, &clips);

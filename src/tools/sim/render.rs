@@ -480,6 +480,16 @@ impl Renderer {
         self
     }
 
+    /// The primitives the rays are cast against (bit `k` for primitive `k`): all, or with the
+    /// mesh all but the body parts it replaces.
+    fn cast_prims(&self) -> u32 {
+        if self.mesh.is_some() {
+            !MESH_REPLACES
+        } else {
+            u32::MAX
+        }
+    }
+
     /// Whether the body is the skinned mesh.
     pub fn has_mesh(&self) -> bool {
         self.mesh.is_some()
@@ -581,9 +591,6 @@ impl Renderer {
             });
         }
         self.bin_tiles(r_cw, cam_w, scene);
-        if self.mesh.is_some() {
-            self.masks.iter_mut().for_each(|m| *m &= !MESH_REPLACES);
-        }
         self.shade(scene, r_wc, r_cw, cam_w, &mut aux);
         self.finish(scene, frame_index, grey);
         Ok(self.labels(&joints_cam))
@@ -766,15 +773,16 @@ impl Renderer {
     fn bin_tiles(&mut self, r_cw: Mat3, cam_w: Vec3, scene: &Scene) {
         self.masks.iter_mut().for_each(|m| *m = 0);
         let nprims = NUM_PARTS + scene.room.num_boxes;
+        let cast = self.cast_prims();
         if !self.cull {
-            let all = ((1u64 << nprims) - 1) as u32;
+            let all = ((1u64 << nprims) - 1) as u32 & cast;
             for (m, t) in self.masks.iter_mut().zip(&self.tiles) {
                 *m = if t.used { all } else { 0 };
             }
             return;
         }
         let mut sph = [(Vec3::ZERO, 0.0f32); MAX_SPHERES];
-        for k in 0..nprims {
+        for k in (0..nprims).filter(|&k| cast & (1 << k) != 0) {
             let ns = self.spheres(k, r_cw, cam_w, &mut sph);
             for &(c, rad) in &sph[..ns] {
                 let d = c.length();
@@ -1018,13 +1026,12 @@ impl Renderer {
                     }
                 }
             }
+            let cast = self.cast_prims();
             for k in 0..NUM_PARTS {
                 if vis != Visibility::Visible {
                     break;
                 }
-                if OWN_PARTS[j] & (1 << k) != 0
-                    || (self.mesh.is_some() && MESH_REPLACES & (1 << k) != 0)
-                {
+                if OWN_PARTS[j] & (1 << k) != 0 || cast & (1 << k) == 0 {
                     continue;
                 }
                 if intersect(
