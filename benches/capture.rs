@@ -210,6 +210,7 @@ fn record(k: i64) -> egopose::hal::PoseRecord {
         status: TrackStatus::Tracked,
         joints_world: joints,
         confidence: [0.9; 15],
+        visibility: [1.0; 15],
         camera: Some(CameraPose {
             p_world_cam: [0.0, 0.0, 1.7],
             q_world_cam: [1.0, 0.0, 0.0, 0.0],

@@ -175,6 +175,7 @@ pub fn osc(data: &[u8]) {
     for k in 0..(data.len() / 256).clamp(1, 8) {
         let joints = core::array::from_fn(|_| [next(), next(), next()]);
         let confidence = core::array::from_fn(|_| next());
+        let visibility = core::array::from_fn(|_| next());
         let q = [next(), next(), next(), next()];
         let rec = PoseRecord {
             seq: k as u64,
@@ -186,6 +187,7 @@ pub fn osc(data: &[u8]) {
             },
             joints_world: joints,
             confidence,
+            visibility,
             camera: (q != [0.0; 4]).then_some(hal::CameraPose {
                 p_world_cam: [next(), next(), next()],
                 q_world_cam: q,

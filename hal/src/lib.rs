@@ -416,6 +416,12 @@ pub struct PoseRecord {
     pub joints_world: [[f32; 3]; NUM_JOINTS],
     /// Per-joint confidence in [0, 1].
     pub confidence: [f32; NUM_JOINTS],
+    /// Per-joint P(the joint is visible in the frame) in [0, 1], from the local model's
+    /// visibility head: low for a joint hidden by the body or by furniture, or outside the
+    /// image. A separate number from the confidence, which says how likely the joint's
+    /// position is right (a hidden joint is often still placed well). 1 for every joint of a
+    /// valid record when the model has no visibility head; 0 in invalid records.
+    pub visibility: [f32; NUM_JOINTS],
     /// The camera pose the joints were lifted into the world with (`None` when there was
     /// none, e.g. before the fusion found gravity, or for a sequence gap).
     pub camera: Option<CameraPose>,

@@ -26,7 +26,9 @@ pub const GROUND_TRUTH_LEN: usize = 224;
 pub const POSE_V1_LEN: usize = 260;
 /// Bytes of a pose-record message, layout v2 (v1 plus the camera pose the record was lifted
 /// with).
-pub const POSE_LEN: usize = 292;
+pub const POSE_V2_LEN: usize = 292;
+/// Bytes of a pose-record message, layout v3 (v2 plus the per-joint visibility).
+pub const POSE_LEN: usize = 352;
 
 /// Simulator ground truth for one frame: what a simulated session really did. Not a sensor
 /// sample: the device never sees it; recordings of simulated sessions carry it for evaluation.
@@ -212,7 +214,7 @@ impl fmt::Display for WireError {
             } => {
                 write!(f, "pose seq {seq}: ")?;
                 match status {
-                    2 => write!(f, "invalid reason code {reason} (known: 1..=6)"),
+                    2 => write!(f, "invalid reason code {reason} (known: 1..=7)"),
                     0 | 1 => write!(
                         f,
                         "reason code {reason} on a record whose status {status} is not Invalid"
@@ -551,7 +553,7 @@ pub const fn status_from_codes(status: u8, reason: u8) -> Option<TrackStatus> {
     }
 }
 
-/// A pose record's bytes, layout v2: the v1 fields, then the camera pose.
+/// A pose record's bytes, layout v3: the v1 fields, then the camera pose, then the visibility.
 pub fn encode_pose(r: &PoseRecord) -> [u8; POSE_LEN] {
     let mut out = [0u8; POSE_LEN];
     let mut p = Put { b: &mut out, at: 0 };
@@ -569,13 +571,21 @@ pub fn encode_pose(r: &PoseRecord) -> [u8; POSE_LEN] {
             p.f32s(&c.q_world_cam);
         }
     }
+    p.f32s(&r.visibility);
     out
 }
 
-/// Decodes a pose record of layout `version` (1: 260 bytes, no camera; 2: 292 bytes).
+/// Decodes a pose record of layout `version` (1: 260 bytes, no camera; 2: 292 bytes, no
+/// visibility; 3: 352 bytes). Records of layouts 1 and 2 were written before the visibility
+/// and by models without a visibility head: they read visibility 1 for every joint of a valid
+/// record and 0 in an invalid one, what layout 3 carries for such a model.
 pub fn decode_pose(b: &[u8], version: u32) -> Result<PoseRecord, WireError> {
-    let want = if version >= 2 { POSE_LEN } else { POSE_V1_LEN };
-    check_len(b, want, "pose-record", version.clamp(1, 2))?;
+    let want = match version {
+        ..=1 => POSE_V1_LEN,
+        2 => POSE_V2_LEN,
+        _ => POSE_LEN,
+    };
+    check_len(b, want, "pose-record", version.clamp(1, 3))?;
     let mut f = Fields { b, at: 0 };
     let seq = f.u64();
     let t_ns = f.i64();
@@ -607,6 +617,13 @@ pub fn decode_pose(b: &[u8], version: u32) -> Result<PoseRecord, WireError> {
     } else {
         None
     };
+    let visibility: [f32; NUM_JOINTS] = if version >= 3 {
+        f.f32s()
+    } else if matches!(status, TrackStatus::Invalid(_)) {
+        [0.0; NUM_JOINTS]
+    } else {
+        [1.0; NUM_JOINTS]
+    };
     let cam = camera.unwrap_or(CameraPose {
         p_world_cam: [0.0; 3],
         q_world_cam: [0.0, 0.0, 0.0, 1.0],
@@ -616,6 +633,7 @@ pub fn decode_pose(b: &[u8], version: u32) -> Result<PoseRecord, WireError> {
         &[
             ("joints_world", joints_world.as_flattened()),
             ("confidence", &confidence),
+            ("visibility", &visibility),
             ("p_world_cam", &cam.p_world_cam),
             ("q_world_cam", &cam.q_world_cam),
         ],
@@ -626,6 +644,7 @@ pub fn decode_pose(b: &[u8], version: u32) -> Result<PoseRecord, WireError> {
         status,
         joints_world,
         confidence,
+        visibility,
         camera,
     })
 }
@@ -643,6 +662,7 @@ mod tests {
             status: TrackStatus::Invalid(InvalidReason::SolverRejected),
             joints_world: core::array::from_fn(|j| [j as f32, -0.5, 1.25]),
             confidence: core::array::from_fn(|j| j as f32 / 15.0),
+            visibility: core::array::from_fn(|j| 1.0 - j as f32 / 30.0),
             camera,
         }
     }
@@ -658,11 +678,44 @@ mod tests {
         ] {
             let r = record(cam);
             let b = encode_pose(&r);
-            assert_eq!(decode_pose(&b, 2), Ok(r));
-            // v1 is the v2 layout without its camera tail.
+            assert_eq!(decode_pose(&b, 3), Ok(r));
+            // v2 is the v3 layout without its visibility tail, v1 without the camera either;
+            // both were written before the visibility: an invalid record reads 0, a valid one 1.
+            let v2 = decode_pose(&b[..POSE_V2_LEN], 2).unwrap();
+            assert_eq!(
+                v2,
+                PoseRecord {
+                    visibility: [0.0; NUM_JOINTS],
+                    ..r
+                }
+            );
             let v1 = decode_pose(&b[..POSE_V1_LEN], 1).unwrap();
-            assert_eq!(v1, PoseRecord { camera: None, ..r });
+            assert_eq!(
+                v1,
+                PoseRecord {
+                    camera: None,
+                    visibility: [0.0; NUM_JOINTS],
+                    ..r
+                }
+            );
+            let tracked = PoseRecord {
+                status: TrackStatus::Tracked,
+                ..r
+            };
+            let v2 = decode_pose(&encode_pose(&tracked)[..POSE_V2_LEN], 2).unwrap();
+            assert_eq!(v2.visibility, [1.0; NUM_JOINTS]);
+            // A layout's length is its own: a v3 record is not a v2 one.
+            assert!(decode_pose(&b, 2).is_err());
+            assert!(decode_pose(&b[..POSE_V2_LEN], 3).is_err());
         }
+    }
+
+    #[test]
+    fn a_non_finite_visibility_is_refused_by_name() {
+        let mut r = record(None);
+        r.visibility[4] = f32::NAN;
+        let e = decode_pose(&encode_pose(&r), 3).unwrap_err();
+        assert!(format!("{e}").contains("visibility"), "{e}");
     }
 
     #[test]
@@ -699,14 +752,14 @@ mod tests {
         r[16] = 1;
         r[17] = 3;
         assert_eq!(
-            format!("{}", decode_pose(&r, 2).unwrap_err()),
+            format!("{}", decode_pose(&r, 3).unwrap_err()),
             "pose seq 7: reason code 3 on a record whose status 1 is not Invalid"
         );
         r[16] = 2;
         r[17] = 9;
         assert_eq!(
-            format!("{}", decode_pose(&r, 2).unwrap_err()),
-            "pose seq 7: invalid reason code 9 (known: 1..=6)"
+            format!("{}", decode_pose(&r, 3).unwrap_err()),
+            "pose seq 7: invalid reason code 9 (known: 1..=7)"
         );
     }
 }

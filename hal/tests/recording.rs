@@ -166,6 +166,7 @@ fn session(secs: u32) -> Vec<Msg> {
             status: STATUSES[k as usize % STATUSES.len()],
             joints_world: g.joints(),
             confidence: g.arr(),
+            visibility: g.arr(),
             // Every other record carries the camera it was lifted with (layout v2).
             camera: (k % 2 == 0).then(|| CameraPose {
                 p_world_cam: g.arr(),
@@ -762,6 +763,7 @@ fn the_writer_refuses_bad_samples_and_stays_usable() {
         status: TrackStatus::Tracked,
         joints_world: [[0.0; 3]; NUM_JOINTS],
         confidence: [1.0; NUM_JOINTS],
+        visibility: [1.0; NUM_JOINTS],
         camera: Some(CameraPose {
             p_world_cam: [0.0, f32::NAN, 0.0],
             q_world_cam: [0.0, 0.0, 0.0, 1.0],

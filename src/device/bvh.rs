@@ -311,6 +311,7 @@ mod tests {
             status,
             joints_world: j,
             confidence: [0.9; 15],
+            visibility: [1.0; 15],
             camera: None,
         };
         let gap = TrackStatus::Invalid(InvalidReason::SequenceGap);

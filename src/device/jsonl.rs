@@ -136,6 +136,11 @@ impl JsonlSink {
             let sep = if k == 0 { "" } else { "," };
             write!(l, "{sep}{c}")?;
         }
+        l.write_str(r#"],"visibility":["#)?;
+        for (k, v) in r.visibility.iter().enumerate() {
+            let sep = if k == 0 { "" } else { "," };
+            write!(l, "{sep}{v}")?;
+        }
         write!(
             l,
             r#"],"hips":[{},{},{}],"bones":{{"#,
@@ -218,6 +223,7 @@ mod tests {
             status,
             joints_world: j,
             confidence: [0.75; 15],
+            visibility: core::array::from_fn(|k| k as f32 / 16.0),
             camera: (seq == 0).then_some(CameraPose {
                 p_world_cam: [0.0, 0.0, 1.7],
                 q_world_cam: [0.0, 0.0, 0.0, 1.0],
@@ -241,6 +247,15 @@ mod tests {
         assert!(lines[1]["camera"].is_null());
         assert_eq!(lines[0]["joints"][3][1].as_f64().unwrap() as f32, j[3][1]);
         assert_eq!(lines[0]["joints"].as_array().unwrap().len(), 15);
+        let vis = lines[0]["visibility"].as_array().unwrap();
+        assert_eq!(vis.len(), 15);
+        for (k, v) in vis.iter().enumerate() {
+            assert_eq!(
+                v.as_f64().unwrap() as f32,
+                k as f32 / 16.0,
+                "visibility {k}"
+            );
+        }
         assert_eq!(lines[0]["bones"].as_object().unwrap().len(), 19);
         let q = &lines[0]["bones"]["LeftUpperArm"];
         let n: f64 = (0..4).map(|k| q[k].as_f64().unwrap().powi(2)).sum();
@@ -260,6 +275,7 @@ mod tests {
             status: TrackStatus::Coasting,
             joints_world: crate::skeleton::MEAN3D_CAM,
             confidence: [0.5; 15],
+            visibility: [0.25; 15],
             camera: None,
         };
         sink.send(&rec).unwrap();

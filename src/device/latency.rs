@@ -148,6 +148,7 @@ mod tests {
             status: crate::hal::TrackStatus::Tracked,
             joints_world: [[0.0; 3]; 15],
             confidence: [1.0; 15],
+            visibility: [1.0; 15],
             camera: None,
         };
         h.send(&rec).unwrap();

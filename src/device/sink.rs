@@ -252,6 +252,7 @@ mod tests {
             },
             joints_world: [[0.5, -0.25, 1.0]; 15],
             confidence: [1.0; 15],
+            visibility: [1.0; 15],
             camera: camera.then_some(CameraPose {
                 p_world_cam: [0.1, 0.2, 1.6],
                 q_world_cam: [0.0, 0.0, 0.0, 1.0],

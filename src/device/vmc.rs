@@ -163,6 +163,7 @@ mod tests {
             status,
             joints_world: j,
             confidence: [0.9; 15],
+            visibility: [1.0; 15],
             camera: Some(CameraPose {
                 p_world_cam: [0.0, 0.0, 1.7],
                 q_world_cam: [1.0, 0.0, 0.0, 0.0],

@@ -399,6 +399,7 @@ impl Iterator for GapRun {
             status: TrackStatus::Invalid(InvalidReason::SequenceGap),
             joints_world: self.joints,
             confidence: [0.0; J],
+            visibility: [0.0; J],
             camera: None,
         })
     }
@@ -505,6 +506,8 @@ struct Slot {
     /// Decoded joints (NaN where not decoded; all NaN for non-frames).
     detected: Pose,
     confidence: [f32; J],
+    /// The model's P(visible) per joint (1 without a visibility head; 0 where not decoded).
+    visibility: [f32; J],
     emitted: bool,
     /// The emitted pose, when the record was valid (for anchoring).
     emitted_world: Option<Pose>,
@@ -516,6 +519,7 @@ const EMPTY_SLOT: Slot = Slot {
     kind: SlotKind::Pad,
     detected: [[f32::NAN; 3]; J],
     confidence: [0.0; J],
+    visibility: [0.0; J],
     emitted: true,
     emitted_world: None,
 };
@@ -763,6 +767,7 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
                         };
                     }
                     slot.confidence = self.pose.confidence;
+                    slot.visibility = self.pose.visibility;
                     if let Some(map) = self.model.confidence_map() {
                         map.apply_all(&mut slot.confidence);
                     }
@@ -852,6 +857,7 @@ impl<'r, M: LocalModel, C: CameraTracker> Pipeline<'r, M, C> {
             status: TrackStatus::Invalid(reason),
             joints_world: self.last_valid.unwrap_or([[0.0; 3]; J]),
             confidence: [0.0; J],
+            visibility: [0.0; J],
             camera,
         }
     }

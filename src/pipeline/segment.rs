@@ -265,6 +265,7 @@ impl<M: LocalModel, C: CameraTracker> Pipeline<'_, M, C> {
                         },
                         joints_world: world[t],
                         confidence: conf,
+                        visibility: s.visibility,
                         camera,
                     }
                 }

@@ -3,7 +3,9 @@
 //! [`crate::wire`]; `docs/recording.md` gives the same tables, and the schema record of each
 //! channel carries its table as text ([`Stream::schema_text`]) so a file explains itself in any
 //! MCAP tool.
-pub use crate::wire::{FRAME_HEADER_LEN, GROUND_TRUTH_LEN, IMU_LEN, POSE_LEN, POSE_V1_LEN, VO_LEN};
+pub use crate::wire::{
+    FRAME_HEADER_LEN, GROUND_TRUTH_LEN, IMU_LEN, POSE_LEN, POSE_V1_LEN, POSE_V2_LEN, VO_LEN,
+};
 
 /// Message encoding of every egopose channel: fixed little-endian layouts of `docs/recording.md`.
 pub const MESSAGE_ENCODING: &str = "egopose-le";
@@ -61,26 +63,29 @@ impl Stream {
             Stream::Imu => "egopose.ImuSample.v1",
             Stream::Vo => "egopose.VoPose.v1",
             Stream::GroundTruth => "egopose.GroundTruth.v1",
-            Stream::Pose => "egopose.PoseRecord.v2",
+            Stream::Pose => "egopose.PoseRecord.v3",
         }
     }
 
     /// The layout version a schema name of this channel stands for, if this build reads it
-    /// (`/pose` files of layout v1, before the camera pose, are still read).
+    /// (`/pose` files of layouts v1, before the camera pose, and v2, before the visibility, are
+    /// still read; so are `/camera/image` files of layout v1).
     pub fn read_version(self, schema_name: &str) -> Option<u32> {
-        if schema_name == self.schema_name() {
-            return Some(if matches!(self, Stream::Pose | Stream::Frame) {
-                2
-            } else {
-                1
-            });
-        }
-        let v1 = match self {
-            Stream::Pose => "egopose.PoseRecord.v1",
-            Stream::Frame => "egopose.Frame.v1",
-            _ => return None,
+        let (current, older): (u32, &[(&str, u32)]) = match self {
+            Stream::Pose => (
+                3,
+                &[("egopose.PoseRecord.v1", 1), ("egopose.PoseRecord.v2", 2)],
+            ),
+            Stream::Frame => (2, &[("egopose.Frame.v1", 1)]),
+            _ => (1, &[]),
         };
-        (schema_name == v1).then_some(1)
+        if schema_name == self.schema_name() {
+            return Some(current);
+        }
+        older
+            .iter()
+            .find(|(name, _)| *name == schema_name)
+            .map(|(_, v)| *v)
     }
 
     /// The schema name without its version suffix (to tell "newer version" from "unknown").
@@ -134,12 +139,13 @@ impl Stream {
                  208 f32[4]     q_world_cam   camera orientation quaternion x y z w\n"
             }
             Stream::Pose => {
-                "egopose.PoseRecord v2, little-endian, 292 bytes, world frame (z up, metres)\n\
+                "egopose.PoseRecord v3, little-endian, 352 bytes, world frame (z up, metres)\n\
                  0   u64        seq           frame this record answers\n\
                  8   i64        t_ns          time of that frame, ns\n\
                  16  u8         status        0 = Tracked, 1 = Coasting, 2 = Invalid\n\
                  17  u8         reason        0 when status != Invalid; else 1 sequence_gap, \
-                 2 bad_frame, 3 model_failure, 4 no_camera_pose, 5 warming_up, 6 solver_rejected\n\
+                 2 bad_frame, 3 model_failure, 4 no_camera_pose, 5 warming_up, 6 solver_rejected, \
+                 7 no_image\n\
                  18  u8[2]                    reserved, zero\n\
                  20  f32[15][3] joints_world  Mo2Cap2 joint order, x y z per joint\n\
                  200 f32[15]    confidence    per joint, [0, 1]\n\
@@ -147,7 +153,9 @@ impl Stream {
                  261 u8[3]                    reserved, zero\n\
                  264 f32[3]     p_world_cam   camera position the joints were lifted with, m\n\
                  276 f32[4]     q_world_cam   camera orientation quaternion x y z w\n\
-                 (v1: the first 260 bytes, no camera)\n"
+                 292 f32[15]    visibility    per joint, P(visible) in [0, 1]: the model's \
+                 visibility head; 1 without one; 0 in invalid records\n\
+                 (v2: the first 292 bytes, no visibility; v1: the first 260, no camera)\n"
             }
         }
     }

@@ -14,7 +14,7 @@
 //! | `/imu` | `egopose.ImuSample.v1` | 32 bytes | per-channel counter |
 //! | `/vo` | `egopose.VoPose.v1` | 44 bytes | per-channel counter |
 //! | `/ground_truth` | `egopose.GroundTruth.v1` | 224 bytes | frame `seq` (low 32 bits) |
-//! | `/pose` | `egopose.PoseRecord.v2` (v1 read too) | 292 bytes (v1: 260) | frame `seq` (low 32 bits) |
+//! | `/pose` | `egopose.PoseRecord.v3` (v1, v2 read too) | 352 bytes (v2: 292, v1: 260) | frame `seq` (low 32 bits) |
 //!
 //! Payloads are the fixed little-endian layouts of [`crate::wire`] (schemas in [`layout`]); `publish_time` is the sample's `t_ns`
 //! and `log_time` the time the device received it: on the sensor channels (`/camera/image`,
