@@ -30,6 +30,7 @@ fn a_live_run_from_a_recording_replays_to_the_same_records() {
     ok(&["sim", "--duration", "4", "--out", s(&rec)]);
     let src = format!("mcap:{}", s(&rec));
     let (live_csv, tee) = (d.join("live.csv"), d.join("tee.mcap"));
+    let live_jsonl = d.join("live.jsonl");
     let out = ok(&[
         "run",
         "--camera",
@@ -40,6 +41,8 @@ fn a_live_run_from_a_recording_replays_to_the_same_records() {
         &src,
         "--out",
         s(&live_csv),
+        "--jsonl",
+        s(&live_jsonl),
         "--record",
         s(&tee),
         "--no-health",
@@ -64,6 +67,38 @@ fn a_live_run_from_a_recording_replays_to_the_same_records() {
     assert!(a == b, "the replay of the tee differs from the live run");
     let rows = egopose::device::csv::read_pose_csv(&live_csv).unwrap();
     assert_eq!(rows.len(), 101);
+    // The JSON lines of the run carry the shipped model's visibility head: 0 in invalid
+    // records, P(visible) in [0, 1] in valid ones, where it calls some joints hidden (a
+    // downward camera sees the walk's legs only part of the time) and others plainly seen.
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&live_jsonl)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 101);
+    let mut valid = Vec::new();
+    for l in &lines {
+        let v: Vec<f64> = l["visibility"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        assert_eq!(v.len(), 15, "{l}");
+        assert!(v.iter().all(|x| (0.0..=1.0).contains(x)), "{l}");
+        if l["status"] == "invalid" {
+            assert!(v.iter().all(|x| *x == 0.0), "{l}");
+        } else {
+            valid.extend(v);
+        }
+    }
+    let hidden = valid.iter().filter(|v| **v < 0.5).count();
+    let seen = valid.iter().filter(|v| **v > 0.9).count();
+    assert!(
+        hidden > valid.len() / 20 && seen > valid.len() / 5,
+        "{hidden} joints below 0.5 and {seen} above 0.9 of {}",
+        valid.len()
+    );
     assert!(
         rows.iter()
             .filter(|r| r.status == egopose::hal::TrackStatus::Tracked)

@@ -41,13 +41,15 @@ struct GoldenMeta {
 struct GoldenDiff {
     worst_hm: f32,
     worst_d: f32,
+    /// The visibility head's P(visible) against `golden_{name}_visibility.npy`.
+    worst_vis: f32,
     /// Heatmap cells more than `tol` away.
     beyond: usize,
     cells: usize,
 }
 
 /// Runs the embedded `precision` model on the golden frames through the runner's frame path
-/// (GREY8 crops) and compares with `golden_{name}_{heatmaps,depth}.npy`.
+/// (GREY8 crops) and compares with `golden_{name}_{heatmaps,depth,visibility}.npy`.
 fn against_goldens(precision: Precision, name: &str, tol: f32) -> GoldenDiff {
     let input = npy(&data("golden_input.npy"));
     assert_eq!(&input.shape[1..], &[S, S]);
@@ -56,12 +58,15 @@ fn against_goldens(precision: Precision, name: &str, tol: f32) -> GoldenDiff {
     let dp = npy(&data(&format!("golden_{name}_depth.npy")));
     assert_eq!(hm.shape, vec![n, J, W, W]);
     assert_eq!(dp.shape, vec![n, J]);
-    let (hm, dp) = (hm.f32s(), dp.f32s());
+    let vis = npy(&data(&format!("golden_{name}_visibility.npy")));
+    assert_eq!(vis.shape, vec![n, J]);
+    let (hm, dp, vis) = (hm.f32s(), dp.f32s(), vis.f32s());
     let mut model = TractModel::from_embedded(precision, &calib()).unwrap();
     let mut out = Box::new(LocalOutput::zeroed());
     let mut d = GoldenDiff {
         worst_hm: 0.0,
         worst_d: 0.0,
+        worst_vis: 0.0,
         beyond: 0,
         cells: n * J * W * W,
     };
@@ -80,6 +85,9 @@ fn against_goldens(precision: Precision, name: &str, tol: f32) -> GoldenDiff {
         d.worst_d = d
             .worst_d
             .max(max_abs(&out.depth_m, &dp[k * J..(k + 1) * J]));
+        d.worst_vis = d
+            .worst_vis
+            .max(max_abs(&out.visibility, &vis[k * J..(k + 1) * J]));
     }
     d
 }
@@ -117,10 +125,11 @@ fn tract_matches_the_golden_outputs() {
         let share = d.beyond as f64 / d.cells as f64;
         println!(
             "{p}: max |tract - golden| heatmaps {:.3e} (step or tol {tol_hm:.3e}; \
-             {:.2} % of cells beyond it), depth {:.3e} m (tol {tol_d:.3e})",
+             {:.2} % of cells beyond it), depth {:.3e} m (tol {tol_d:.3e}), visibility {:.3e}",
             d.worst_hm,
             100.0 * share,
-            d.worst_d
+            d.worst_d,
+            d.worst_vis
         );
         match precision {
             Precision::F32 => assert!(d.worst_hm <= tol_hm, "{p} heatmaps {}", d.worst_hm),
@@ -133,6 +142,10 @@ fn tract_matches_the_golden_outputs() {
             ),
         }
         assert!(d.worst_d <= tol_d, "{p} depth {} > {tol_d}", d.worst_d);
+        // P(visible) is a sigmoid of f32 sums in both precisions (int8: of the dequantized head
+        // map, whose quantized values tract and the exact graph share), so only float rounding
+        // separates tract from the goldens.
+        assert!(d.worst_vis <= 1e-5, "{p} visibility {}", d.worst_vis);
     }
 }
 
@@ -599,7 +612,8 @@ fn decode_handles_corners_bad_depths_and_nans() {
 }
 
 /// The optional third output: found by name and copied (here `sigmoid(depth)`, a tiny graph of
-/// `make_contract_cases.py`); a model without it (the shipped one) says 1 for every joint.
+/// `make_contract_cases.py`); a model without it says 1 for every joint. (The shipped model has
+/// one: `tract_matches_the_golden_outputs` checks its values.)
 #[test]
 fn a_visibility_output_is_read_when_the_model_has_one() {
     let bytes = std::fs::read(data("with_visibility.onnx")).unwrap();
@@ -614,9 +628,11 @@ fn a_visibility_output_is_read_when_the_model_has_one() {
         assert!((out.visibility[j] - want).abs() < 1e-6, "joint {j}");
         assert!(out.visibility[j] < 0.99, "joint {j}: {}", out.visibility[j]);
     }
-    let mut shipped = TractModel::from_embedded(Precision::F32, &calib()).unwrap();
+    let bytes = std::fs::read(data("without_visibility.onnx")).unwrap();
+    let mut headless =
+        TractModel::from_onnx_bytes(&bytes, "without_visibility.onnx", &calib()).unwrap();
     out.visibility = [0.5; J];
-    shipped.infer(&f, &mut out).unwrap();
+    headless.infer(&f, &mut out).unwrap();
     assert_eq!(out.visibility, [1.0; J]);
 }
 
@@ -649,7 +665,8 @@ fn each_int8_layer_matches_the_exact_reference_within_one_step() {
     use tract_onnx::prelude::*;
     let meta: LayerMeta =
         serde_json::from_slice(&std::fs::read(data("golden.json")).unwrap()).unwrap();
-    assert_eq!(meta.int8_layers.len(), 15, "every QLinearConv has a golden");
+    // 15 convolutions of the network and the visibility head's.
+    assert_eq!(meta.int8_layers.len(), 16, "every QLinearConv has a golden");
     let model_path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/local/pose_int8.onnx");
     let full = tract_onnx::onnx().model_for_path(&model_path).unwrap();
@@ -828,4 +845,92 @@ fn auto_precision_keeps_the_faster_model() {
     let (m, fixed) = load_embedded(PrecisionPolicy::Fixed(Precision::Int8), &calib()).unwrap();
     assert_eq!((fixed.precision, fixed.timed_ms), (Precision::Int8, None));
     assert!(m.label().ends_with("pose_int8.onnx"));
+}
+
+/// Hidden joints say so (issue 18, item 5): on frames the renderer draws, with its own
+/// visibility labels, the shipped model's visibility head ranks the visible joints above the
+/// ones the body hides. AUROC over every 4th frame of two bundled clips (a walk and an
+/// everyday-motion clip; 5 scenes), both precisions; the validation split gives 0.91
+/// (`models/train/README.md`, "Visibility head"), the heatmap's peak 0.73. The bound is loose
+/// (0.8) for so few frames; a head that says nothing scores 0.5.
+#[test]
+fn the_visibility_head_tells_hidden_joints_from_visible_ones() {
+    use egopose::tools::mocap::{ImportOptions, import_path};
+    use egopose::tools::sim::clip_id;
+    use egopose::tools::sim::render::{Renderer, Visibility};
+    use egopose::tools::sim::scene::{Scene, trajectory_extent};
+    let c = calib();
+    for precision in Precision::ALL {
+        let mut model = TractModel::from_embedded(precision, &c).unwrap();
+        let mut renderer = Renderer::new(&c, S as u32);
+        let mut out = Box::new(LocalOutput::zeroed());
+        let mut grey = vec![0u8; S * S];
+        // (P(visible), visible) of every joint the body hides or that is in plain view
+        let mut scored: Vec<(f32, bool)> = Vec::new();
+        for (name, seed) in [
+            ("cmu_01_01_cgspeed_10s.bvh", 3),
+            ("cmu_135_03_daz_3s.bvh", 4),
+        ] {
+            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("tests/data/mocap")
+                .join(name);
+            let clip = import_path(&path, &ImportOptions::default()).unwrap();
+            let (lo, hi) = trajectory_extent(clip.frames.iter().map(|f| {
+                let t = f.t_world_cam.translation;
+                [t.x as f32, t.y as f32, t.z as f32]
+            }));
+            for (k, fr) in clip.frames.iter().enumerate().step_by(4) {
+                let scene = Scene::sample(seed + k as u64 / 60, clip_id(&clip.name), lo, hi);
+                let labels = renderer
+                    .render(
+                        &scene,
+                        &fr.joints_world,
+                        &fr.t_world_cam,
+                        k as u64,
+                        &mut grey,
+                    )
+                    .unwrap();
+                let f = frame(S as u32, S as u32, S as u32, PixelFormat::Grey8, &grey);
+                model.infer(&f, &mut out).unwrap();
+                for j in 0..J {
+                    match labels.visibility[j] {
+                        Visibility::Visible => scored.push((out.visibility[j], true)),
+                        Visibility::OccludedByBody => scored.push((out.visibility[j], false)),
+                        _ => {}
+                    }
+                }
+            }
+        }
+        let pos: Vec<f32> = scored.iter().filter(|s| s.1).map(|s| s.0).collect();
+        let neg: Vec<f32> = scored.iter().filter(|s| !s.1).map(|s| s.0).collect();
+        assert!(
+            pos.len() > 200 && neg.len() > 100,
+            "{} visible, {} hidden",
+            pos.len(),
+            neg.len()
+        );
+        let mut wins = 0.0f64;
+        for p in &pos {
+            for n in &neg {
+                wins += if p > n {
+                    1.0
+                } else if p == n {
+                    0.5
+                } else {
+                    0.0
+                };
+            }
+        }
+        let auroc = wins / (pos.len() * neg.len()) as f64;
+        let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
+        println!(
+            "{}: {} visible joints (mean P(visible) {:.2}), {} hidden by the body ({:.2}): AUROC {auroc:.3}",
+            precision.name(),
+            pos.len(),
+            mean(&pos),
+            neg.len(),
+            mean(&neg)
+        );
+        assert!(auroc > 0.8, "{}: AUROC {auroc}", precision.name());
+    }
 }

@@ -18,6 +18,11 @@
             scores both precisions on the test split and writes RUN/requant.json for
             `update_manifest.py --local-int8 RUN`.
     init    --out DIR   exports an untrained model with the final graph (for bring-up only).
+    fit-vis --data DIR [DIR ...] --run RUN [--init models/local/pose_f32.onnx]
+            the visibility head alone, on a frozen network (`fit_vis`): every other weight of
+            --init kept bit for bit; RUN/ckpt.pkl for `export`.
+    vis-goldens [--models models/local] [--goldens tests/data/local]
+            (re)writes only golden_{f32,int8}_visibility.npy (`export` writes them too).
     int8-goldens [--model models/local/pose_int8.onnx] [--goldens tests/data/local]
             (re)writes only the per-layer int8 goldens (`export` writes them too): onnxruntime's
             uint8 input and output of every QLinearConv on golden frame 1, GOLDENS/int8_layers/,
@@ -124,21 +129,27 @@ def forward(p, x):
     return forward_all(p, x)[:3]
 
 
-def forward_all(p, x):
-    """forward's three outputs, then the visibility logit [B,J] read out at the predicted heatmap
-    (None without a visibility head). The read-out weights are held constant for its gradient
-    (stop_gradient), so the visibility loss never moves the heatmaps directly."""
+def _conv(p, n, x, stride=1):
+    """Layer `n` of params `p` on NHWC `x` ('same' padding), plus its bias."""
+    import jax
+
+    w = jax.numpy.transpose(p[n + ".w"], (2, 3, 1, 0))  # OIHW -> HWIO
+    k = w.shape[0]
+    y = jax.lax.conv_general_dilated(x, w, (stride, stride), [(k // 2, k // 2)] * 2,
+                                     dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    return y + p[n + ".b"]
+
+
+def trunk(p, x):
+    """The encoder-decoder up to the heads: x [B,1,S,S] (NCHW) -> features [B,W,W,16] (NHWC),
+    the input of every head."""
     import jax
     import jax.numpy as jnp
 
-    def conv(n, x, stride=1):
-        w = jnp.transpose(p[n + ".w"], (2, 3, 1, 0))  # OIHW -> HWIO
-        k = w.shape[0]
-        y = jax.lax.conv_general_dilated(x, w, (stride, stride), [(k // 2, k // 2)] * 2,
-                                         dimension_numbers=("NHWC", "HWIO", "NHWC"))
-        return y + p[n + ".b"]
-
     relu = jax.nn.relu
+
+    def conv(n, x, stride=1):
+        return _conv(p, n, x, stride)
 
     def up(x):
         return jnp.repeat(jnp.repeat(x, 2, axis=1), 2, axis=2)
@@ -153,17 +164,48 @@ def forward_all(p, x):
     x = relu(conv("e8", x))
     x = relu(conv("d16", up(relu(conv("lat8", x))) + s16))
     x = relu(conv("d32", up(relu(conv("lat16", x))) + s32))
-    x = relu(conv("d64", up(relu(conv("lat32", x))) + s64))
-    hm = jnp.transpose(conv("head_hm", x), (0, 3, 1, 2))
-    dmap = jnp.transpose(conv("head_depth", x), (0, 3, 1, 2)) + DEPTH_OFFSET
+    return relu(conv("d64", up(relu(conv("lat32", x))) + s64))
+
+
+def readout_weights(p, feats):
+    """Heatmaps [B,J,W,W] and their read-out weights softmax(BETA * heatmap) [B,J,W*W]."""
+    import jax
+    import jax.numpy as jnp
+
+    hm = jnp.transpose(_conv(p, "head_hm", feats), (0, 3, 1, 2))
     B = hm.shape[0]
-    wts = jax.nn.softmax(BETA * hm.reshape(B, J, W * W), axis=-1)
+    return hm, jax.nn.softmax(BETA * hm.reshape(B, J, W * W), axis=-1)
+
+
+def forward_all(p, x):
+    """forward's three outputs, then the visibility logit [B,J] read out at the predicted heatmap
+    (None without a visibility head). The read-out weights are held constant for its gradient
+    (stop_gradient), so the visibility loss never moves the heatmaps directly."""
+    import jax
+    import jax.numpy as jnp
+
+    feats = trunk(p, x)
+    hm, wts = readout_weights(p, feats)
+    B = hm.shape[0]
+    dmap = jnp.transpose(_conv(p, "head_depth", feats), (0, 3, 1, 2)) + DEPTH_OFFSET
     depth = (wts * dmap.reshape(B, J, W * W)).sum(-1)
     vis = None
     if "head_vis.w" in p:
-        vmap = jnp.transpose(conv("head_vis", x), (0, 3, 1, 2))
+        vmap = jnp.transpose(_conv(p, "head_vis", feats), (0, 3, 1, 2))
         vis = (jax.lax.stop_gradient(wts) * vmap.reshape(B, J, W * W)).sum(-1)
     return hm, depth, dmap, vis
+
+
+def pooled_features(p, x):
+    """Per joint, the features read out at the predicted heatmap: [B,J,16],
+    sum_p softmax(BETA * heatmap_j)_p * features_p. The visibility head is linear in them
+    (its logit is w_j . pooled_j + b_j), which is what `fit-vis` fits."""
+    import jax.numpy as jnp
+
+    feats = trunk(p, x)
+    _, wts = readout_weights(p, feats)
+    B = feats.shape[0]
+    return jnp.einsum("bjp,bpc->bjc", wts, feats.reshape(B, W * W, feats.shape[-1]))
 
 
 # ---------------------------------------------------------------- data
@@ -506,6 +548,120 @@ def train(args):
             os.replace(ckpt + ".tmp", ckpt)
             secs0, t0, step0 = secs0 + time.time() - t0, time.time(), done
     log("done")
+
+
+def fit_vis(args):
+    """The visibility head on a frozen network (issue 18 item 5): every other weight of --init is
+    kept bit for bit, so its heatmaps and depths, and everything measured on them, stay as they
+    are. With the rest frozen the head's logit is linear in the pooled features
+    (`pooled_features`), so training it is 15 logistic regressions of 17 parameters each
+    (16 weights and a bias per joint), solved exactly by Newton's method (IRLS) in float64 with
+    an L2 penalty of --l2 on the weights: deterministic, no seed, no learning rate. Targets as
+    `train --vis-weight`: 1 for a visible joint (code 0), 0 for one hidden by the body or a room
+    object or outside the image. Writes RUN/ckpt.pkl (the params with `head_vis`), which `export`
+    reads like a trained run's."""
+    import jax
+
+    t0 = time.time()
+    os.makedirs(args.run, exist_ok=True)
+    p = params_from_onnx(args.init)
+    f = jax.jit(lambda x: (pooled_features(p, x), readout_weights(p, trunk(p, x))[0].max(axis=(2, 3))))
+
+    def features(data, split, stride):
+        shards = split_dirs(data, split)
+        if not shards:
+            sys.exit(f"{data}: no {split} shard")
+        fs, pk, cs = [], [], []
+        for i, (d, _) in enumerate(shards):
+            imgs = np.load(os.path.join(d, "images.npy"))[::stride]
+            cs.append(np.load(os.path.join(d, "visibility.npy"))[::stride])
+            for k in range(0, len(imgs), 64):
+                a, b = f(imgs[k:k + 64][:, None].astype(np.float32) / 255.0)
+                fs.append(np.asarray(a)); pk.append(np.asarray(b))
+            if (i + 1) % 25 == 0 or i + 1 == len(shards):
+                log(f"{data} {split}: {i + 1}/{len(shards)} shards, {sum(len(c) for c in cs)} frames "
+                    f"({time.time() - t0:.0f} s)")
+        return np.concatenate(fs).astype(np.float64), np.concatenate(pk), np.concatenate(cs)
+
+    parts = [features(d, "train", args.stride) for d in args.data]
+    F = np.concatenate([q[0] for q in parts])
+    y = np.concatenate([q[2] for q in parts]) == 0
+    n, _, c = F.shape
+    log(f"{n} train frames; {y.mean() * 100:.1f} % of the joints visible")
+    w = np.zeros((J, c)); b = np.zeros(J)
+    for j in range(J):
+        X = np.concatenate([F[:, j], np.ones((n, 1))], axis=1)
+        t = y[:, j].astype(np.float64)
+        beta = np.zeros(c + 1)
+        beta[-1] = np.log((t.mean() + 1e-3) / (1 - t.mean() + 1e-3))
+        reg = np.full(c + 1, args.l2); reg[-1] = 0.0
+        def objective(beta):
+            z = X @ beta
+            return float(np.mean(np.logaddexp(0, z) - t * z) + 0.5 * (reg * beta * beta).sum())
+
+        for it in range(100):
+            z = X @ beta
+            s = 1.0 / (1.0 + np.exp(-z))
+            g = X.T @ (s - t) / n + reg * beta
+            H = (X * (s * (1 - s))[:, None]).T @ X / n + np.diag(reg)
+            step = np.linalg.solve(H, g)
+            # damped Newton: halve the step until the objective does not rise (a joint that is
+            # nearly always visible, the neck, is close to separable and a full step overshoots)
+            o0, k = objective(beta), 1.0
+            while objective(beta - k * step) > o0 and k > 1e-6:
+                k *= 0.5
+            beta -= k * step
+            if np.abs(k * step).max() < 1e-9:
+                break
+        z = X @ beta
+        loss = float(np.mean(np.logaddexp(0, z) - t * z))
+        log(f"  {JOINTS[j]:10s}: {it + 1} Newton steps, cross-entropy {loss:.4f} "
+            f"(prior {float(-(t.mean() * np.log(t.mean()) + (1 - t.mean()) * np.log(1 - t.mean()))):.4f})")
+        w[j], b[j] = beta[:-1], beta[-1]
+    head = {"head_vis.w": w.astype(np.float32).reshape(J, c, 1, 1), "head_vis.b": b.astype(np.float32)}
+    hist = []
+    for d in args.data:
+        Fv, pv, cv = features(d, "val", args.val_stride)
+        pvis = 1.0 / (1.0 + np.exp(-(np.einsum("njc,jc->nj", Fv, w) + b)))
+        r = dict(data=os.path.abspath(d), val_frames=int(len(cv)),
+                 auroc_body_head=auroc_visible(np.where(cv == 3, np.nan, pvis), np.where(cv == 3, 2, cv)),
+                 auroc_body_peak=auroc_visible(np.where(cv == 3, np.nan, pv), np.where(cv == 3, 2, cv)),
+                 mean_p_visible={str(k): float(pvis[cv == k].mean()) for k in range(4) if (cv == k).any()})
+        if (cv == 3).any():
+            r["auroc_room_head"] = auroc_visible(np.where(cv == 1, np.nan, pvis), np.where(cv == 1, 2, cv))
+            r["auroc_room_peak"] = auroc_visible(np.where(cv == 1, np.nan, pv), np.where(cv == 1, 2, cv))
+        hist.append(r)
+        log(f"{d} val ({len(cv)} frames): " + json.dumps({k: v for k, v in r.items() if k != "data"}))
+    base = manifest_entry(args.init)
+    sets = []
+    for d in args.data:
+        ix = json.load(open(os.path.join(d, "dataset.json")))
+        sets.append(f"{os.path.basename(os.path.normpath(d))} (seed {ix['seed']}, "
+                    f"{ix['frames_per_clip']} frames per clip, {ix['variants']} variants"
+                    + (f", desks in {ix['desks']['fraction']:.0%} of the frames" if ix.get("desks") else "") + ")")
+    cfg = dict(data=os.path.abspath(args.data[0]), all_data=[os.path.abspath(d) for d in args.data],
+               init=os.path.abspath(args.init), stride=args.stride, l2=args.l2, seed=0, batch=0,
+               n_train=int(n), macs=macs(True), fit="frozen network, visibility head by IRLS",
+               head_fit=dict(sets=sets, frames=int(n), stride=args.stride,
+                             network_data=base and base.get("data"), network_seed=base and base.get("seed")))
+    command = (onnx_provenance(args.init) + "; python " + " ".join([RECIPE] + sys.argv[1:]))
+    with open(os.path.join(args.run, "ckpt.pkl.tmp"), "wb") as fh:
+        pickle.dump({"cfg": cfg, "step": 0, "history": hist, "params": {**p, **head}, "opt": None,
+                     "command": command, "train_seconds": time.time() - t0}, fh)
+    os.replace(os.path.join(args.run, "ckpt.pkl.tmp"), os.path.join(args.run, "ckpt.pkl"))
+    log(f"wrote {args.run}/ckpt.pkl ({time.time() - t0:.0f} s)")
+
+
+def manifest_entry(path, manifest="models/manifest.toml"):
+    """The manifest entry of the file with `path`'s sha256, or None."""
+    import tomllib
+
+    h = sha256(path)
+    try:
+        arts = tomllib.load(open(manifest, "rb")).get("artifact", [])
+    except OSError:
+        arts = []
+    return next((a for a in arts if a.get("sha256") == h), None)
 
 
 def onnx_provenance(path, manifest="models/manifest.toml"):
@@ -867,6 +1023,7 @@ def export_model(p, out, data, goldens, run=None):
         for name in ("f32", "int8"):
             np.save(os.path.join(goldens, f"golden_{name}_heatmaps.npy"), res[name][0])
             np.save(os.path.join(goldens, f"golden_{name}_depth.npy"), res[name][1])
+        vis_goldens(f32, i8, gin, goldens)
         json.dump({"int8_heatmaps_step": steps["heatmaps"], "int8_depth_step": steps["depth_map"],
                    "frames": [int(i) for i in pick], "clips": [clips[i] for i in pick],
                    "made_by": "f32: onnxruntime " + ort.__version__ + ", int8: the exact int8 graph "
@@ -881,6 +1038,29 @@ def export_model(p, out, data, goldens, run=None):
                    ort_vs_jax_depth_max_abs=ddiff, macs=macs("head_vis.w" in p),
                    params=int(sum(v.size for v in p.values())))
     return summary, s32, s8
+
+
+def vis_goldens(f32, i8, gin, goldens):
+    """golden_{f32,int8}_visibility.npy [N, J] for a model with a visibility head (onnxruntime
+    for f32, the exact int8 graph for int8, as the other goldens); removes stale ones otherwise."""
+    import onnxruntime as ort
+
+    paths = {k: os.path.join(goldens, f"golden_{k}_visibility.npy") for k in ("f32", "int8")}
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    s32 = ort.InferenceSession(f32, so, providers=["CPUExecutionProvider"])
+    if "visibility" not in [o.name for o in s32.get_outputs()]:
+        for p in paths.values():
+            if os.path.exists(p):
+                os.remove(p)
+        return
+    xin = gin[:, None].astype(np.float32) / 255.0
+    v32 = np.stack([s32.run(["visibility"], {"image": xin[k:k + 1]})[0][0] for k in range(len(gin))])
+    v8 = np.stack([exact_int8(i8, xin[k:k + 1])["visibility"][0] for k in range(len(gin))])
+    np.save(paths["f32"], v32.astype(np.float32))
+    np.save(paths["int8"], v8.astype(np.float32))
+    log(f"visibility goldens: f32 {np.round(v32[0], 3).tolist()}, int8 - f32 up to "
+        f"{float(np.abs(v8 - v32).max()):.4f}")
 
 
 def evaluate_sessions(data, sessions, stride):
@@ -911,6 +1091,8 @@ def export(args):
     train_data = {k: index[k] for k in ("seed", "frames_per_clip", "variants")}
     if "mix_limbs" in index:
         train_data["mix_limbs"] = index["mix_limbs"]
+    if "head_fit" in st["cfg"]:
+        summary["head_fit"] = st["cfg"]["head_fit"]
     summary.update(seed=st["cfg"]["seed"], steps=st["step"], batch=st["cfg"]["batch"],
                    train_seconds=round(st["train_seconds"]), history=st["history"],
                    n_train=st["cfg"]["n_train"], train_command=st["command"],
@@ -962,6 +1144,19 @@ def main():
     rq.add_argument("--goldens", default="tests/data/local")
     rq.add_argument("--weights", choices=sorted(WEIGHT_TYPES), default="s8")
     rq.add_argument("--eval-stride", type=int, default=2)
+    fv = sub.add_parser("fit-vis")
+    fv.add_argument("--init", default="models/local/pose_f32.onnx",
+                    help="the f32 model whose weights are kept (an export of this script)")
+    fv.add_argument("--data", nargs="+", required=True,
+                    help="rendered datasets whose train shards are fitted on (e.g. the plain set "
+                         "and its --desks twin); each one's val shards are scored")
+    fv.add_argument("--run", required=True)
+    fv.add_argument("--stride", type=int, default=2, help="every STRIDE-th training frame")
+    fv.add_argument("--val-stride", type=int, default=2)
+    fv.add_argument("--l2", type=float, default=1e-4, help="L2 penalty on the head's weights")
+    vg = sub.add_parser("vis-goldens")
+    vg.add_argument("--models", default="models/local")
+    vg.add_argument("--goldens", default="tests/data/local")
     lg = sub.add_parser("int8-goldens")
     lg.add_argument("--model", default="models/local/pose_int8.onnx")
     lg.add_argument("--goldens", default="tests/data/local")
@@ -974,8 +1169,14 @@ def main():
         train(a)
     elif a.cmd == "export":
         export(a)
+    elif a.cmd == "fit-vis":
+        fit_vis(a)
     elif a.cmd == "requant":
         requant(a)
+    elif a.cmd == "vis-goldens":
+        gin = np.load(os.path.join(a.goldens, "golden_input.npy"))
+        vis_goldens(os.path.join(a.models, "pose_f32.onnx"), os.path.join(a.models, "pose_int8.onnx"),
+                    gin, a.goldens)
     elif a.cmd == "int8-goldens":
         meta_path = os.path.join(a.goldens, "golden.json")
         meta = json.load(open(meta_path))

@@ -78,6 +78,14 @@ def local_entries(e):
             f"{d['variants']} variants): {e['n_train']} training frames (each stage's set: models/train/README.md, "
             "Regenerate); test split = the 25 clips of models/train/split.toml (never trained on), validation = the "
             "dataset's val shards; CMU, DeepMimic, ReActIdle; no Bandai Namco")
+    seed = e["seed"]
+    if "head_fit" in e:
+        # `train_local.py fit-vis`: the network's weights are an earlier export's, kept bit for
+        # bit; only the visibility head was fitted, on the sets named here
+        h = e["head_fit"]
+        data = (f"network: {h['network_data']}; visibility head (fit-vis, frozen network): 1 in "
+                f"{h['stride']} training frames of {' and '.join(h['sets'])}, {h['frames']} frames")
+        seed = h["network_seed"]
     how = f"{e['train_command']}; {e['export_command']}"
     steps = e["int8_output_steps"]
     out = []
@@ -88,7 +96,8 @@ def local_entries(e):
 
     quant = quant_text(e.get("int8_layout", "u8 activations, u8 weights per tensor"), steps)
     parity = f"; |onnxruntime - JAX| <= {e['ort_vs_jax_heatmap_max_abs']:.1e}"
-    shape32 = (f"image [1,1,256,256] f32 -> heatmaps [1,15,64,64] f32, depth [1,15] f32 (m); opset 18; ops "
+    vis = ", visibility [1,15] f32 (P(visible))" if "Sigmoid" in e["ops_f32"] else ""
+    shape32 = (f"image [1,1,256,256] f32 -> heatmaps [1,15,64,64] f32, depth [1,15] f32 (m){vis}; opset 18; ops "
                f"{', '.join(e['ops_f32'])}; {e['macs'] / 1e9:.3f} GMAC, {e['params']} parameters")
     for name, fname, shape, extra in [
         ("local_pose_f32", "pose_f32.onnx", shape32, [f"validation = {q(val('f32') + parity)}"]),
@@ -106,7 +115,7 @@ def local_entries(e):
             f"shape = {q(shape)}",
             f"source = {q('trained by models/train/train_local.py (this repository)')}",
             f"data = {q(data)}",
-            f"seed = {e['seed']}",
+            f"seed = {seed}",
             f"how = {q(how)}",
         ] + extra))
     return out

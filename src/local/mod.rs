@@ -5,8 +5,8 @@
 //! ONNX contract (ARCHITECTURE.md, Contracts): input `1 × 1 × S × S` grey in `[0, 1]` (the image
 //! circle's bounding square, [`crate::camera::CropMap`]; 0 outside the circle), outputs
 //! `heatmaps` `1 × 15 × S/4 × S/4` and `depth` `1 × 15`, and optionally `visibility` `1 × 15`
-//! (P(joint in sight), a head `models/train/train_local.py train --vis-weight` adds; the
-//! shipped model has none, and a model without it reads 1 for every joint). Joint order:
+//! (P(joint in sight): the shipped model's head is fitted by `models/train/train_local.py
+//! fit-vis`; a model without it reads 1 for every joint). Joint order:
 //! [`crate::skeleton::Joint`].
 //!
 //! The core never names the runtime: the pipeline calls [`LocalModel`], which the std edge

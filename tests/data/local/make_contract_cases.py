@@ -8,8 +8,9 @@ Each is a tiny valid graph that breaks one clause of the local model contract
     wrong_output_name.onnx    outputs named "hm" and "depth"
     wrong_input_name.onnx     input named "input"
     wrong_visibility_shape.onnx  the optional output visibility [1, 14]
-and one that keeps it, with the optional third output:
+and two that keep it, with and without the optional third output:
     with_visibility.onnx      visibility = sigmoid(depth), [1, 15]
+    without_visibility.onnx   heatmaps and depth only (the shipped model has the third output)
 Run from the repository root: python3 tests/data/local/make_contract_cases.py (onnx >= 1.14).
 """
 import os
@@ -60,3 +61,4 @@ model("wrong_output_name", hm_name="hm")
 model("wrong_input_name", in_name="input")
 model("wrong_visibility_shape", vis=14)
 model("with_visibility", vis=15)
+model("without_visibility")
