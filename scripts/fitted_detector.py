@@ -66,13 +66,15 @@ OCC_PEAK = 0.7
 
 
 def read_detections(path):
-    """(frame, t_ns, joints (N, J, 4)) of a detections file."""
+    """(frame, t_ns, joints (N, J, 4)) of a detections file (its optional visibility columns,
+    j0_vis..j14_vis after the joints, are not used here)."""
     with open(path) as f:
         header = f.readline().strip().split(",")
-    if len(header) != 2 + 4 * J or header[:2] != ["frame", "t_ns"]:
+    if len(header) not in (2 + 4 * J, 2 + 5 * J) or header[:2] != ["frame", "t_ns"]:
         sys.exit(f"{path}: not a detections file (docs/detections.md)")
     a = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return a[:, 0].astype(np.int64), a[:, 1].astype(np.int64), a[:, 2:].reshape(-1, J, 4)
+    return (a[:, 0].astype(np.int64), a[:, 1].astype(np.int64),
+            a[:, 2:2 + 4 * J].reshape(-1, J, 4))
 
 
 def write_detections(path, frame, t_ns, joints):

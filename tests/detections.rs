@@ -78,6 +78,18 @@ fn a_detectors_output_replayed_from_its_file_gives_the_same_records() {
             > 100
     );
 
+    // The file's visibility columns reach the records (the noisy detector wrote 1 for every
+    // joint, as a model without a visibility head does).
+    assert!(rows.iter().all(|r| r.visibility == [1.0; 15]));
+    let mut seen: Vec<_> = rows.clone();
+    let k = seen.iter().position(|r| r.frame == 60).unwrap();
+    seen[k].visibility[3] = 0.2;
+    let c = replay(Variant::Raw, &gt, DetectionsModel::new(seen, &calib), fate);
+    let r60 = c.iter().find(|(_, r)| r.seq == 60).unwrap().1;
+    assert_eq!(r60.status, TrackStatus::Tracked);
+    assert_eq!(r60.visibility[3], 0.2);
+    assert_eq!(r60.visibility[4], 1.0);
+
     // A frame the file has no row for is the model's failure, and nothing else is lost.
     let fewer: Vec<_> = rows.iter().copied().filter(|r| r.frame != 70).collect();
     let b = replay(Variant::Raw, &gt, DetectionsModel::new(fewer, &calib), fate);

@@ -43,14 +43,15 @@ fn fitted(truth: &Path, seed: u64, out: &Path) {
     );
 }
 
-/// Rows of a detections file: per frame, per joint `[u, v, depth, conf]`.
+/// Rows of a detections file: per frame, per joint `[u, v, depth, conf]` (the optional
+/// visibility columns after them, which `--write-detections` writes, are left out).
 fn rows(path: &Path) -> Vec<[[f64; 4]; J]> {
     let text = std::fs::read_to_string(path).unwrap();
     text.lines()
         .skip(1)
         .map(|l| {
             let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
-            assert_eq!(v.len(), 2 + 4 * J);
+            assert!(v.len() == 2 + 4 * J || v.len() == 2 + 5 * J, "{} columns", v.len());
             core::array::from_fn(|j| core::array::from_fn(|k| v[2 + 4 * j + k]))
         })
         .collect()

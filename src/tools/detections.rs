@@ -17,6 +17,10 @@
 //! A joint the detector did not find has `conf` 0 (its other fields are then not read, and may
 //! be `nan`). A found joint needs finite `u, v` and a positive depth.
 //!
+//! Optionally 15 more columns `j0_vis,...,j14_vis` after the last joint: the detector's
+//! P(joint visible) in `[0, 1]` (the shipped model's visibility head writes them), which the
+//! records then carry as their `visibility`. Without them every joint reads 1.
+//!
 //! [`DetectionsModel`] turns a row into the model outputs the pipeline decodes: per joint a
 //! Gaussian heatmap of the CNN's training width ([`SIGMA_CELLS`], fixed: nothing about the
 //! truth) centred on the joint, scaled so that its highest cell is `conf` (what the decoder
@@ -50,8 +54,10 @@ pub const SIGMA_CELLS: f32 = 1.5;
 
 /// Columns: frame, t_ns and four per joint.
 pub const NUM_COLUMNS: usize = 2 + 4 * J;
+/// Columns of a file with the optional visibility block (`j0_vis..j14_vis` at the end).
+pub const NUM_COLUMNS_WITH_VISIBILITY: usize = NUM_COLUMNS + J;
 
-/// One detector output: `[u, v, depth, conf]` per joint.
+/// One detector output: `[u, v, depth, conf]` per joint, and P(visible).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DetectionRow {
     /// The frame's sequence number.
@@ -60,6 +66,8 @@ pub struct DetectionRow {
     pub t_ns: i64,
     /// Per joint `[u px, v px, depth m, conf]`.
     pub joints: [[f32; 4]; J],
+    /// Per joint P(visible) in `[0, 1]` (1 for a file without the visibility columns).
+    pub visibility: [f32; J],
 }
 
 impl DetectionRow {
@@ -73,6 +81,7 @@ impl DetectionRow {
                 let p = glam::Vec3::from(pose.joints_cam[j]);
                 [u, v, p.length(), pose.confidence[j]]
             }),
+            visibility: pose.visibility,
         }
     }
 }
@@ -86,10 +95,20 @@ pub fn header() -> String {
     h
 }
 
+/// The header line with the optional visibility columns (what [`write_detections`] writes).
+pub fn header_with_visibility() -> String {
+    let mut h = header();
+    for j in 0..J {
+        let _ = write!(h, ",j{j}_vis");
+    }
+    h
+}
+
 fn column_name(i: usize) -> String {
     match i {
         0 => "frame".into(),
         1 => "t_ns".into(),
+        _ if i >= NUM_COLUMNS => format!("j{}_vis", i - NUM_COLUMNS),
         _ => {
             let j = (i - 2) / 4;
             let f = ["u", "v", "depth", "conf"][(i - 2) % 4];
@@ -119,7 +138,13 @@ pub fn parse_detections(text: &str, file: &str) -> Result<Vec<DetectionRow>, Det
     };
     let mut lines = crate::device::csv::numbered_lines(text);
     let (_, h) = lines.next().unwrap_or((1, ""));
-    crate::device::csv::check_header(h, &header(), err)?;
+    let h = h.trim_end_matches('\r');
+    let columns = if h == header_with_visibility() {
+        NUM_COLUMNS_WITH_VISIBILITY
+    } else {
+        crate::device::csv::check_header(h, &header(), err)?;
+        NUM_COLUMNS
+    };
     let mut rows: Vec<DetectionRow> = Vec::new();
     let mut lines = lines.peekable();
     while let Some((n, l)) = lines.next() {
@@ -127,11 +152,11 @@ pub fn parse_detections(text: &str, file: &str) -> Result<Vec<DetectionRow>, Det
             break; // the final newline
         }
         let fields: Vec<&str> = l.split(',').collect();
-        if fields.len() != NUM_COLUMNS {
+        if fields.len() != columns {
             return Err(err(
                 n,
                 0,
-                format!("{} fields, expected {NUM_COLUMNS}", fields.len()),
+                format!("{} fields, expected {columns}", fields.len()),
             ));
         }
         let frame: u64 = fields[0]
@@ -187,24 +212,46 @@ pub fn parse_detections(text: &str, file: &str) -> Result<Vec<DetectionRow>, Det
             }
             *joint = [u, v, depth, conf];
         }
+        let mut visibility = [1.0f32; J];
+        if columns == NUM_COLUMNS_WITH_VISIBILITY {
+            for (j, vis) in visibility.iter_mut().enumerate() {
+                let col = NUM_COLUMNS + j;
+                let s = fields[col].trim();
+                *vis = s
+                    .parse::<f32>()
+                    .map_err(|_| err(n, col + 1, format!("{s:?} is not a number")))?;
+                if !(0.0..=1.0).contains(vis) {
+                    return Err(err(
+                        n,
+                        col + 1,
+                        format!("visibility {vis} is not in [0, 1]"),
+                    ));
+                }
+            }
+        }
         rows.push(DetectionRow {
             frame,
             t_ns,
             joints,
+            visibility,
         });
     }
     Ok(rows)
 }
 
-/// Writes `rows` as a detections file (floats printed shortest round-trip).
+/// Writes `rows` as a detections file with the visibility columns (floats printed shortest
+/// round-trip).
 pub fn write_detections<W: std::io::Write>(mut w: W, rows: &[DetectionRow]) -> std::io::Result<()> {
-    writeln!(w, "{}", header())?;
+    writeln!(w, "{}", header_with_visibility())?;
     let mut line = String::new();
     for r in rows {
         line.clear();
         let _ = write!(line, "{},{}", r.frame, r.t_ns);
         for [u, v, d, c] in r.joints {
             let _ = write!(line, ",{u},{v},{d},{c}");
+        }
+        for p in r.visibility {
+            let _ = write!(line, ",{p}");
         }
         writeln!(w, "{line}")?;
     }
@@ -324,10 +371,9 @@ impl LocalModel for DetectionsModel {
             return Err(LocalError::Runtime);
         };
         let row = &self.rows[i];
-        // A row's confidence is in its heatmap (drawn at that peak, or the detector's own map),
-        // so no separate visibility: for a model with a visibility head, the captured maps
-        // carry its peaks only, and a replay of them gives the peak as the raw confidence.
-        out.visibility = [1.0; J];
+        // A row's confidence is in its heatmap (drawn at that peak, or the detector's own map);
+        // its visibility is the file's (1 without the visibility columns).
+        out.visibility = row.visibility;
         if let Some(maps) = &mut self.heatmaps {
             if let Err(e) = maps.read_row(i, &mut out.heatmaps) {
                 log::warn!("{e}");
@@ -432,15 +478,33 @@ mod tests {
             row_text(3, 120, "640.5,512.25,0.3,1"),
             row_text(4, 160, "nan,nan,nan,0")
         );
-        let rows = parse_detections(&good, "d.csv").unwrap();
+        let mut rows = parse_detections(&good, "d.csv").unwrap();
         assert_eq!(rows.len(), 2);
         assert_eq!(rows[0].joints[0], [640.5, 512.25, 0.3, 1.0]);
         assert_eq!(rows[1].joints[0], [0.0; 4]);
+        // Without the visibility columns every joint reads 1.
+        assert_eq!(rows[0].visibility, [1.0; J]);
+        rows[1].visibility[14] = 0.125;
         let mut buf = vec![];
         write_detections(&mut buf, &rows).unwrap();
+        let text = std::str::from_utf8(&buf).unwrap();
+        assert!(text.starts_with(&header_with_visibility()), "{text}");
+        assert!(header_with_visibility().ends_with(",j13_vis,j14_vis"));
+        assert_eq!(parse_detections(text, "w.csv").unwrap(), rows);
+        // A visibility out of range names its column.
+        let bad_vis = text.replacen(",0.125\n", ",1.25\n", 1);
         assert_eq!(
-            parse_detections(std::str::from_utf8(&buf).unwrap(), "w.csv").unwrap(),
-            rows
+            parse_detections(&bad_vis, "w.csv").unwrap_err().to_string(),
+            "w.csv:3: column 77 (j14_vis): visibility 1.25 is not in [0, 1]"
+        );
+        let short = format!(
+            "{}\n{}\n",
+            header_with_visibility(),
+            row_text(3, 0, "1,2,3,1")
+        );
+        assert_eq!(
+            parse_detections(&short, "w.csv").unwrap_err().to_string(),
+            "w.csv:2: 62 fields, expected 77"
         );
         let bad = |body: String| {
             parse_detections(&format!("{}\n{body}\n", header()), "d.csv")
