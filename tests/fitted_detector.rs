@@ -51,7 +51,11 @@ fn rows(path: &Path) -> Vec<[[f64; 4]; J]> {
         .skip(1)
         .map(|l| {
             let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
-            assert!(v.len() == 2 + 4 * J || v.len() == 2 + 5 * J, "{} columns", v.len());
+            assert!(
+                v.len() == 2 + 4 * J || v.len() == 2 + 5 * J,
+                "{} columns",
+                v.len()
+            );
             core::array::from_fn(|j| core::array::from_fn(|k| v[2 + 4 * j + k]))
         })
         .collect()
