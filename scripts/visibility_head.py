@@ -16,9 +16,14 @@ within 10 px of the truth; joints with a truth in the image).
 
 Nothing is chosen on these numbers on the test split; run it on validation.
 
+--png FILE also draws them (matplotlib): the distribution of P(visible) for visible joints,
+joints hidden by the body and joints behind a room object, and per joint the AUROC visible vs
+hidden by the body of the head beside the peak's (docs/img/visibility_head.png is
+`--models models/local --data out/local_data_desk --split test --png ...`).
+
 Usage (from the repository root, as train_local.py: the split rule reads models/train/split.toml):
        out/venv/bin/python scripts/visibility_head.py --models DIR [--data out/local_data]
-       [--split val] [--stride 2]
+       [--split val] [--stride 2] [--png FILE]
 """
 import argparse
 import os
@@ -37,6 +42,7 @@ def main():
     ap.add_argument("--data", default=os.path.join(ROOT, "out", "local_data"))
     ap.add_argument("--split", default="val", choices=["train", "val", "test"])
     ap.add_argument("--stride", type=int, default=2)
+    ap.add_argument("--png", help="also draw the distributions and per-joint AUROCs here")
     a = ap.parse_args()
     import onnxruntime as ort
 
@@ -102,6 +108,45 @@ def main():
     print(f"PCK@10 px: visible {np.mean(er[c == 0] < 10) * 100:.1f} %, hidden by the body "
           f"{np.mean(er[c == 1] < 10) * 100:.1f} %"
           + (f", hidden by a room object {np.mean(er[c == 3] < 10) * 100:.1f} %" if counts[3] else ""))
+    if a.png:
+        if not has_head:
+            sys.exit("--png: the model has no visibility head")
+        draw(a, scores, c, j)
+
+
+def draw(a, scores, c, j):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (h, b) = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [1, 1.6]})
+    bins = np.linspace(0, 1, 21)
+    for code, name, col in ((0, "visible", "tab:green"), (1, "hidden by the body", "tab:orange"),
+                            (3, "behind a room object (desk)", "tab:red")):
+        if (c == code).any():
+            h.hist(scores["head"][c == code], bins=bins, density=True, histtype="step", lw=2,
+                   color=col, label=f"{name} ({(c == code).sum()})")
+    h.set_xlabel("P(visible), the model's visibility head")
+    h.set_ylabel("density")
+    h.legend(loc="upper center", fontsize=8)
+    keep = (c == 0) | (c == 1)
+    x = np.arange(15)
+    for k, (name, col) in enumerate((("peak", "tab:gray"), ("head", "tab:blue"))):
+        v = [auroc(scores[name][keep & (j == q)], (c[keep & (j == q)] == 0).astype(float))
+             for q in range(15)]
+        b.bar(x + (k - 0.5) * 0.4, v, 0.4, color=col, label=f"{name} (pooled "
+              f"{auroc(scores[name][keep], (c[keep] == 0).astype(float)):.3f})")
+    b.axhline(0.5, color="k", lw=0.8, ls=":")
+    b.set_xticks(x, JOINTS, rotation=60, fontsize=8)
+    b.set_ylim(0.3, 1.0)
+    b.set_ylabel("AUROC visible vs hidden by the body")
+    b.legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"{os.path.normpath(a.models)} on {os.path.basename(os.path.normpath(a.data))}, "
+                 f"{a.split} split, frame stride {a.stride}: {len(c)} frames", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(a.png, dpi=110)
+    print(f"wrote {a.png}")
 
 
 if __name__ == "__main__":
