@@ -20,7 +20,8 @@ use super::sink::SinkError;
 use crate::avatar::{Avatar, Bone};
 use crate::hal::{PoseRecord, PoseSink, TrackStatus};
 
-/// Longest line, bytes (a record measures about 1.6 kB).
+/// Longest line, bytes (a record measures about 2.2 kB: 2,158 median, 2,199 at most on a
+/// 2 s simulated walk replayed with the shipped CNN).
 pub const MAX_LINE: usize = 4096;
 
 enum Out {
