@@ -226,6 +226,19 @@ fn replay_writes_one_row_per_frame_or_gap_and_repeats_bit_for_bit() {
     ]);
     assert!(!e.status.success());
     assert!(String::from_utf8_lossy(&e.stderr).contains("--variant \"best\""));
+    let e = egopose(&[
+        "replay",
+        damaged.to_str().unwrap(),
+        "--out",
+        &csv("x.csv"),
+        "--pose-weights",
+        "peaks",
+    ]);
+    assert!(!e.status.success());
+    assert!(
+        String::from_utf8_lossy(&e.stderr)
+            .contains("--pose-weights \"peaks\": expected confidence or visibility")
+    );
     let e = egopose(&["replay", damaged.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&e.stderr).contains("--out"));
     let e = egopose(&["replay", "/nonexistent.mcap", "--out", &csv("x.csv")]);

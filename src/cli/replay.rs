@@ -91,6 +91,9 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --local-w NAME=X     the same for the local solve (also heatmap, and pose_floor: the share of
                        the pose weight a joint of confidence 0 keeps)
   --local-iterations N the local solve's Levenberg-Marquardt steps (default 1)
+  --pose-weights W     confidence (default) | visibility: what weighs a joint's pose term in
+                       the local solve when --local-w pose_floor is under 1 (the model's
+                       P(visible) instead of its confidence; measured, not adopted)
   --bone-lengths L0,...,L13
                        hold the bone term to these lengths (metres, skeleton::BONES order: the
                        wearer's own) instead of each segment's mean (default: the recording's
@@ -151,6 +154,7 @@ struct Opts {
     global_w: egopose::solve::Weights,
     local_w: egopose::solve::Weights,
     local_iterations: Option<u32>,
+    pose_weights_from_visibility: bool,
     bone_lengths: Option<[f32; egopose::skeleton::NUM_BONES]>,
     bone_lengths_in: (bool, bool),
 }
@@ -207,6 +211,7 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
         global_w: Config::DEFAULT.global.weights,
         local_w: Config::DEFAULT.local.weights,
         local_iterations: None,
+        pose_weights_from_visibility: false,
         bone_lengths: None,
         bone_lengths_in: (true, true),
     };
@@ -267,6 +272,13 @@ fn parse(args: Vec<OsString>) -> Result<Option<Opts>> {
             }
             Long("global-w") => o.global_w.assign(&p.value()?.string()?)?,
             Long("local-w") => o.local_w.assign(&p.value()?.string()?)?,
+            Long("pose-weights") => {
+                o.pose_weights_from_visibility = match p.value()?.string()?.as_str() {
+                    "confidence" => false,
+                    "visibility" => true,
+                    other => bail!("--pose-weights {other:?}: expected confidence or visibility"),
+                }
+            }
             Long("local-iterations") => o.local_iterations = Some(p.value()?.parse()?),
             Long("bone-lengths") => {
                 let v: String = p.value()?.parse()?;
@@ -369,6 +381,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             .smooth_sigma
             .unwrap_or(Config::DEFAULT.smooth_sigma_frames),
         frame_period_ns: frame_period_ns(&rec),
+        pose_weights_from_visibility: o.pose_weights_from_visibility,
         local: egopose::solve::Config {
             weights: o.local_w,
             iterations: o

@@ -219,6 +219,11 @@ pub struct Config {
     /// were chosen on tune clips (`scripts/report_table.py --role tune --sweep-smooth`; PA-MPJPE
     /// 80.7 / 79.8 / 79.3 / 79.3 mm at 1 / 1.5 / 2 / 3 frames, Global best at 1.5-2).
     pub smooth_sigma_frames: f32,
+    /// What weighs each joint's pose term in the local solve when its `pose_floor` is under 1
+    /// (`solve::Weights::pose_floor`): the confidence (false, the default), or the model's
+    /// P(visible) (true; 0 for a joint not detected). Measured, not adopted (module doc of
+    /// `solve`, "Confidence in the pose term").
+    pub pose_weights_from_visibility: bool,
 }
 
 impl Config {
@@ -235,6 +240,7 @@ impl Config {
         frame_period_ns: 40_000_000,
         prepad: false,
         smooth_sigma_frames: 2.0,
+        pose_weights_from_visibility: false,
     };
 }
 

@@ -121,7 +121,14 @@ impl<M: LocalModel, C: CameraTracker> Pipeline<'_, M, C> {
             // 3. Local solve.
             let mut local = det;
             if self.cfg.variant.local() {
-                let conf: [[f32; J]; B] = core::array::from_fn(|t| slots[t].confidence);
+                let conf: [[f32; J]; B] = core::array::from_fn(|t| {
+                    let (c, v) = (slots[t].confidence, slots[t].visibility);
+                    if self.cfg.pose_weights_from_visibility {
+                        core::array::from_fn(|j| if c[j] > 0.0 { v[j] } else { 0.0 })
+                    } else {
+                        c
+                    }
+                });
                 flagged |= self.local_solve(&det, &conf, &mut local);
             }
             // 4. To the world.

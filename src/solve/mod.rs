@@ -44,6 +44,16 @@
 //! gains on 9 of the 10 clips (82.2 / 68.9 / 50.9 mm pooled at f = 1; 80.9 / 67.5 / 51.0 at
 //! f = 0) but doubles the local solve, past the 2 ms budget.
 //!
+//! **Visibility in the pose term** (measured, not adopted). The same weighing with the model's
+//! P(visible) in place of the confidence (`egopose replay --pose-weights visibility`, the
+//! pipeline's `Config::pose_weights_from_visibility`; 0 for a joint not detected), so that a
+//! joint the body hides is held by the motion and the prior rather than its detection. Same
+//! clips and seeds (`--full-args='--local-w pose_floor=F --pose-weights visibility'`): 83.1 /
+//! 69.6 / 51.7 mm at f = 0.5 and 88.2 / 73.2 / 56.2 at f = 0, against 82.8 / 69.4 / 51.1 at
+//! f = 1 and 81.8 / 68.3 / 51.3 with the confidence at f = 0 (rerun beside them). A hidden
+//! joint's detection is still right 75 % of the time in 2D, and the prior alone places it
+//! worse, so visibility is not a reason to let go of a joint.
+//!
 //! **The wearer's bone lengths.** [`Config::bone_lengths`] holds `E_B` to given lengths
 //! instead of each segment's mean. Only the global solve's bone term (1 per m²) is firm enough
 //! for it to matter. With the simulated wearer's true lengths (`report_table.py ...
