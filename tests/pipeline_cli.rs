@@ -216,28 +216,25 @@ fn replay_writes_one_row_per_frame_or_gap_and_repeats_bit_for_bit() {
     assert!(String::from_utf8_lossy(&e.stderr).contains("unknown kind \"smoke\""));
 
     // Bad arguments name what is wrong.
-    let e = egopose(&[
-        "replay",
-        damaged.to_str().unwrap(),
-        "--out",
-        &csv("x.csv"),
-        "--variant",
-        "best",
-    ]);
-    assert!(!e.status.success());
-    assert!(String::from_utf8_lossy(&e.stderr).contains("--variant \"best\""));
-    let e = egopose(&[
-        "replay",
-        damaged.to_str().unwrap(),
-        "--out",
-        &csv("x.csv"),
+    let refused = |option: &str, value: &str, says: &str| {
+        let out = csv("x.csv");
+        let e = egopose(&[
+            "replay",
+            damaged.to_str().unwrap(),
+            "--out",
+            &out,
+            option,
+            value,
+        ]);
+        assert!(!e.status.success(), "{option} {value}");
+        let stderr = String::from_utf8_lossy(&e.stderr);
+        assert!(stderr.contains(says), "{option} {value}: {stderr}");
+    };
+    refused("--variant", "best", "--variant \"best\"");
+    refused(
         "--pose-weights",
         "peaks",
-    ]);
-    assert!(!e.status.success());
-    assert!(
-        String::from_utf8_lossy(&e.stderr)
-            .contains("--pose-weights \"peaks\": expected confidence or visibility")
+        "--pose-weights \"peaks\": expected confidence or visibility",
     );
     let e = egopose(&["replay", damaged.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&e.stderr).contains("--out"));
