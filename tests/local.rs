@@ -4,6 +4,7 @@
 #![allow(clippy::needless_range_loop)] // (joint, row, col) index math reads plainer
 
 mod local_support;
+mod render_support;
 
 use egopose::camera::{Calibration, CropMap};
 use egopose::device::tract::{ModelError, Precision, TractModel};
@@ -855,73 +856,42 @@ fn auto_precision_keeps_the_faster_model() {
 /// (0.8) for so few frames; a head that says nothing scores 0.5.
 #[test]
 fn the_visibility_head_tells_hidden_joints_from_visible_ones() {
-    use egopose::tools::mocap::{ImportOptions, import_path};
-    use egopose::tools::sim::clip_id;
+    use egopose::tools::eval::local::auroc;
     use egopose::tools::sim::render::{Renderer, Visibility};
-    use egopose::tools::sim::scene::{Scene, trajectory_extent};
+    use render_support::{clip, render, scene_for};
     let c = calib();
     for precision in Precision::ALL {
         let mut model = TractModel::from_embedded(precision, &c).unwrap();
         let mut renderer = Renderer::new(&c, S as u32);
         let mut out = Box::new(LocalOutput::zeroed());
-        let mut grey = vec![0u8; S * S];
-        // (P(visible), visible) of every joint the body hides or that is in plain view
-        let mut scored: Vec<(f32, bool)> = Vec::new();
+        // P(visible) of every joint in plain view (pos) and of every joint the body hides (neg)
+        let (mut pos, mut neg) = (Vec::new(), Vec::new());
         for (name, seed) in [
             ("cmu_01_01_cgspeed_10s.bvh", 3),
             ("cmu_135_03_daz_3s.bvh", 4),
         ] {
-            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("tests/data/mocap")
-                .join(name);
-            let clip = import_path(&path, &ImportOptions::default()).unwrap();
-            let (lo, hi) = trajectory_extent(clip.frames.iter().map(|f| {
-                let t = f.t_world_cam.translation;
-                [t.x as f32, t.y as f32, t.z as f32]
-            }));
-            for (k, fr) in clip.frames.iter().enumerate().step_by(4) {
-                let scene = Scene::sample(seed + k as u64 / 60, clip_id(&clip.name), lo, hi);
-                let labels = renderer
-                    .render(
-                        &scene,
-                        &fr.joints_world,
-                        &fr.t_world_cam,
-                        k as u64,
-                        &mut grey,
-                    )
-                    .unwrap();
-                let f = frame(S as u32, S as u32, S as u32, PixelFormat::Grey8, &grey);
+            let clip = clip(name);
+            for k in (0..clip.frames.len()).step_by(4) {
+                let scene = scene_for(&clip, seed + k as u64 / 60);
+                let fr = render(&mut renderer, &scene, &clip, k);
+                let f = frame(S as u32, S as u32, S as u32, PixelFormat::Grey8, &fr.grey);
                 model.infer(&f, &mut out).unwrap();
                 for j in 0..J {
-                    match labels.visibility[j] {
-                        Visibility::Visible => scored.push((out.visibility[j], true)),
-                        Visibility::OccludedByBody => scored.push((out.visibility[j], false)),
+                    match fr.labels.visibility[j] {
+                        Visibility::Visible => pos.push(out.visibility[j]),
+                        Visibility::OccludedByBody => neg.push(out.visibility[j]),
                         _ => {}
                     }
                 }
             }
         }
-        let pos: Vec<f32> = scored.iter().filter(|s| s.1).map(|s| s.0).collect();
-        let neg: Vec<f32> = scored.iter().filter(|s| !s.1).map(|s| s.0).collect();
         assert!(
             pos.len() > 200 && neg.len() > 100,
             "{} visible, {} hidden",
             pos.len(),
             neg.len()
         );
-        let mut wins = 0.0f64;
-        for p in &pos {
-            for n in &neg {
-                wins += if p > n {
-                    1.0
-                } else if p == n {
-                    0.5
-                } else {
-                    0.0
-                };
-            }
-        }
-        let auroc = wins / (pos.len() * neg.len()) as f64;
+        let auroc = auroc(&pos, &neg).unwrap();
         let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len() as f32;
         println!(
             "{}: {} visible joints (mean P(visible) {:.2}), {} hidden by the body ({:.2}): AUROC {auroc:.3}",

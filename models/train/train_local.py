@@ -198,14 +198,16 @@ def forward_all(p, x):
 
 def pooled_features(p, x):
     """Per joint, the features read out at the predicted heatmap: [B,J,16],
-    sum_p softmax(BETA * heatmap_j)_p * features_p. The visibility head is linear in them
-    (its logit is w_j . pooled_j + b_j), which is what `fit-vis` fits."""
+    sum_p softmax(BETA * heatmap_j)_p * features_p (the visibility head is linear in them:
+    its logit is w_j . pooled_j + b_j, which is what `fit-vis` fits), and each heatmap's peak
+    [B,J] (the raw confidence, to compare with)."""
     import jax.numpy as jnp
 
     feats = trunk(p, x)
-    _, wts = readout_weights(p, feats)
+    hm, wts = readout_weights(p, feats)
     B = feats.shape[0]
-    return jnp.einsum("bjp,bpc->bjc", wts, feats.reshape(B, W * W, feats.shape[-1]))
+    pooled = jnp.einsum("bjp,bpc->bjc", wts, feats.reshape(B, W * W, feats.shape[-1]))
+    return pooled, hm.max(axis=(2, 3))
 
 
 # ---------------------------------------------------------------- data
@@ -565,7 +567,7 @@ def fit_vis(args):
     t0 = time.time()
     os.makedirs(args.run, exist_ok=True)
     p = params_from_onnx(args.init)
-    f = jax.jit(lambda x: (pooled_features(p, x), readout_weights(p, trunk(p, x))[0].max(axis=(2, 3))))
+    f = jax.jit(lambda x: pooled_features(p, x))
 
     def features(data, split, stride):
         shards = split_dirs(data, split)
@@ -667,16 +669,10 @@ def manifest_entry(path, manifest="models/manifest.toml"):
 def onnx_provenance(path, manifest="models/manifest.toml"):
     """How an f32 ONNX given to --init was made: its manifest entry's `how` (found by sha256,
     so it is the recipe of exactly these weights), or a note naming the file and hash."""
-    import tomllib
-
     h = sha256(path)
-    try:
-        arts = tomllib.load(open(manifest, "rb")).get("artifact", [])
-    except OSError:
-        arts = []
-    for a in arts:
-        if a.get("sha256") == h:
-            return f"{a['how']} (-> {a['path']}, sha256 {h})"
+    a = manifest_entry(path, manifest)
+    if a is not None:
+        return f"{a['how']} (-> {a['path']}, sha256 {h})"
     return f"(weights of {path}, sha256 {h}, not in {manifest})"
 
 

@@ -132,19 +132,13 @@ impl JsonlSink {
             let sep = if k == 0 { "" } else { "," };
             write!(l, "{sep}[{},{},{}]", p[0], p[1], p[2])?;
         }
-        l.write_str(r#"],"confidence":["#)?;
-        for (k, c) in r.confidence.iter().enumerate() {
-            let sep = if k == 0 { "" } else { "," };
-            write!(l, "{sep}{c}")?;
-        }
-        l.write_str(r#"],"visibility":["#)?;
-        for (k, v) in r.visibility.iter().enumerate() {
-            let sep = if k == 0 { "" } else { "," };
-            write!(l, "{sep}{v}")?;
-        }
+        l.write_str(r#"],"confidence":"#)?;
+        numbers(l, &r.confidence)?;
+        l.write_str(r#","visibility":"#)?;
+        numbers(l, &r.visibility)?;
         write!(
             l,
-            r#"],"hips":[{},{},{}],"bones":{{"#,
+            r#","hips":[{},{},{}],"bones":{{"#,
             body.hips.x, body.hips.y, body.hips.z
         )?;
         for b in Bone::ALL {
@@ -203,6 +197,16 @@ impl PoseSink for JsonlSink {
             }
         }
     }
+}
+
+/// A JSON array of `v` (f32 printed shortest round-trip).
+fn numbers(l: &mut Line, v: &[f32]) -> core::fmt::Result {
+    l.write_str("[")?;
+    for (k, x) in v.iter().enumerate() {
+        let sep = if k == 0 { "" } else { "," };
+        write!(l, "{sep}{x}")?;
+    }
+    l.write_str("]")
 }
 
 #[cfg(test)]

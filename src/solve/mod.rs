@@ -51,8 +51,9 @@
 //! clips and seeds (`--full-args='--local-w pose_floor=F --pose-weights visibility'`): 83.1 /
 //! 69.6 / 51.7 mm at f = 0.5 and 88.2 / 73.2 / 56.2 at f = 0, against 82.8 / 69.4 / 51.1 at
 //! f = 1 and 81.8 / 68.3 / 51.3 with the confidence at f = 0 (rerun beside them). A hidden
-//! joint's detection is still right 75 % of the time in 2D, and the prior alone places it
-//! worse, so visibility is not a reason to let go of a joint.
+//! joint's detection is still within 10 px 79 % of the time (the validation shards,
+//! `models/train/README.md`), and the prior alone places it worse, so visibility is not a
+//! reason to let go of a joint.
 //!
 //! **The wearer's bone lengths.** [`Config::bone_lengths`] holds `E_B` to given lengths
 //! instead of each segment's mean. Only the global solve's bone term (1 per m²) is firm enough

@@ -138,7 +138,6 @@ pub fn parse_detections(text: &str, file: &str) -> Result<Vec<DetectionRow>, Det
     };
     let mut lines = crate::device::csv::numbered_lines(text);
     let (_, h) = lines.next().unwrap_or((1, ""));
-    let h = h.trim_end_matches('\r');
     let columns = if h == header_with_visibility() {
         NUM_COLUMNS_WITH_VISIBILITY
     } else {
