@@ -37,7 +37,7 @@ fn profile(path: &str, runs: usize) -> TractResult<()> {
         state.run(tvec![input.clone()])?;
     }
     // (node name, op name) -> one time per run, ms
-    let mut nodes: Vec<((String, String), Vec<f64>)> = Vec::new();
+    let mut nodes: Vec<((String, String, String), Vec<f64>)> = Vec::new();
     for _ in 0..runs {
         let mut i = 0;
         state.run_plan_with_eval(tvec![input.clone()], |ctx, st, node, inp| {
@@ -46,7 +46,11 @@ fn profile(path: &str, runs: usize) -> TractResult<()> {
             let dt = t.elapsed().as_secs_f64() * 1e3;
             if nodes.len() <= i {
                 nodes.push((
-                    (node.name.clone(), node.op().name().to_string()),
+                    (
+                        node.name.clone(),
+                        node.op().name().to_string(),
+                        node.op().info().unwrap_or_default().join("; "),
+                    ),
                     Vec::new(),
                 ));
             }
@@ -57,12 +61,12 @@ fn profile(path: &str, runs: usize) -> TractResult<()> {
     }
     let mut by_op: BTreeMap<String, f64> = BTreeMap::new();
     let mut total = 0.0;
-    let mut rows: Vec<(f64, &str, &str)> = Vec::new();
-    for ((name, op), times) in nodes.iter_mut() {
+    let mut rows: Vec<(f64, &str, &str, &str)> = Vec::new();
+    for ((name, op, info), times) in nodes.iter_mut() {
         let m = median(times);
         *by_op.entry(op.clone()).or_default() += m;
         total += m;
-        rows.push((m, name, op));
+        rows.push((m, name, op, info));
     }
     let mut plain: Vec<f64> = (0..runs)
         .map(|_| {
@@ -82,8 +86,11 @@ fn profile(path: &str, runs: usize) -> TractResult<()> {
         println!("  {op:24} {t:7.3} ms");
     }
     rows.sort_by(|a, b| b.0.total_cmp(&a.0));
-    for (t, name, op) in rows.iter().take(12) {
+    for (t, name, op, info) in rows.iter().take(12) {
         println!("  {name:36} {op:20} {t:7.3} ms");
+        if !info.is_empty() {
+            println!("      {info}");
+        }
     }
     Ok(())
 }
