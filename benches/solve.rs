@@ -119,6 +119,18 @@ fn benches(c: &mut Criterion) {
     c.bench_function("solve/local, with confidences", |b| {
         b.iter(|| local.solve_weighted(black_box(&seg), Some(&conf), &obs, &cfg, &mut out))
     });
+    // The pose term without its Cauchy reweighting (pose_robust 0, the default before it): the
+    // default's extra work is one decode of the encoder mean.
+    let plain = Config {
+        weights: egopose::solve::Weights {
+            pose_robust: 0.0,
+            ..Config::DEFAULT.weights
+        },
+        ..Config::DEFAULT
+    };
+    c.bench_function("solve/local, plain pose term", |b| {
+        b.iter(|| local.solve(black_box(&seg), &obs, &plain, &mut out))
+    });
     // A second Levenberg-Marquardt step in the local solve alone (README, "Report clips").
     let cfg2 = Config {
         iterations: 2,

@@ -493,3 +493,92 @@ fn failed_factorisations_raise_damping_then_keep_the_iterate() {
     assert_eq!(r.status, Status::NumericalFailure);
     assert_eq!(out, s.detected);
 }
+
+/// A prior that holds one pose for the whole segment: `z` is that pose, the encoder mean the
+/// segment's mean pose. Its decoded encoder mean is pulled a tenth of the way to a joint that
+/// is wrong in one frame, so that joint stands out from the rest by its distance to it.
+struct Still;
+
+impl Prior<C> for Still {
+    type Scratch = ();
+    fn new_scratch(&self) {}
+    fn encode(&self, seg: &Segment, _: &mut ()) -> [f32; C] {
+        let mut z = [0.0; C];
+        for f in seg {
+            for (c, v) in f.iter().flatten().enumerate() {
+                z[c] += v / T as f32;
+            }
+        }
+        z
+    }
+    fn decode(&self, z: &[f32; C], _: &mut (), out: &mut Segment) {
+        for f in out.iter_mut() {
+            for (c, v) in f.iter_mut().flatten().enumerate() {
+                *v = z[c];
+            }
+        }
+    }
+    fn decode_with_jacobian(
+        &self,
+        z: &[f32; C],
+        s: &mut (),
+        out: &mut Segment,
+        jac: &mut SegmentJacobian<C>,
+    ) {
+        self.decode(z, s, out);
+        for rows in jac.iter_mut() {
+            for (c, row) in rows.iter_mut().enumerate() {
+                row.fill(0.0);
+                row[c] = 1.0;
+            }
+        }
+    }
+}
+
+#[test]
+fn the_robust_pose_term_lets_go_of_a_gross_error() {
+    // A still body, detected within 1 cm, but the right wrist 0.5 m off in one frame (a swap
+    // or a spell of the detector's). Pose term only, so the solve is a weighted mean per joint.
+    let mut g = Lcg(11);
+    let pose: [[f32; 3]; J] = core::array::from_fn(|j| [0.1 * j as f32, -0.4, 0.8 + g.next()]);
+    let mut detected = [pose; T];
+    for f in detected.iter_mut() {
+        for p in f.iter_mut() {
+            for v in p.iter_mut() {
+                *v += 0.01 * g.next();
+            }
+        }
+    }
+    let wrist = 3;
+    detected[6][wrist][0] += 0.5;
+    let err = |out: &Segment| (Vec3::from(out[0][wrist]) - Vec3::from(pose[wrist])).length();
+    let solve = |robust: f32| {
+        let w = Weights {
+            pose: 1.0,
+            accel: 0.0,
+            bone: 0.0,
+            pose_robust: robust,
+            ..Weights::PAPER
+        };
+        let mut out = [[[0.0; 3]; J]; T];
+        let mut solver = Box::new(Solver::new(Still));
+        let rep = solver.solve(&detected, &Observation::None, &cfg(w, 3), &mut out);
+        assert_eq!(rep.status, Status::Solved, "{rep:?}");
+        out
+    };
+    let (plain, robust) = (solve(0.0), solve(0.1));
+    println!(
+        "wrist error: plain {} m, robust {} m",
+        err(&plain),
+        err(&robust)
+    );
+    // Least squares moves the wrist by a tenth of the error; the Cauchy weight (0.45 m from
+    // the start against 0.05 m for the frames that agree) keeps it within a centimetre.
+    assert!(err(&plain) > 0.04, "plain: {} m", err(&plain));
+    assert!(err(&robust) < 0.01, "robust: {} m", err(&robust));
+    // Joints that agree with each other are held as before.
+    for j in (0..J).filter(|&j| j != wrist) {
+        let d = (Vec3::from(plain[0][j]) - Vec3::from(robust[0][j])).length();
+        assert!(d < 2e-3, "joint {j} moved {d} m");
+    }
+}

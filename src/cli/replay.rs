@@ -86,8 +86,9 @@ usage: egopose replay REC.mcap --out poses.csv [options]
   --noise-scale X      multiply the noisy detector's noise levels (default 1)
   --calib FILE         the calibration (default: the recording's, if it is the shipped one)
   --anchor             the global solve sees the overlap's emitted poses (measured worse; off)
-  --global-w NAME=X    a weight of the global solve (pose, accel, bone, latent; units in
-                       egopose::solve), e.g. --global-w pose=4; repeatable
+  --global-w NAME=X    a weight of the global solve (pose, accel, bone, latent, pose_robust:
+                       the pose term's Cauchy scale in metres, 0 for plain least squares,
+                       default 0.2; units in egopose::solve), e.g. --global-w pose=4; repeatable
   --local-w NAME=X     the same for the local solve (also heatmap, and pose_floor: the share of
                        the pose weight a joint of confidence 0 keeps)
   --local-iterations N the local solve's Levenberg-Marquardt steps (default 1)

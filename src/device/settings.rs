@@ -201,6 +201,7 @@ settings!(Weights, "solver weight", {
     bone: NonNegative,
     latent: NonNegative,
     pose_floor: NonNegative,
+    pose_robust: NonNegative,
 });
 
 settings!(FusionConfig, "fusion setting", {
@@ -260,7 +261,7 @@ mod tests {
         let e = w.assign("nope=1").unwrap_err().to_string();
         assert_eq!(
             e,
-            "unknown solver weight \"nope\" (known: heatmap, keypoint, pose, accel, bone, latent, pose_floor)"
+            "unknown solver weight \"nope\" (known: heatmap, keypoint, pose, accel, bone, latent, pose_floor, pose_robust)"
         );
         assert_eq!(
             w.assign("bone=-1").unwrap_err().to_string(),

@@ -55,6 +55,23 @@
 //! `models/train/README.md`), and the prior alone places it worse, so visibility is not a
 //! reason to let go of a joint.
 //!
+//! **A robust pose term** (adopted: [`Weights::pose_robust`] = 0.2 m). The CNN's gross errors
+//! (a limb drawn on the furniture, a left/right swap, a spell lost) are few but large, and a
+//! quadratic `E_J` lets each drag the whole segment's latent. So each joint keeps the Cauchy
+//! share `1 / (1 + (e_tj / δ)²)` of its pose weight, `e_tj` its distance from the decoded
+//! encoder mean `dec(μ(P̃))`, which the prior has already pulled towards a plausible body: one
+//! iteratively-reweighted step, its weights fixed for the solve so that the cost stays a fixed
+//! sum of squares (the accept test compares like with like). It costs one decode per solve
+//! (`cargo bench --bench solve`, "solve/local" against "solve/local, plain pose term"). Same
+//! tune clips and seeds as above (`--full-args='--local-w pose_robust=D'`), full row Global /
+//! PA / BA: 82.8 / 69.4 / 51.1 mm without, 82.8 / 69.2 / 51.8 at δ = 0.05 m, 82.2 / 68.9 / 51.0
+//! at 0.1, 82.2 / 69.0 / 50.9 at 0.15, 82.3 / 69.0 / 50.9 at 0.2, 82.4 / 69.1 / 50.9 at 0.3.
+//! Unlike the confidence weighting the gain holds per clip: at 0.2 Global and PA are better on
+//! 9 of the 10 clips, BA on 8 (the idle clip that holds half the frames barely moves, ±0.03
+//! mm; the others gain 0.2-1.9 mm Global; 005_11, the worst, loses 0.6 mm). The pooled gain is
+//! small, under 0.6 mm, because the CNN's errors are mostly not outliers. The global solve
+//! inherits the setting (`--global-w pose_robust=0.2` on top: 0.0-0.3 mm better per clip).
+//!
 //! **The wearer's bone lengths.** [`Config::bone_lengths`] holds `E_B` to given lengths
 //! instead of each segment's mean. Only the global solve's bone term (1 per m²) is firm enough
 //! for it to matter. With the simulated wearer's true lengths (`report_table.py ...
@@ -233,6 +250,11 @@ pub struct Weights {
     /// ([`Solver::solve_weighted`]): joint `j` of frame `t` weighs `λJ · (f + (1 − f) · c_tj)`,
     /// `c_tj` clamped to [0, 1]. 1 weighs every joint alike (the paper's `E_J`).
     pub pose_floor: f32,
+    /// Scale `δ` (metres) of a Cauchy down-weighting of the pose term, 0 for none (the
+    /// paper's `E_J`): joint `j` of frame `t` keeps the share `1 / (1 + (e_tj / δ)²)` of its
+    /// weight, `e_tj` its distance from the decoded encoder mean `dec(μ(P̃))` (one
+    /// iteratively-reweighted step, weights fixed for the solve; see the module doc).
+    pub pose_robust: f32,
 }
 
 impl Weights {
@@ -246,15 +268,18 @@ impl Weights {
         bone: 0.01,
         latent: 0.0,
         pose_floor: 1.0,
+        pose_robust: 0.0,
     };
 
     /// The defaults: the paper's with `λJ` = 1 per m² and the latent prior at 0.03 per unit²
-    /// (tuned on the validation clips' tune half; see the module doc). Every joint's pose term
-    /// weighs alike (`pose_floor` 1): weighing it by confidence was measured and not adopted
-    /// (module doc).
+    /// (tuned on the validation clips' tune half; see the module doc), and the pose term's
+    /// Cauchy reweighting at `δ` = 0.2 m (chosen with the shipped CNN on the tune clips; module
+    /// doc, "A robust pose term"). Confidence does not weigh the pose term (`pose_floor` 1):
+    /// that was measured and not adopted (module doc).
     pub const TUNED: Weights = Weights {
         pose: 1.0,
         latent: 0.03,
+        pose_robust: 0.2,
         ..Weights::PAPER
     };
 }
@@ -574,7 +599,7 @@ impl<P: Prior<D>, const D: usize> Solver<P, D> {
                 }
             }
         }
-        let inputs = Inputs {
+        let mut inputs = Inputs {
             detected,
             obs: *obs,
             nonzero,
@@ -582,7 +607,7 @@ impl<P: Prior<D>, const D: usize> Solver<P, D> {
             bone_lengths: cfg.bone_lengths,
             pose_s,
         };
-        let report = self.run(&inputs, cfg);
+        let report = self.run(&mut inputs, cfg);
         if report.status == Status::Solved {
             *out = self.seg;
         }
@@ -643,11 +668,28 @@ impl<P: Prior<D>, const D: usize> Solver<P, D> {
         Some(cost)
     }
 
-    fn run(&mut self, inp: &Inputs<'_>, cfg: &Config) -> Report {
+    fn run(&mut self, inp: &mut Inputs<'_>, cfg: &Config) -> Report {
         let mut rep = Report::flagged(Status::Solved);
         let mut z = self.prior.encode(inp.detected, &mut self.scratch);
         if !z.iter().all(|v| v.is_finite()) {
             return Report::flagged(Status::NumericalFailure);
+        }
+        let delta = inp.w.pose_robust;
+        if delta > 0.0 && inp.w.pose > 0.0 {
+            // One reweighting from the start point: a joint far from what the prior makes of
+            // the segment keeps less of its pose weight (Cauchy), for the whole solve, so the
+            // cost stays one fixed sum of squares.
+            self.prior.decode(&z, &mut self.scratch, &mut self.cand);
+            if !is_finite(&self.cand) {
+                return Report::flagged(Status::NumericalFailure);
+            }
+            for t in 0..T {
+                for j in 0..J {
+                    let e = (Vec3::from(self.cand[t][j]) - Vec3::from(inp.detected[t][j])).length()
+                        / delta;
+                    inp.pose_s[t][j] *= libm::sqrtf(1.0 / (1.0 + e * e));
+                }
+            }
         }
         let Some(mut cost) = self.linearize(inp, &z, &mut rep.bad_samples) else {
             return Report::flagged(Status::NumericalFailure);
