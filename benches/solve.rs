@@ -120,7 +120,7 @@ fn benches(c: &mut Criterion) {
         b.iter(|| local.solve_weighted(black_box(&seg), Some(&conf), &obs, &cfg, &mut out))
     });
     // The pose term without its Cauchy reweighting (pose_robust 0, the default before it): the
-    // default's extra work is one decode of the encoder mean.
+    // default's extra work is the 150 weights, from the first linearisation's decode.
     let plain = Config {
         weights: egopose::solve::Weights {
             pose_robust: 0.0,

@@ -61,8 +61,9 @@
 //! share `1 / (1 + (e_tj / δ)²)` of its pose weight, `e_tj` its distance from the decoded
 //! encoder mean `dec(μ(P̃))`, which the prior has already pulled towards a plausible body: one
 //! iteratively-reweighted step, its weights fixed for the solve so that the cost stays a fixed
-//! sum of squares (the accept test compares like with like). It costs one decode per solve
-//! (`cargo bench --bench solve`, "solve/local" against "solve/local, plain pose term"). Same
+//! sum of squares (the accept test compares like with like). The distances come from the
+//! first linearisation's decode, so the term adds no decode, only the 150 weights (`cargo
+//! bench --bench solve`, "solve/local" against "solve/local, plain pose term": +1 to +4 %). Same
 //! tune clips and seeds as above (`--full-args='--local-w pose_robust=D'`), full row Global /
 //! PA / BA: 82.8 / 69.4 / 51.1 mm without, 82.8 / 69.2 / 51.8 at δ = 0.05 m, 82.2 / 68.9 / 51.0
 //! at 0.1, 82.2 / 69.0 / 50.9 at 0.15, 82.3 / 69.0 / 50.9 at 0.2, 82.4 / 69.1 / 50.9 at 0.3.
@@ -644,14 +645,17 @@ impl<P: Prior<D>, const D: usize> Solver<P, D> {
         report
     }
 
-    /// Decodes `z` with its Jacobian into `self.seg` and rebuilds the normal equations from it;
-    /// the cost at `z`, or `None` when the decoded segment is not finite.
-    fn linearize(&mut self, inp: &Inputs<'_>, z: &[f32; D], bad_samples: &mut u32) -> Option<f64> {
+    /// Decodes `z` with its Jacobian into `self.seg`; false when the decoded segment is not
+    /// finite.
+    fn decode_jacobian(&mut self, z: &[f32; D]) -> bool {
         self.prior
             .decode_with_jacobian(z, &mut self.scratch, &mut self.seg, &mut self.jac);
-        if !is_finite(&self.seg) {
-            return None;
-        }
+        is_finite(&self.seg)
+    }
+
+    /// Rebuilds the normal equations from the decoded `self.seg` and its Jacobian; the cost at
+    /// `z`.
+    fn build_normal(&mut self, inp: &Inputs<'_>, z: &[f32; D], bad_samples: &mut u32) -> f64 {
         self.normal.clear();
         let cost = residuals(
             inp,
@@ -665,7 +669,14 @@ impl<P: Prior<D>, const D: usize> Solver<P, D> {
             bad_samples,
         );
         self.normal.flush();
-        Some(cost)
+        cost
+    }
+
+    /// [`Self::decode_jacobian`] then [`Self::build_normal`]: the cost at `z`, or `None` when
+    /// the decoded segment is not finite.
+    fn linearize(&mut self, inp: &Inputs<'_>, z: &[f32; D], bad_samples: &mut u32) -> Option<f64> {
+        self.decode_jacobian(z)
+            .then(|| self.build_normal(inp, z, bad_samples))
     }
 
     fn run(&mut self, inp: &mut Inputs<'_>, cfg: &Config) -> Report {
@@ -674,26 +685,24 @@ impl<P: Prior<D>, const D: usize> Solver<P, D> {
         if !z.iter().all(|v| v.is_finite()) {
             return Report::flagged(Status::NumericalFailure);
         }
+        if !self.decode_jacobian(&z) {
+            return Report::flagged(Status::NumericalFailure);
+        }
         let delta = inp.w.pose_robust;
         if delta > 0.0 && inp.w.pose > 0.0 {
-            // One reweighting from the start point: a joint far from what the prior makes of
-            // the segment keeps less of its pose weight (Cauchy), for the whole solve, so the
-            // cost stays one fixed sum of squares.
-            self.prior.decode(&z, &mut self.scratch, &mut self.cand);
-            if !is_finite(&self.cand) {
-                return Report::flagged(Status::NumericalFailure);
-            }
+            // One reweighting from the start point, the decode the first linearisation has
+            // just made: a joint far from what the prior makes of the segment keeps less of its
+            // pose weight (Cauchy), for the whole solve, so the cost stays one fixed sum of
+            // squares.
             for t in 0..T {
                 for j in 0..J {
-                    let e = (Vec3::from(self.cand[t][j]) - Vec3::from(inp.detected[t][j])).length()
+                    let e = (Vec3::from(self.seg[t][j]) - Vec3::from(inp.detected[t][j])).length()
                         / delta;
                     inp.pose_s[t][j] *= libm::sqrtf(1.0 / (1.0 + e * e));
                 }
             }
         }
-        let Some(mut cost) = self.linearize(inp, &z, &mut rep.bad_samples) else {
-            return Report::flagged(Status::NumericalFailure);
-        };
+        let mut cost = self.build_normal(inp, &z, &mut rep.bad_samples);
         rep.cost_initial = cost;
         let mut lambda = cfg.lambda_init;
         for it in 0..cfg.iterations {
