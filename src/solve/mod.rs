@@ -67,8 +67,9 @@
 //! tune clips and seeds as above (`--full-args='--local-w pose_robust=D'`), full row Global /
 //! PA / BA: 82.8 / 69.4 / 51.1 mm without, 82.8 / 69.2 / 51.8 at δ = 0.05 m, 82.2 / 68.9 / 51.0
 //! at 0.1, 82.2 / 69.0 / 50.9 at 0.15, 82.3 / 69.0 / 50.9 at 0.2, 82.4 / 69.1 / 50.9 at 0.3.
-//! Unlike the confidence weighting the gain holds per clip: at 0.2 Global and PA are better on
-//! 9 of the 10 clips, BA on 8 (the idle clip that holds half the frames barely moves, ±0.03
+//! Unlike the confidence weighting the gain holds per clip (`python3 scripts/variant_clips.py
+//! '' '--local-w pose_robust=0.2'`, from the same runs): at 0.2 Global and PA are better on 9
+//! of the 10 clips, BA on 8 (the idle clip that holds half the frames barely moves, ±0.03
 //! mm; the others gain 0.2-1.9 mm Global; 005_11, the worst, loses 0.6 mm). The pooled gain is
 //! small, under 0.6 mm, because the CNN's errors are mostly not outliers. The global solve
 //! inherits the setting (`--global-w pose_robust=0.2` on top: 0.0-0.3 mm better per clip).
