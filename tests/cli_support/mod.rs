@@ -15,7 +15,8 @@ pub fn ok(args: &[&str]) -> String {
     let o = egopose(args);
     assert!(
         o.status.success(),
-        "egopose {args:?} failed:\n{}{}",
+        "egopose {args:?} failed ({}):\n{}{}",
+        o.status,
         String::from_utf8_lossy(&o.stdout),
         String::from_utf8_lossy(&o.stderr)
     );
