@@ -137,6 +137,17 @@ def main():
         cells = [ms([p[k] for p in ps]) for k in
                  ["wait_p50", "wait_p99", "step_p50", "step_p99", "global", "pa", "ba", "jitter"]]
         print(f"| {name} | " + " | ".join(cells) + " |")
+    # The live default's accuracy cost against the offline tables' hop 5, paired per clip and
+    # seed (the same session replayed both ways; results cached by one()).
+    print()
+    cost = {k: [] for k in ["pa", "global", "ba"]}
+    for seed in a.seeds:
+        for c in CLIPS:
+            x, y = one(a.work, c, seed, "hop 1 + prepad", 1, True), one(a.work, c, seed, "hop 5", 5, False)
+            for k in cost:
+                cost[k].append(x[k] - y[k])
+    print("hop 1 + prepad against hop 5, paired per clip and seed (mm): " + "; ".join(
+        f"{k} {statistics.fmean(v):+.2f} ({min(v):+.1f} to {max(v):+.1f})" for k, v in cost.items()))
     if a.live:
         print()
         clip, seed = CLIPS[1], a.seeds[0]

@@ -23,7 +23,11 @@
 //! D = 80 priors (`models/train/README.md`), which reconstruct windows to 11-12 mm, the latent
 //! is expressive enough to follow detector noise too: `λ_z` = 0.03 per unit² keeps the
 //! solution near the prior's mode (tune half, PA-MPJPE: 68.7 mm without it, 49.6 with 0.03,
-//! 53.0 with 0.1, 84.2 with 1). One iteration from the encoder mean reaches nearly what more
+//! 53.0 with 0.1, 84.2 with 1). With the shipped CNN on the tune clips (10 clips × 3 seeds,
+//! full row Global / PA / BA-MPJPE, `--full-args='--local-w latent=X'`) 0.03 is the best on
+//! Global and PA of 0.003 / 0.01 / 0.03 / 0.09 (86.2 / 73.7 / 51.6, 83.7 / 71.0 / 50.3,
+//! 82.3 / 69.0 / 50.9 and 84.7 / 70.5 / 55.5 mm, the last before the robust pose term);
+//! 0.01 is 0.6 mm better on BA alone. One iteration from the encoder mean reaches nearly what more
 //! do (tune half: 49.9 mm with 1, 49.6 with 2 or 3) for half the work (one decoder Jacobian
 //! instead of two), so the default is 1: this is what brings a D = 80 segment within the
 //! 2 ms budget.
