@@ -241,6 +241,18 @@ def load_visibility(data, split, stride=1):
                            for d, _ in split_dirs(data, split)])
 
 
+def load_tilt(data, split, stride=1):
+    """tilt_deg.npy of `split` (the body's tilt from upright, degrees; written by
+    models/train/tilt_labels.py), in load_split's frame order."""
+    parts = []
+    for d, s in split_dirs(data, split):
+        f = os.path.join(d, "tilt_deg.npy")
+        if not os.path.exists(f):
+            sys.exit(f"{f}: no tilt labels (run python3 models/train/tilt_labels.py --data {data})")
+        parts.append(np.load(f)[::stride])
+    return np.concatenate(parts)
+
+
 def load_split(data, split, stride=1):
     imgs, uvs, depths, clips = [], [], [], []
     for d, s in split_dirs(data, split):
@@ -421,6 +433,15 @@ def train(args):
         visv = load_visibility(args.data, "val", stride=4)
         log(f"visibility head, loss weight {args.vis_weight}: {vis_all.mean() * 100:.1f} % of the "
             f"train joints visible")
+    draw_p = None
+    if args.tilt_oversample != 1.0:
+        # issue 18 item 1: frames with the body past 90 deg from upright (cartwheels,
+        # handstands, lying) are drawn tilt_oversample times as often as the others
+        tilt = load_tilt(args.data, "train")
+        w = np.where(tilt >= 90.0, args.tilt_oversample, 1.0)
+        draw_p = w / w.sum()
+        log(f"{(tilt >= 90.0).mean() * 100:.1f} % of the train frames past 90 deg, drawn "
+            f"{args.tilt_oversample}x as often: {draw_p[tilt >= 90.0].sum() * 100:.1f} % of draws")
     sched = optax.warmup_cosine_decay_schedule(0.0, args.lr, min(300, args.steps // 20), args.steps,
                                                args.lr * 0.02)
     opt = optax.adam(sched)
@@ -433,6 +454,8 @@ def train(args):
         cfg["hidden_peak"] = args.hidden_peak
     if vis_on:  # (likewise)
         cfg["vis_weight"] = args.vis_weight
+    if args.tilt_oversample != 1.0:  # (likewise)
+        cfg["tilt_oversample"] = args.tilt_oversample
     ckpt = os.path.join(args.run, "ckpt.pkl")
     base, base_command = None, ""
     if args.init and args.init.endswith(".onnx"):
@@ -512,7 +535,8 @@ def train(args):
     acc = [0.0, 0.0, 0.0, 0.0]
     for it in range(step0, args.steps):
         rng = np.random.default_rng([args.seed, it])
-        idx = rng.integers(0, n, args.batch)
+        # (the uniform draw stays as it was, so runs without the option are unchanged)
+        idx = rng.integers(0, n, args.batch) if draw_p is None else rng.choice(n, args.batch, p=draw_p)
         xb, uvb, db = x[idx], uv[idx], dep[idx]
         ab = None if amp_all is None else amp_all[idx]
         vb = np.ones((args.batch, J), np.float32) if vis_all is None else vis_all[idx]
@@ -1121,6 +1145,9 @@ def main():
     t.add_argument("--vis-weight", type=float, default=0.0,
                    help="add the visibility head (a third output, `visibility`: P(joint visible)) "
                         "with this weight on its binary cross-entropy; 0 = no head (issue 18 item 5)")
+    t.add_argument("--tilt-oversample", type=float, default=1.0,
+                   help="draw training frames with the body past 90 deg from upright this many "
+                        "times as often (needs tilt_deg.npy: models/train/tilt_labels.py)")
     t.add_argument("--log-every", type=int, default=50)
     t.add_argument("--ckpt-every", type=int, default=500)
     e = sub.add_parser("export")

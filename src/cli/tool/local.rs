@@ -33,7 +33,9 @@ usage: egopose local eval --data DIR [--split test|val|train] [--precision f32|i
 
 eval      PCK@10px (256 crop), median 2D error, MPJPE and PA-MPJPE of the lifted joints, depth
           MAE, per joint and per motion type, on a dataset of `egopose render dataset`; the test
-          split is the clips of models/train/split.toml (as the training recipe).
+          split is the clips of models/train/split.toml (as the training recipe); per band
+          of the body's tilt from upright too when every shard has tilt_deg.npy
+          (python3 models/train/tilt_labels.py --data DIR).
           --stride N evaluates every N-th frame of each shard (default 1).
 overlay   draws the decoded skeleton on real fisheye JPEGs (PNG per image, plus the model input);
           a model with a visibility head draws the joints it calls hidden (P < 0.5) as rings

@@ -282,6 +282,9 @@ pub struct PrecisionReport {
     pub by_motion: Vec<GroupScore>,
     /// Per source folder.
     pub by_source: Vec<GroupScore>,
+    /// Per band of the body's tilt from upright ([`TILT_BANDS`]), when every shard has
+    /// `tilt_deg.npy` (`models/train/tilt_labels.py`); empty otherwise.
+    pub by_tilt: Vec<GroupScore>,
     /// Confidence by visibility (`None`: the dataset has no visibility labels).
     pub visibility: Option<VisibilityReport>,
     /// The visibility head's P(visible) by visibility (`None`: no labels, or a model without a
@@ -349,7 +352,14 @@ impl fmt::Display for LocalEvalReport {
                     NAMES[j], s.pck, s.mpjpe_mm, s.pa_mm, s.depth_mm
                 )?;
             }
-            for (title, groups) in [("motion type", &p.by_motion), ("source", &p.by_source)] {
+            for (title, groups) in [
+                ("motion type", &p.by_motion),
+                ("source", &p.by_source),
+                ("body tilt from upright", &p.by_tilt),
+            ] {
+                if groups.is_empty() {
+                    continue;
+                }
                 writeln!(
                     f,
                     "{title:<32} {:>7} {:>7} {:>9} {:>9} {:>9}",
@@ -448,6 +458,30 @@ struct Labels {
     depth: Vec<[f32; J]>,
     /// Visibility codes, when the shard has `visibility.npy`.
     vis: Option<Vec<[u8; J]>>,
+    /// The body's tilt from upright (degrees), when the shard has `tilt_deg.npy`.
+    tilt: Option<Vec<f32>>,
+}
+
+/// Bands of the body's tilt from upright (degrees, lower bound included) for the tilt
+/// breakdown, as `scripts/tilt_breakdown.py` bins session frames: upright, leaning, lying,
+/// past lying, upside down.
+pub const TILT_BANDS: [(f32, f32); 5] = [
+    (0.0, 20.0),
+    (20.0, 45.0),
+    (45.0, 90.0),
+    (90.0, 135.0),
+    (135.0, 180.5),
+];
+
+/// The name of the [`TILT_BANDS`] band that holds `deg` (sorting by name keeps the bands in
+/// order).
+fn tilt_band(deg: f32) -> String {
+    let (lo, hi) = TILT_BANDS
+        .iter()
+        .copied()
+        .find(|&(lo, hi)| deg >= lo && deg < hi)
+        .unwrap_or(TILT_BANDS[TILT_BANDS.len() - 1]);
+    format!("{:03.0}-{:03.0} deg", lo, hi.min(180.0))
 }
 
 struct Predictions {
@@ -597,6 +631,27 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
         } else {
             None
         };
+        let tilt_path = dir.join("tilt_deg.npy");
+        let tilt = if tilt_path.exists() {
+            let t = npy::read(&tilt_path, Dtype::F32, &[])
+                .with_context(|| {
+                    format!(
+                        "{}: tilt labels (rerun models/train/tilt_labels.py)",
+                        tilt_path.display()
+                    )
+                })?
+                .f32s();
+            if t.len() != n {
+                bail!(
+                    "{}: {} frames, the shard's labels have {n} (rerun models/train/tilt_labels.py)",
+                    tilt_path.display(),
+                    t.len()
+                );
+            }
+            Some(t)
+        } else {
+            None
+        };
         let mut l = Labels {
             group: test_of(&s.clip)
                 .map_or_else(|| "(not a test clip)".into(), |t| t.motion_type().into()),
@@ -608,6 +663,7 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
             cam: Vec::new(),
             depth: Vec::new(),
             vis: vis.as_ref().map(|_| Vec::new()),
+            tilt: tilt.as_ref().map(|_| Vec::new()),
         };
         for k in (0..n).step_by(o.stride) {
             let mut u = [[0.0f32; 2]; J];
@@ -629,6 +685,9 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
                 let mut codes = [0u8; J];
                 codes.copy_from_slice(&all[k * J..(k + 1) * J]);
                 v.push(codes);
+            }
+            if let (Some(all), Some(t)) = (&tilt, &mut l.tilt) {
+                t.push(all[k]);
             }
         }
         labels.push(l);
@@ -689,6 +748,8 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
         let mut overall = Acc::default();
         let mut by_group: BTreeMap<String, Acc> = BTreeMap::new();
         let mut by_source: BTreeMap<String, Acc> = BTreeMap::new();
+        let mut by_tilt: BTreeMap<String, Acc> = BTreeMap::new();
+        let tilt_all = labels.iter().all(|l| l.tilt.is_some());
         let mut i = 0;
         for l in &labels {
             for k in 0..l.uv.len() {
@@ -707,6 +768,9 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
                 overall.merge(&a);
                 by_group.entry(l.group.clone()).or_default().merge(&a);
                 by_source.entry(l.source.clone()).or_default().merge(&a);
+                if let (true, Some(t)) = (tilt_all, &l.tilt) {
+                    by_tilt.entry(tilt_band(t[k])).or_default().merge(&a);
+                }
                 i += 1;
             }
         }
@@ -731,6 +795,7 @@ pub fn evaluate(o: &LocalEvalOptions) -> Result<LocalEvalReport> {
             joints,
             by_motion: by_group.iter_mut().map(|(n, a)| a.group(n)).collect(),
             by_source: by_source.iter_mut().map(|(n, a)| a.group(n)).collect(),
+            by_tilt: by_tilt.iter_mut().map(|(n, a)| a.group(n)).collect(),
             visibility,
             visibility_head,
         });
@@ -763,6 +828,29 @@ mod tests {
         // 3 of the 4 (pos, neg) pairs ordered right: 0.75.
         assert_eq!(auroc(&[0.3, 0.9], &[0.1, 0.5]), Some(0.75));
         assert_eq!(auroc(&[], &[0.1]), None);
+    }
+
+    #[test]
+    fn tilt_bands_cover_upright_to_upside_down_in_order() {
+        use super::tilt_band;
+        assert_eq!(tilt_band(0.0), "000-020 deg");
+        assert_eq!(tilt_band(19.99), "000-020 deg");
+        assert_eq!(tilt_band(20.0), "020-045 deg");
+        assert_eq!(tilt_band(90.0), "090-135 deg");
+        assert_eq!(tilt_band(180.0), "135-180 deg");
+        // The names sort in band order, so the report's BTreeMap lists them upright first.
+        let mut names: Vec<String> = [170.0, 5.0, 100.0, 50.0, 30.0].map(tilt_band).into();
+        names.sort();
+        assert_eq!(
+            names,
+            [
+                "000-020 deg",
+                "020-045 deg",
+                "045-090 deg",
+                "090-135 deg",
+                "135-180 deg"
+            ]
+        );
     }
 
     use crate::tools::split::Split;
