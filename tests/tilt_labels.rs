@@ -2,6 +2,7 @@
 //! and `egopose local eval`'s table by tilt band: a small dataset of a bundled walk is rendered,
 //! labelled from the same mocap by the script (through `egopose mocap import`), and scored.
 //! Needs python3 with numpy, as `tests/fitted_detector.rs` does (`.ci/run` installs it).
+#![cfg(feature = "tools")] // the tools build (simulator, mocap import, local eval)
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
