@@ -110,6 +110,16 @@ fn bad_usage_names_the_problem() {
     assert!(err(&["paint"]).contains("unknown subcommand"));
     assert!(err(&["sheet", "x.bvh"]).contains("--out"));
     assert!(err(&["dataset", "--out", "/tmp/x"]).contains("at least one CLIP"));
+    let walk = data("humanoid3d_walk.txt");
+    let e = err(&[
+        "dataset",
+        walk.to_str().unwrap(),
+        "--upright-past",
+        "200",
+        "--out",
+        "/tmp/egopose_never_ds",
+    ]);
+    assert!(e.contains("--upright-past 200"), "{e}");
     assert!(err(&["sheet", "--side", "3", "x.bvh", "--out", "a.png"]).contains("--side"));
     let missing = err(&["sheet", "no_such.bvh", "--out", "/tmp/egopose_never.png"]);
     assert!(missing.contains("no_such.bvh"), "{missing}");

@@ -39,7 +39,7 @@ usage: egopose render <sheet|compare|dataset> [options]
       through the same calibration (nominal subject, clean sensor).
   render dataset CLIP... --out DIR [--seed N] [--frames-per-clip K] [--variants V]
                  [--side S] [--calib FILE] [--threads T] [--val F] [--test F]
-                 [--mix-limbs F [--held-out SPLIT]] [--desks F] [--body B]
+                 [--mix-limbs F [--held-out SPLIT]] [--desks F] [--body B] [--upright-past DEG]
       the local model's training set (docs/dataset.md): one shard per clip and variant;
       shards already complete are kept, so an interrupted run resumes. --mix-limbs F takes
       limbs from other training clips' frames in a share F of the training frames (new
@@ -49,6 +49,9 @@ usage: egopose render <sheet|compare|dataset> [options]
       that room objects hide the legs (visibility code 3).
       --body mesh draws the skinned MakeHuman body instead of capsules (meta.json and
       dataset.json then say body makehuman-hm08).
+      --upright-past DEG (a diagnostic) turns each frame whose body is more than DEG from
+      upright upright about its hips, camera and all: the same body and labels in a room
+      the right way up (the labels' tilt, tilt_labels.py, stays the recorded one).
 
   render bench CLIP [--frames N] [--threads T] [--seed N] [--side S]
       renders N frames (default 400) of CLIP on T threads (default 1), each with its own
@@ -460,6 +463,7 @@ pub fn dataset_cmd(args: Vec<OsString>) -> anyhow::Result<()> {
             Long("test") => cfg.test_fraction = p.value()?.parse()?,
             Long("mix-limbs") => cfg.mix_limbs = p.value()?.parse()?,
             Long("desks") => cfg.desks = p.value()?.parse()?,
+            Long("upright-past") => cfg.upright_past_deg = Some(p.value()?.parse()?),
             Long("held-out") => held_out_file = Some(PathBuf::from(p.value()?)),
             Short('h') | Long("help") => {
                 print!("{HELP}");

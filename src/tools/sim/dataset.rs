@@ -74,6 +74,12 @@ pub struct DatasetConfig {
     pub desks: f32,
     /// Draw the body as the skinned MakeHuman mesh ([`super::mesh`]) instead of capsules.
     pub body_mesh: bool,
+    /// A diagnostic (issue 17/18: is the CNN's error on upside-down bodies the body or the
+    /// room?): a frame whose body is more than this many degrees from upright is rotated
+    /// upright about its hips, the camera with it ([`upright`]), so that the camera sees the
+    /// same body, the same labels, in a room the right way up. `None` (the default): as
+    /// recorded.
+    pub upright_past_deg: Option<f32>,
 }
 
 impl Default for DatasetConfig {
@@ -90,6 +96,7 @@ impl Default for DatasetConfig {
             mix_limbs: 0.0,
             desks: 0.0,
             body_mesh: false,
+            upright_past_deg: None,
         }
     }
 }
@@ -229,7 +236,59 @@ fn meta_json(
     if cfg.body_mesh {
         meta["body"] = serde_json::json!(BODY_MESH_NAME);
     }
+    if let Some(deg) = cfg.upright_past_deg {
+        meta["upright_past_deg"] = serde_json::json!(deg);
+    }
     meta
+}
+
+/// The body's tilt from upright (degrees): the hip-to-neck vector of world joints `j` (z up)
+/// against up; 0 standing, 90 lying, 180 upside down (as `models/train/tilt_labels.py`).
+pub fn tilt_deg(j: &[[f32; 3]; NUM_JOINTS]) -> f64 {
+    let (neck, hips) = body_axis(j);
+    let up = neck - hips;
+    (up.z / up.length()).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// The neck and the hips' centre, world frame (f64).
+fn body_axis(j: &[[f32; 3]; NUM_JOINTS]) -> (glam::DVec3, glam::DVec3) {
+    use crate::skeleton::Joint;
+    let p = |k: Joint| glam::Vec3::from(j[k as usize]).as_dvec3();
+    (p(Joint::Neck), (p(Joint::RHip) + p(Joint::LHip)) / 2.0)
+}
+
+/// A frame's body and camera rotated together about the hips' centre so that the hip-to-neck
+/// vector points up (the shortest rotation), then moved vertically so that the lowest joint is
+/// as high as before (hands on the floor become feet on it; a body in the air stays in the
+/// air). The camera-frame joints are unchanged (to rounding): only the world around the body,
+/// the room, the floor and the light, turns. `None` when the body is within `past_deg` of
+/// upright, or its hip-to-neck vector is degenerate.
+pub fn upright(
+    j: &[[f32; 3]; NUM_JOINTS],
+    cam: &crate::tools::mocap::rig::RigidPose,
+    past_deg: f32,
+) -> Option<([[f32; 3]; NUM_JOINTS], crate::tools::mocap::rig::RigidPose)> {
+    use glam::{DQuat, DVec3};
+    let (neck, hips) = body_axis(j);
+    let axis = (neck - hips).try_normalize()?;
+    if tilt_deg(j) <= past_deg as f64 {
+        return None;
+    }
+    // from_rotation_arc handles the antiparallel case (a body exactly upside down).
+    let r = DQuat::from_rotation_arc(axis, DVec3::Z);
+    let turn = |p: DVec3| hips + r * (p - hips);
+    let low = |js: &[[f32; 3]; NUM_JOINTS]| js.iter().map(|p| p[2]).fold(f32::INFINITY, f32::min);
+    let mut out = j.map(|p| turn(glam::Vec3::from(p).as_dvec3()).as_vec3().to_array());
+    let lift = low(j) - low(&out);
+    for p in out.iter_mut() {
+        p[2] += lift;
+    }
+    let mut cam2 = crate::tools::mocap::rig::RigidPose {
+        rotation: (r * cam.rotation).normalize(),
+        translation: turn(cam.translation),
+    };
+    cam2.translation.z += lift as f64;
+    Some((out, cam2))
 }
 
 /// Renders and writes one shard of `clip` (variant `variant`) under `out`, unless a complete
@@ -306,6 +365,11 @@ pub fn write_shard(
                 {
                     let fr = &clip.frames[f];
                     let (mut joints, mut cam) = (fr.joints_world, fr.t_world_cam);
+                    if let Some((j, c)) =
+                        cfg.upright_past_deg.and_then(|d| upright(&joints, &cam, d))
+                    {
+                        (joints, cam) = (j, c);
+                    }
                     if let Some(m) = pool.and_then(|p| {
                         p.mix(
                             &joints,
@@ -438,6 +502,11 @@ pub fn write_dataset(
             cfg.mix_limbs
         );
     }
+    if let Some(d) = cfg.upright_past_deg
+        && !(0.0..=180.0).contains(&d)
+    {
+        anyhow::bail!("--upright-past {d} must be an angle between 0 and 180 degrees");
+    }
     if !(0.0..=1.0).contains(&cfg.desks) {
         anyhow::bail!("desks fraction {} must be between 0 and 1", cfg.desks);
     }
@@ -531,6 +600,49 @@ pub fn write_dataset(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn upright_turns_the_world_not_the_body_the_camera_sees() {
+        use crate::tools::mocap::rig::RigidPose;
+        use glam::{DQuat, DVec3, Vec3};
+        // A standing body (mean3D-like proportions) and a camera at its head, then the same
+        // turned 160 deg about a horizontal axis through the feet: a handstand-like frame.
+        let mut stand = [[0.0f32; 3]; NUM_JOINTS];
+        for (k, p) in stand.iter_mut().enumerate() {
+            let side = if k < 7 { (k % 3) as f32 * 0.1 } else { -0.1 };
+            *p = [side, 0.05 * (k % 2) as f32, 1.5 - 0.1 * k as f32];
+        }
+        let cam = RigidPose {
+            rotation: DQuat::from_rotation_x(2.8),
+            translation: DVec3::new(0.0, 0.1, 1.7),
+        };
+        let flip = DQuat::from_rotation_y(160f64.to_radians());
+        let turn = |p: DVec3| flip * p + DVec3::new(0.0, 0.0, 1.8);
+        let hand = stand.map(|p| turn(Vec3::from(p).as_dvec3()).as_vec3().to_array());
+        let hand_cam = RigidPose {
+            rotation: flip * cam.rotation,
+            translation: turn(cam.translation),
+        };
+        let t = tilt_deg(&hand);
+        assert!(t > 150.0 && tilt_deg(&stand) < 20.0, "{t}");
+        assert!(upright(&hand, &hand_cam, t as f32 + 1.0).is_none());
+        assert!(upright(&stand, &cam, 20.0).is_none());
+
+        let (j, c) = upright(&hand, &hand_cam, 90.0).unwrap();
+        assert!(tilt_deg(&j) < 0.01, "{}", tilt_deg(&j));
+        // The camera sees the same body.
+        let inv = (c.inverse(), hand_cam.inverse());
+        for (a, b) in j.iter().zip(&hand) {
+            let (pa, pb) = (
+                inv.0.apply(Vec3::from(*a).as_dvec3()),
+                inv.1.apply(Vec3::from(*b).as_dvec3()),
+            );
+            assert!((pa - pb).length() < 1e-5, "{pa} {pb}");
+        }
+        // The lowest joint stays as high as it was.
+        let low = |js: &[[f32; 3]; NUM_JOINTS]| js.iter().map(|p| p[2]).fold(f32::MAX, f32::min);
+        assert!((low(&j) - low(&hand)).abs() < 1e-5);
+    }
 
     #[test]
     fn frame_indices_spread_and_cover() {
