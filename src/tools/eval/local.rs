@@ -474,14 +474,12 @@ pub const TILT_BANDS: [(f32, f32); 5] = [
 ];
 
 /// The name of the [`TILT_BANDS`] band that holds `deg` (sorting by name keeps the bands in
-/// order).
+/// order), or `unknown tilt` for a label that is not an angle (NaN: a degenerate body).
 fn tilt_band(deg: f32) -> String {
-    let (lo, hi) = TILT_BANDS
-        .iter()
-        .copied()
-        .find(|&(lo, hi)| deg >= lo && deg < hi)
-        .unwrap_or(TILT_BANDS[TILT_BANDS.len() - 1]);
-    format!("{:03.0}-{:03.0} deg", lo, hi.min(180.0))
+    match TILT_BANDS.iter().find(|&&(lo, hi)| deg >= lo && deg < hi) {
+        Some(&(lo, hi)) => format!("{:03.0}-{:03.0} deg", lo, hi.min(180.0)),
+        None => "unknown tilt".into(),
+    }
 }
 
 struct Predictions {
@@ -838,6 +836,8 @@ mod tests {
         assert_eq!(tilt_band(20.0), "020-045 deg");
         assert_eq!(tilt_band(90.0), "090-135 deg");
         assert_eq!(tilt_band(180.0), "135-180 deg");
+        assert_eq!(tilt_band(f32::NAN), "unknown tilt");
+        assert_eq!(tilt_band(-1.0), "unknown tilt");
         // The names sort in band order, so the report's BTreeMap lists them upright first.
         let mut names: Vec<String> = [170.0, 5.0, 100.0, 50.0, 30.0].map(tilt_band).into();
         names.sort();
