@@ -435,13 +435,14 @@ def train(args):
             f"train joints visible")
     draw_p = None
     if args.tilt_oversample != 1.0:
-        # issue 18 item 1: frames with the body past 90 deg from upright (cartwheels,
+        # issue 18 item 1: frames with the body past tilt_past deg from upright (90: cartwheels,
         # handstands, lying) are drawn tilt_oversample times as often as the others
         tilt = load_tilt(args.data, "train")
-        w = np.where(tilt >= 90.0, args.tilt_oversample, 1.0)
+        far = tilt >= args.tilt_past
+        w = np.where(far, args.tilt_oversample, 1.0)
         draw_p = w / w.sum()
-        log(f"{(tilt >= 90.0).mean() * 100:.1f} % of the train frames past 90 deg, drawn "
-            f"{args.tilt_oversample}x as often: {draw_p[tilt >= 90.0].sum() * 100:.1f} % of draws")
+        log(f"{far.mean() * 100:.1f} % of the train frames past {args.tilt_past} deg, drawn "
+            f"{args.tilt_oversample}x as often: {draw_p[far].sum() * 100:.1f} % of draws")
     sched = optax.warmup_cosine_decay_schedule(0.0, args.lr, min(300, args.steps // 20), args.steps,
                                                args.lr * 0.02)
     opt = optax.adam(sched)
@@ -456,6 +457,8 @@ def train(args):
         cfg["vis_weight"] = args.vis_weight
     if args.tilt_oversample != 1.0:  # (likewise)
         cfg["tilt_oversample"] = args.tilt_oversample
+        if args.tilt_past != 90.0:  # (likewise)
+            cfg["tilt_past"] = args.tilt_past
     ckpt = os.path.join(args.run, "ckpt.pkl")
     base, base_command = None, ""
     if args.init and args.init.endswith(".onnx"):
@@ -1148,6 +1151,8 @@ def main():
     t.add_argument("--tilt-oversample", type=float, default=1.0,
                    help="draw training frames with the body past 90 deg from upright this many "
                         "times as often (needs tilt_deg.npy: models/train/tilt_labels.py)")
+    t.add_argument("--tilt-past", type=float, default=90.0,
+                   help="the tilt (deg) past which --tilt-oversample applies")
     t.add_argument("--log-every", type=int, default=50)
     t.add_argument("--ckpt-every", type=int, default=500)
     e = sub.add_parser("export")
