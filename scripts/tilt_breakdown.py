@@ -28,15 +28,12 @@ sys.path.insert(0, os.path.join(ROOT, "models", "train"))
 from fit_confidence import procrustes_residuals  # noqa: E402  (one Umeyama)
 from gain_breakdown import read, retarget  # noqa: E402  (one pose-CSV reader, one re-target)
 from report_table import det_tag  # noqa: E402  (the fitted detector's cache tag)
-
-BINS = [(0, 20), (20, 45), (45, 90), (90, 135), (135, 181)]
-NECK, RHIP, LHIP = 0, 7, 11  # skeleton::Joint
+from tilt_labels import BINS, tilt_deg as tilt_many  # noqa: E402  (one tilt, one set of bands)
 
 
 def tilt_deg(g):
     """The angle (degrees) between the hip-to-neck vector of world joints `g` and world up (+z)."""
-    up = g[NECK] - (g[RHIP] + g[LHIP]) / 2
-    return float(np.degrees(np.arccos(np.clip(up[2] / np.linalg.norm(up), -1, 1))))
+    return float(tilt_many(g[None])[0])
 
 
 def main():

@@ -24,6 +24,9 @@ import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 NECK, RHIP, LHIP = 0, 7, 11  # skeleton::Joint
+# Tilt bands (deg, lower bound included), as `egopose local eval` (TILT_BANDS) and
+# scripts/tilt_breakdown.py report them: upright, leaning, lying, past lying, upside down.
+BINS = [(0, 20), (20, 45), (45, 90), (90, 135), (135, 181)]
 
 
 def tilt_deg(world):
@@ -31,6 +34,11 @@ def tilt_deg(world):
     up = world[:, NECK] - (world[:, RHIP] + world[:, LHIP]) / 2
     c = up[:, 2] / np.linalg.norm(up, axis=1)
     return np.degrees(np.arccos(np.clip(c, -1.0, 1.0))).astype(np.float32)
+
+
+def band_counts(t):
+    """Frames of tilts `t` per band of BINS."""
+    return np.histogram(t, [lo for lo, _ in BINS] + [BINS[-1][1]])[0]
 
 
 def import_world(egopose, path, tmp):
@@ -66,7 +74,7 @@ def main():
     for s in shards:
         by_clip.setdefault(s["clip"], []).append(s)
     done = kept = 0
-    hist = np.zeros(4, np.int64)
+    hist = np.zeros(len(BINS), np.int64)
     with tempfile.TemporaryDirectory() as tmp:
         for i, (clip, ss) in enumerate(sorted(by_clip.items())):
             todo = []
@@ -75,7 +83,7 @@ def main():
                 lab = os.path.join(d, "tilt_deg.npy")
                 if os.path.exists(lab) and len(np.load(lab)) == s["frames"]:
                     kept += 1
-                    hist += np.histogram(np.load(lab), [0, 45, 90, 135, 181])[0]
+                    hist += band_counts(np.load(lab))
                 else:
                     todo.append((s, d, lab))
             if todo:
@@ -92,12 +100,13 @@ def main():
                     t = tilt[fi]
                     np.save(lab + ".tmp.npy", t)
                     os.replace(lab + ".tmp.npy", lab)
-                    hist += np.histogram(t, [0, 45, 90, 135, 181])[0]
+                    hist += band_counts(t)
                     done += 1
             print(f"[{i + 1}/{len(by_clip)}] {clip}", file=sys.stderr, flush=True)
     n = hist.sum()
-    print(f"{done} shards labelled, {kept} kept; frames by tilt 0-45 / 45-90 / 90-135 / 135-180 "
-          f"deg: " + " / ".join(f"{h} ({100 * h / n:.1f} %)" for h in hist))
+    bands = " / ".join(f"{lo}-{min(hi, 180)}" for lo, hi in BINS)
+    print(f"{done} shards labelled, {kept} kept; frames by tilt {bands} deg: "
+          + " / ".join(f"{h} ({100 * h / n:.1f} %)" for h in hist))
 
 
 if __name__ == "__main__":

@@ -30,12 +30,13 @@
 //! `u < test + val`, else train.
 use super::clip_id;
 use super::mesh::BodyMesh;
-use super::mix::LimbPool;
+use super::mix::{LimbPool, lowest_z};
 use super::occluder::desk;
 use super::render::{FrameLabels, Renderer};
 use super::scene::Scene;
 use crate::camera::Calibration;
 use crate::skeleton::{NAMES, NUM_JOINTS};
+use crate::tools::mocap::rig::RigidPose;
 use crate::tools::mocap::{Clip, ImportOptions, import_path};
 use crate::tools::npy::{self, Dtype};
 use std::path::{Path, PathBuf};
@@ -246,7 +247,11 @@ fn meta_json(
 /// against up; 0 standing, 90 lying, 180 upside down (as `models/train/tilt_labels.py`).
 pub fn tilt_deg(j: &[[f32; 3]; NUM_JOINTS]) -> f64 {
     let (neck, hips) = body_axis(j);
-    let up = neck - hips;
+    tilt_of(neck - hips)
+}
+
+/// The angle (degrees) between `up` (not necessarily unit) and world up.
+fn tilt_of(up: glam::DVec3) -> f64 {
     (up.z / up.length()).clamp(-1.0, 1.0).acos().to_degrees()
 }
 
@@ -259,36 +264,32 @@ fn body_axis(j: &[[f32; 3]; NUM_JOINTS]) -> (glam::DVec3, glam::DVec3) {
 
 /// A frame's body and camera rotated together about the hips' centre so that the hip-to-neck
 /// vector points up (the shortest rotation), then moved vertically so that the lowest joint is
-/// as high as before (hands on the floor become feet on it; a body in the air stays in the
-/// air). The camera-frame joints are unchanged (to rounding): only the world around the body,
-/// the room, the floor and the light, turns. `None` when the body is within `past_deg` of
-/// upright, or its hip-to-neck vector is degenerate.
+/// as high as before, as limb mixing does (hands on the floor become feet on it; a body in the
+/// air stays in the air). The camera-frame joints are unchanged (to rounding): only the world
+/// around the body, the room, the floor and the light, turns. `None` when the body is within
+/// `past_deg` of upright, or its hip-to-neck vector is degenerate.
 pub fn upright(
     j: &[[f32; 3]; NUM_JOINTS],
-    cam: &crate::tools::mocap::rig::RigidPose,
+    cam: &RigidPose,
     past_deg: f32,
-) -> Option<([[f32; 3]; NUM_JOINTS], crate::tools::mocap::rig::RigidPose)> {
-    use glam::{DQuat, DVec3};
+) -> Option<([[f32; 3]; NUM_JOINTS], RigidPose)> {
+    use glam::{DQuat, DVec3, Vec3};
     let (neck, hips) = body_axis(j);
     let axis = (neck - hips).try_normalize()?;
-    if tilt_deg(j) <= past_deg as f64 {
+    if tilt_of(neck - hips) <= past_deg as f64 {
         return None;
     }
     // from_rotation_arc handles the antiparallel case (a body exactly upside down).
     let r = DQuat::from_rotation_arc(axis, DVec3::Z);
     let turn = |p: DVec3| hips + r * (p - hips);
-    let low = |js: &[[f32; 3]; NUM_JOINTS]| js.iter().map(|p| p[2]).fold(f32::INFINITY, f32::min);
-    let mut out = j.map(|p| turn(glam::Vec3::from(p).as_dvec3()).as_vec3().to_array());
-    let lift = low(j) - low(&out);
-    for p in out.iter_mut() {
-        p[2] += lift;
-    }
-    let mut cam2 = crate::tools::mocap::rig::RigidPose {
+    let before = j.map(Vec3::from);
+    let turned = before.map(|p| turn(p.as_dvec3()).as_vec3());
+    let lift = lowest_z(&before) - lowest_z(&turned);
+    let cam = RigidPose {
         rotation: (r * cam.rotation).normalize(),
-        translation: turn(cam.translation),
+        translation: turn(cam.translation) + DVec3::Z * lift as f64,
     };
-    cam2.translation.z += lift as f64;
-    Some((out, cam2))
+    Some((turned.map(|p| [p.x, p.y, p.z + lift]), cam))
 }
 
 /// Renders and writes one shard of `clip` (variant `variant`) under `out`, unless a complete
@@ -603,7 +604,6 @@ mod tests {
 
     #[test]
     fn upright_turns_the_world_not_the_body_the_camera_sees() {
-        use crate::tools::mocap::rig::RigidPose;
         use glam::{DQuat, DVec3, Vec3};
         // A standing body (mean3D-like proportions) and a camera at its head, then the same
         // turned 160 deg about a horizontal axis through the feet: a handstand-like frame.

@@ -210,7 +210,8 @@ fn put_limb(j: &mut [Vec3; NUM_JOINTS], lengths: &[f32; 3], frame: Mat3, limb: u
     }
 }
 
-fn lowest_z(j: &[Vec3; NUM_JOINTS]) -> f32 {
+/// The height of the lowest joint (world z), which mixing and [`super::dataset::upright`] keep.
+pub(super) fn lowest_z(j: &[Vec3; NUM_JOINTS]) -> f32 {
     j.iter().map(|p| p.z).fold(f32::INFINITY, f32::min)
 }
 
