@@ -52,6 +52,10 @@ pub const INPUT_LEN: usize = INPUT_SIDE * INPUT_SIDE;
 /// Most source pixels one output sample reads per axis.
 pub const MAX_TAPS: usize = 8;
 
+/// Source columns one output row of the sensor geometry reads, at most: `S` samples `k < MAX_TAPS`
+/// apart, each reading at most `MAX_TAPS` (the resampler's stack line, 8 KiB).
+const LINE_LEN: usize = INPUT_SIDE * MAX_TAPS;
+
 /// Which geometry a frame was read in (see the module doc).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Geometry {
@@ -255,29 +259,45 @@ impl Preprocessor {
         }
     }
 
-    /// Sensor geometry: separable area average (module doc).
+    /// Sensor geometry: separable area average (module doc), in two passes per output row.
+    /// First the row taps over every source column the row's samples read (contiguous, so the
+    /// loop vectorises), into a stack line of at most [`LINE_LEN`] values; then each sample's
+    /// column taps over that line. That is about 1 + 1/k reads per source pixel instead of the
+    /// k² multiply-adds per sample of the direct double sum, in a different summation order
+    /// (results agree to float rounding; a unit test compares the two).
     fn resample<const STEP: usize>(&self, frame: &Frame<'_>, out: &mut [f32; INPUT_LEN]) {
         let stride = frame.stride() as usize;
+        let data = frame.data();
+        let mut line_buf = [0.0f32; LINE_LEN];
         for (row, line) in out.chunks_exact_mut(INPUT_SIDE).enumerate() {
             let (a, b) = (self.spans[row].0 as usize, self.spans[row].1 as usize);
             line[..a].fill(0.0);
             line[b..].fill(0.0);
+            if a >= b {
+                continue;
+            }
+            // Source columns [x0, x1) that samples a..b read.
+            let cols = &self.cols[a..b];
+            let x0 = cols.iter().map(|t| t.first as usize).min().unwrap_or(0);
+            let x1 = cols
+                .iter()
+                .map(|t| (t.first + t.len) as usize)
+                .max()
+                .unwrap_or(x0);
+            let v = &mut line_buf[..x1 - x0];
+            v.fill(0.0);
             let rt = &self.rows[row];
-            let y0 = rt.first as usize;
-            for (col, o) in line[a..b].iter_mut().enumerate() {
-                let ct = &self.cols[a + col];
-                let x0 = ct.first as usize * STEP;
-                let mut acc = 0.0f32;
-                for (i, wy) in rt.w[..rt.len as usize].iter().enumerate() {
-                    let start = (y0 + i) * stride + x0;
-                    let src = &frame.data()[start..start + ct.len as usize * STEP];
-                    let mut s = 0.0f32;
-                    for (wx, px) in ct.w.iter().zip(src.iter().step_by(STEP)) {
-                        s += wx * *px as f32;
-                    }
-                    acc += wy * s;
+            for (i, wy) in rt.w[..rt.len as usize].iter().enumerate() {
+                let start = (rt.first as usize + i) * stride + x0 * STEP;
+                let src = &data[start..start + (v.len() - 1) * STEP + 1];
+                for (acc, px) in v.iter_mut().zip(src.iter().step_by(STEP)) {
+                    *acc += wy * *px as f32;
                 }
-                *o = acc;
+            }
+            for (o, ct) in line[a..b].iter_mut().zip(cols) {
+                let at = ct.first as usize - x0;
+                let taps = &v[at..at + ct.len as usize];
+                *o = ct.w.iter().zip(taps).map(|(w, x)| w * x).sum();
             }
         }
     }
@@ -331,5 +351,57 @@ mod tests {
         assert!(taps(50.0, 6.9, 200, 1.0).is_some());
         assert!(taps(50.5, 7.5, 200, 1.0).is_some_and(|t| t.len == 8));
         assert!(taps(50.5, 8.5, 200, 1.0).is_none());
+    }
+
+    /// The two-pass resampler gives the direct double sum of the module doc (row taps times
+    /// column taps over the source) on a noisy sensor frame, GREY8 and YUYV, to float rounding.
+    #[test]
+    fn two_passes_equal_the_direct_area_average() {
+        let calib = Calibration::default_egowholemocap();
+        let pre = Preprocessor::new(&calib).unwrap();
+        let (w, h) = (calib.width() as usize, calib.height() as usize);
+        let mut seed = 12345u32;
+        let grey: Vec<u8> = (0..w * h)
+            .map(|_| {
+                seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                (seed >> 24) as u8
+            })
+            .collect();
+        let mut yuyv = vec![0u8; 2 * w * h];
+        for (i, &g) in grey.iter().enumerate() {
+            yuyv[2 * i] = g;
+            yuyv[2 * i + 1] = 255 - g;
+        }
+        let mut direct = vec![0.0f32; INPUT_LEN];
+        for row in 0..INPUT_SIDE {
+            let (rt, (a, b)) = (&pre.rows[row], pre.spans[row]);
+            for col in a as usize..b as usize {
+                let ct = &pre.cols[col];
+                let mut acc = 0.0f64;
+                for i in 0..rt.len as usize {
+                    for j in 0..ct.len as usize {
+                        let px = grey[(rt.first as usize + i) * w + ct.first as usize + j];
+                        acc += rt.w[i] as f64 * ct.w[j] as f64 * px as f64;
+                    }
+                }
+                direct[row * INPUT_SIDE + col] = acc as f32;
+            }
+        }
+        for (format, data, stride) in [
+            (PixelFormat::Grey8, &grey, w),
+            (PixelFormat::Yuyv, &yuyv, 2 * w),
+        ] {
+            let frame =
+                Frame::new_checked(0, 0, w as u32, h as u32, stride as u32, format, data).unwrap();
+            let mut out = Box::new([0.0f32; INPUT_LEN]);
+            assert_eq!(pre.run(&frame, &mut out), Ok(Geometry::Sensor));
+            let worst = out
+                .iter()
+                .zip(&direct)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f32, f32::max);
+            assert!(worst < 1e-6, "{format:?}: worst {worst}");
+            assert!(out.iter().any(|&v| v > 0.3), "{format:?}: an empty input");
+        }
     }
 }
