@@ -95,9 +95,70 @@ LAYERS = [
 VIS_LAYER = ("head_vis", 16, J, 1, 1, 64)
 
 
-def macs(vis=False):
-    layers = LAYERS + [VIS_LAYER] if vis else LAYERS
-    return sum(side * side * k * k * ci * co for _, ci, co, k, _, side in layers)
+# Narrower high-resolution ends (issue 18 item 4). At 64 x 64, tract's im2col + GEMM runs at
+# 16-25 GMAC/s against 40-50 at 16-32 px (examples/tract_profile.rs), so the first candidates
+# thin that stage. The contract (1 x 1 x 256 x 256 in, 15 heatmaps at 64 x 64, 15 depths) and the
+# graph's topology are unchanged; only stem1, down32, lat32 and d64 change shape.
+#   narrow64: the 64 x 64 stage holds 16 channels instead of 32 (stem1 16 -> 16, lat32 48 -> 16,
+#             d64 16 -> 16, still 3x3);
+#   lean64:   narrow64 with d64 a 1x1 conv: the heatmaps are then a pointwise function of the
+#             nearest-upsampled 32 x 32 features and the stem's skip.
+# Timed with weights derived from the shipped model (scripts/runtime_bench.py --models, 3 rounds,
+# the Xeon of stop 31), f32, tract / onnxruntime: v1 5.35 / 2.44 ms, narrow64 4.83 / 2.21 ms,
+# lean64 4.21-4.24 / 1.99-2.04 ms. A bilinear last upsampling (to give lean64's 1x1 end sub-cell
+# detail) costs tract 0.77 ms, more than the 3x3 it would replace. Fine-tuned from the shipped
+# model (models/train/README.md, "Narrower high-resolution ends"), lean64 lost 1.5 px of median
+# 2D error on validation; narrow64 is the one measured further.
+NARROW64 = {"stem1": (16, 16, 3), "down32": (16, 48, 3), "lat32": (48, 16, 1), "d64": (16, 16, 3)}
+LEAN64 = dict(NARROW64, d64=(16, 16, 1))
+
+
+def _reshape(changes):
+    return [(n, *changes[n], s, side) if n in changes else (n, ci, co, k, s, side)
+            for n, ci, co, k, s, side in LAYERS]
+
+
+ARCHS = {"v1": LAYERS, "narrow64": _reshape(NARROW64), "lean64": _reshape(LEAN64)}
+SIDE = {n: side for n, _, _, _, _, side in LAYERS + [VIS_LAYER]}
+
+
+def macs(p):
+    """Multiply-accumulates per frame of the network whose parameters are `p` (any arch, with or
+    without the visibility head): each conv's weight count times its output pixels."""
+    return int(sum(SIDE[k[:-2]] ** 2 * np.asarray(v).size for k, v in p.items() if k.endswith(".w")))
+
+
+def arch_of(p):
+    """The name in ARCHS whose layer shapes `p` has, or None."""
+    for name, layers in ARCHS.items():
+        if all(np.shape(p.get(n + ".w")) == (co, ci, k, k) for n, ci, co, k, _, _ in layers):
+            return name
+    return None
+
+
+def to_arch(p, arch):
+    """Parameters of another arch, derived from `p` (a v1 model), for a fine-tuning start.
+    v1 -> narrow64 or lean64 keeps, of stem1's 32 output channels, the 16 whose outgoing weights
+    (into down32 and d64) have the largest norm, with the same 16 of lat32 (they add into the same
+    skip); lean64 keeps d64's centre tap. Not the same function, which the fine-tune then
+    recovers."""
+    src = arch_of(p)
+    if src == arch:
+        return p
+    if src != "v1" or arch not in ("narrow64", "lean64"):
+        sys.exit(f"no derivation from arch {src} to {arch}")
+    p = {k: np.asarray(v) for k, v in p.items()}
+    out_norm = (p["down32.w"] ** 2).sum(axis=(0, 2, 3)) + (p["d64.w"] ** 2).sum(axis=(0, 2, 3))
+    keep = np.sort(np.argsort(-out_norm)[:16])
+    q = dict(p)
+    q["stem1.w"], q["stem1.b"] = p["stem1.w"][keep], p["stem1.b"][keep]
+    q["lat32.w"], q["lat32.b"] = p["lat32.w"][keep], p["lat32.b"][keep]
+    q["down32.w"] = p["down32.w"][:, keep]
+    q["d64.w"] = p["d64.w"][:, keep]
+    if arch == "lean64":
+        q["d64.w"] = q["d64.w"][:, :, 1:2, 1:2]
+    assert arch_of(q) == arch
+    return q
 
 
 def init_vis(p, seed):
@@ -111,10 +172,10 @@ def init_vis(p, seed):
     return p
 
 
-def init_params(seed):
+def init_params(seed, arch="v1"):
     rng = np.random.default_rng([seed, 7])
     p = {}
-    for n, ci, co, k, s, _ in LAYERS:
+    for n, ci, co, k, s, _ in ARCHS[arch]:
         std = np.sqrt(2.0 / (k * k * ci))
         if n.startswith("head"):
             std *= 0.3
@@ -417,7 +478,9 @@ def train(args):
     xv, uvv, depv, _ = load_split(args.data, "val", stride=4)
     n = x.shape[0]
     vis_on = args.vis_weight > 0
-    log(f"{n} train frames, {xv.shape[0]} val frames (every 4th); {macs(vis_on) / 1e9:.3f} GMAC/frame")
+    n_macs = macs(init_vis(init_params(0, args.arch), 0) if vis_on else init_params(0, args.arch))
+    log(f"{n} train frames, {xv.shape[0]} val frames (every 4th); arch {args.arch}, "
+        f"{n_macs / 1e9:.3f} GMAC/frame")
     amp_all = None
     if args.hidden_peak != 1.0:
         # issue 18 item 5: a hidden joint's target peak is lower, so the peak (the confidence
@@ -447,8 +510,10 @@ def train(args):
                                                args.lr * 0.02)
     opt = optax.adam(sched)
     cfg = dict(data=os.path.abspath(args.data), steps=args.steps, seed=args.seed, batch=args.batch,
-               lr=args.lr, n_train=int(n), macs=macs(vis_on), depth_weight=args.depth_weight,
+               lr=args.lr, n_train=int(n), macs=n_macs, depth_weight=args.depth_weight,
                init=args.init and os.path.abspath(args.init), mirror=args.mirror)
+    if args.arch != "v1":  # (absent for v1, so runs saved before the option still resume)
+        cfg["arch"] = args.arch
     if args.roll:  # (absent when off, so runs saved before the option still resume)
         cfg["roll"] = args.roll
     if args.hidden_peak != 1.0:  # (likewise)
@@ -482,6 +547,9 @@ def train(args):
         if args.init:
             # stage 2: start from another run's weights (fresh optimizer and schedule)
             init_p = base["params"]
+            if arch_of(init_p) != args.arch:
+                init_p = to_arch(init_p, args.arch)
+                log(f"{args.init} ({arch_of(base['params'])}) derived to arch {args.arch} (to_arch)")
             if vis_on and "head_vis.w" not in init_p:
                 init_p = init_vis(init_p, args.seed)
                 log("visibility head added, initialised at the prior")
@@ -489,7 +557,7 @@ def train(args):
             log(f"initialised from {args.init} (step {base['step']})")
 
         else:
-            init_p = init_params(args.seed)
+            init_p = init_params(args.seed, args.arch)
             params = jax.tree_util.tree_map(jnp.asarray, init_vis(init_p, args.seed) if vis_on else init_p)
         ostate = opt.init(params)
         step0, secs0, hist = 0, 0.0, []
@@ -670,7 +738,7 @@ def fit_vis(args):
                     + (f", desks in {ix['desks']['fraction']:.0%} of the frames" if ix.get("desks") else "") + ")")
     cfg = dict(data=os.path.abspath(args.data[0]), all_data=[os.path.abspath(d) for d in args.data],
                init=os.path.abspath(args.init), stride=args.stride, l2=args.l2, seed=0, batch=0,
-               n_train=int(n), macs=macs(True), fit="frozen network, visibility head by IRLS",
+               n_train=int(n), macs=macs(init_vis(p, 0)), fit="frozen network, visibility head by IRLS",
                head_fit=dict(sets=sets, frames=int(n), stride=args.stride,
                              network_data=base and base.get("data"), network_seed=base and base.get("seed")))
     command = (onnx_provenance(args.init) + "; python " + " ".join([RECIPE] + sys.argv[1:]))
@@ -709,10 +777,13 @@ def params_from_onnx(path):
     from onnx import numpy_helper
 
     inits = {t.name: numpy_helper.to_array(t) for t in onnx.load(path).graph.initializer}
-    want = init_params(0)
+    arch = arch_of(inits)
+    if arch is None:
+        shapes = {n: np.shape(inits.get(n + ".w")) for n, *_ in LAYERS}
+        sys.exit(f"{path}: its conv weights {shapes} match no arch of {sorted(ARCHS)}: not this network")
     p = {}
-    for k, v in want.items():
-        if k not in inits or inits[k].shape != v.shape or inits[k].dtype != np.float32:
+    for k, v in init_params(0, arch).items():
+        if inits[k].shape != v.shape or inits[k].dtype != np.float32:
             sys.exit(f"{path}: no float32 initializer {k} of shape {v.shape}: not this network")
         p[k] = inits[k]
     return p
@@ -1058,7 +1129,7 @@ def export_model(p, out, data, goldens, run=None):
                    ops_f32=ops_of(f32)[0], ops_int8=ops_of(i8)[0], opset=18,
                    int8_layout=QUANT_LAYOUT["s8"],
                    int8_output_steps=steps, ort_vs_jax_heatmap_max_abs=diff,
-                   ort_vs_jax_depth_max_abs=ddiff, macs=macs("head_vis.w" in p),
+                   ort_vs_jax_depth_max_abs=ddiff, macs=macs(p), arch=arch_of(p),
                    params=int(sum(v.size for v in p.values())))
     return summary, s32, s8
 
@@ -1136,6 +1207,9 @@ def main():
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--depth-weight", type=float, default=10.0, help="loss per metre of depth error")
+    t.add_argument("--arch", choices=sorted(ARCHS), default="v1",
+                   help="the network's layer shapes (ARCHS); an --init of another arch is derived "
+                        "to it (to_arch)")
     t.add_argument("--init", help="start from this run's weights, or from an f32 ONNX this script "
                    "exported (a further, fine-tuning stage)")
     t.add_argument("--mirror", action="store_true",
