@@ -107,8 +107,9 @@ VIS_LAYER = ("head_vis", 16, J, 1, 1, 64)
 # the Xeon of stop 31), f32, tract / onnxruntime: v1 5.35 / 2.44 ms, narrow64 4.83 / 2.21 ms,
 # lean64 4.21-4.24 / 1.99-2.04 ms. A bilinear last upsampling (to give lean64's 1x1 end sub-cell
 # detail) costs tract 0.77 ms, more than the 3x3 it would replace. Fine-tuned from the shipped
-# model (models/train/README.md, "Narrower high-resolution ends"), lean64 lost 1.5 px of median
-# 2D error on validation; narrow64 is the one measured further.
+# model (models/train/README.md, "Narrower high-resolution ends"), both lose on validation:
+# PA-MPJPE +3.6-3.7 mm (narrow64) and +7.6-7.8 mm (lean64, 1.5 px more median 2D error) against
+# the v1 controls, in both seeds. Kept as options so those runs can be reproduced.
 NARROW64 = {"stem1": (16, 16, 3), "down32": (16, 48, 3), "lat32": (48, 16, 1), "d64": (16, 16, 3)}
 LEAN64 = dict(NARROW64, d64=(16, 16, 1))
 
