@@ -479,7 +479,8 @@ def train(args):
     xv, uvv, depv, _ = load_split(args.data, "val", stride=4)
     n = x.shape[0]
     vis_on = args.vis_weight > 0
-    n_macs = macs(init_vis(init_params(0, args.arch), 0) if vis_on else init_params(0, args.arch))
+    shapes = init_params(0, args.arch)
+    n_macs = macs(init_vis(shapes, 0) if vis_on else shapes)
     log(f"{n} train frames, {xv.shape[0]} val frames (every 4th); arch {args.arch}, "
         f"{n_macs / 1e9:.3f} GMAC/frame")
     amp_all = None

@@ -148,6 +148,8 @@ pub struct Preprocessor {
     rows: [Taps; INPUT_SIDE],
     /// Inside columns `[start, end)` of each crop row.
     spans: [(u16, u16); INPUT_SIDE],
+    /// Source columns `[x0, x1)` that each crop row's inside samples read (the resampler's line).
+    lines: [(u32, u32); INPUT_SIDE],
 }
 
 impl Preprocessor {
@@ -184,12 +186,23 @@ impl Preprocessor {
                 *span = (a as u16, b as u16 + 1);
             }
         }
+        let mut lines = [(0u32, 0u32); INPUT_SIDE];
+        for (line, &(a, b)) in lines.iter_mut().zip(&spans) {
+            let inside = &cols[a as usize..b as usize];
+            if let (Some(x0), Some(x1)) = (
+                inside.iter().map(|t| t.first).min(),
+                inside.iter().map(|t| t.first + t.len).max(),
+            ) {
+                *line = (x0, x1);
+            }
+        }
         Ok(Preprocessor {
             sensor: (calib.width(), calib.height()),
             crop,
             cols,
             rows,
             spans,
+            lines,
         })
     }
 
@@ -260,8 +273,9 @@ impl Preprocessor {
     }
 
     /// Sensor geometry: separable area average (module doc), in two passes per output row.
-    /// First the row taps over every source column the row's samples read (contiguous, so the
-    /// loop vectorises), into a stack line of at most [`LINE_LEN`] values; then each sample's
+    /// First the row taps over every source column the row's samples read (the row's `lines`
+    /// range, found at start-up; contiguous, so the loop vectorises), into a stack line of at
+    /// most [`LINE_LEN`] values; then each sample's
     /// column taps over that line. That is about 1 + 1/k reads per source pixel instead of the
     /// k² multiply-adds per sample of the direct double sum, in a different summation order
     /// (results agree to float rounding; a unit test compares the two).
@@ -276,14 +290,7 @@ impl Preprocessor {
             if a >= b {
                 continue;
             }
-            // Source columns [x0, x1) that samples a..b read.
-            let cols = &self.cols[a..b];
-            let x0 = cols.iter().map(|t| t.first as usize).min().unwrap_or(0);
-            let x1 = cols
-                .iter()
-                .map(|t| (t.first + t.len) as usize)
-                .max()
-                .unwrap_or(x0);
+            let (x0, x1) = (self.lines[row].0 as usize, self.lines[row].1 as usize);
             let v = &mut line_buf[..x1 - x0];
             v.fill(0.0);
             let rt = &self.rows[row];
@@ -294,7 +301,7 @@ impl Preprocessor {
                     *acc += wy * *px as f32;
                 }
             }
-            for (o, ct) in line[a..b].iter_mut().zip(cols) {
+            for (o, ct) in line[a..b].iter_mut().zip(&self.cols[a..b]) {
                 let at = ct.first as usize - x0;
                 let taps = &v[at..at + ct.len as usize];
                 *o = ct.w.iter().zip(taps).map(|(w, x)| w * x).sum();
