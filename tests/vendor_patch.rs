@@ -4,6 +4,9 @@
 //! the build machine's CPU each one cost an SSE/AVX transition, and the int8 pose model ran 48x
 //! slower than f32. These tests fail if the build stops using the vendored copy, or if that
 //! copy's kernel template (after an update, say) has legacy-SSE vector instructions again.
+//!
+//! The copy also leaves out the AMX kernels, which read past the end of their packed B input
+//! (the int8 live run's SIGSEGV on an AMX Xeon); a test fails if a build links one in again.
 use std::path::Path;
 
 const KERNEL: &str = "vendor/tract-linalg/x86_64/fma/avx2_mmm_i32_8x8.S.j2";
@@ -78,4 +81,42 @@ fn the_build_uses_the_vendored_tract_linalg() {
     );
     let manifest = std::fs::read_to_string(root.join("Cargo.toml")).expect("Cargo.toml");
     assert!(manifest.contains("tract-linalg = { path = \"vendor/tract-linalg\" }"));
+}
+
+/// tract-linalg 0.23.10's AMX kernels (`avx512amx_mmm_i32_8x8`, `_16x16`, `avx512amx_mmm_f32_16x16`)
+/// load whole 64-K B tiles from panels padded only to 4 K (2 for bf16): for K % 64 != 0 the last
+/// load of the last panel reads up to 960 bytes past the buffer, a SIGSEGV whenever the page after
+/// it is unmapped (vendor/tract-linalg/PATCHES.md). The vendored build.rs does not assemble them;
+/// upstream's does wherever the assembler knows AMX, which is every current binutils, so this
+/// fails on any x86-64 build machine if the copy is replaced by an unpatched one.
+#[cfg(feature = "device")]
+#[test]
+fn no_amx_kernel_is_built() {
+    use tract_onnx::tract_core::internal::tract_linalg::mmm_routines;
+    let kernels: Vec<_> = mmm_routines::declared().map(|r| (r.make)()).collect();
+    assert!(
+        !kernels.is_empty(),
+        "tract-linalg declares no matmul kernels"
+    );
+    let amx: Vec<String> = kernels
+        .iter()
+        .filter(|k| k.built() && k.name().contains("amx") && !k.name().starts_with("apple"))
+        .map(|k| k.name().to_string())
+        .collect();
+    assert!(
+        amx.is_empty(),
+        "AMX kernels are built into tract-linalg: {amx:?}"
+    );
+    // The int8 path keeps its other x86 kernels (the patched AVX2 one at least).
+    #[cfg(target_arch = "x86_64")]
+    assert!(
+        kernels
+            .iter()
+            .any(|k| k.built() && k.name().starts_with("avx2_mmm_i32_8x8")),
+        "the AVX2 int8 kernel is not built: {:?}",
+        kernels
+            .iter()
+            .map(|k| k.name().to_string())
+            .collect::<Vec<_>>()
+    );
 }
