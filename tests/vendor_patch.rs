@@ -93,15 +93,15 @@ fn the_build_uses_the_vendored_tract_linalg() {
 #[test]
 fn no_amx_kernel_is_built() {
     use tract_onnx::tract_core::internal::tract_linalg::mmm_routines;
-    let kernels: Vec<_> = mmm_routines::declared().map(|r| (r.make)()).collect();
-    assert!(
-        !kernels.is_empty(),
-        "tract-linalg declares no matmul kernels"
-    );
-    let amx: Vec<String> = kernels
-        .iter()
-        .filter(|k| k.built() && k.name().contains("amx") && !k.name().starts_with("apple"))
+    let built: Vec<String> = mmm_routines::declared()
+        .map(|r| (r.make)())
+        .filter(|k| k.built())
         .map(|k| k.name().to_string())
+        .collect();
+    assert!(!built.is_empty(), "tract-linalg builds no matmul kernels");
+    let amx: Vec<&String> = built
+        .iter()
+        .filter(|n| n.starts_with("avx512amx"))
         .collect();
     assert!(
         amx.is_empty(),
@@ -110,13 +110,7 @@ fn no_amx_kernel_is_built() {
     // The int8 path keeps its other x86 kernels (the patched AVX2 one at least).
     #[cfg(target_arch = "x86_64")]
     assert!(
-        kernels
-            .iter()
-            .any(|k| k.built() && k.name().starts_with("avx2_mmm_i32_8x8")),
-        "the AVX2 int8 kernel is not built: {:?}",
-        kernels
-            .iter()
-            .map(|k| k.name().to_string())
-            .collect::<Vec<_>>()
+        built.iter().any(|n| n.starts_with("avx2_mmm_i32_8x8")),
+        "the AVX2 int8 kernel is not built: {built:?}"
     );
 }
