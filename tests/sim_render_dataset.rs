@@ -455,3 +455,69 @@ fn the_mesh_body_is_recorded_and_its_shards_resume() {
     std::fs::remove_dir_all(&a).unwrap();
     std::fs::remove_dir_all(&b).unwrap();
 }
+
+/// `module` (`render dataset --sensor module`): the shards say so, record each frame's
+/// exposure and gain, hold the plain set's labels (visibility included: the module changes the
+/// image, not what it shows) with different images, and resume like any other request.
+#[test]
+fn the_camera_module_keeps_the_labels_and_records_the_exposure() {
+    let clips = vec![data("humanoid3d_walk.txt"), data("cmu_135_03_daz_3s.bvh")];
+    let plain = DatasetConfig {
+        seed: 5,
+        side: 64,
+        frames_per_clip: 6,
+        variants: 1,
+        val_fraction: 0.0,
+        test_fraction: 0.0,
+        ..DatasetConfig::default()
+    };
+    let module = DatasetConfig {
+        module: true,
+        ..plain
+    };
+    let (a, b) = (tmp("module_plain"), tmp("module"));
+    run(&a, &plain, &clips);
+    run(&b, &module, &clips);
+    let index: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(b.join("dataset.json")).unwrap()).unwrap();
+    assert_eq!(index["sensor"], "module-v1", "{index}");
+    let mut changed = 0;
+    for shard in ["humanoid3d_walk_v0", "cmu_135_03_daz_3s_v0"] {
+        let meta: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(b.join(shard).join("meta.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(meta["sensor"], "module-v1");
+        assert!(meta["module"]["readout_s"].as_f64().unwrap() >= 0.0, "{meta}");
+        assert_same_geometry(&a, &b, shard);
+        assert_eq!(
+            npy(&a.join(shard).join("visibility.npy")),
+            npy(&b.join(shard).join("visibility.npy")),
+            "{shard}"
+        );
+        assert!(!a.join(shard).join("exposure.npy").exists());
+        let (header, e) = npy(&b.join(shard).join("exposure.npy"));
+        assert!(header.contains("(6, 2)"), "{header}");
+        for fr in e.chunks(8) {
+            let exposure = f32::from_le_bytes(fr[0..4].try_into().unwrap());
+            let gain = f32::from_le_bytes(fr[4..8].try_into().unwrap());
+            let max_e = meta["module"]["max_exposure_s"].as_f64().unwrap() as f32;
+            let max_g = meta["module"]["max_gain"].as_f64().unwrap() as f32;
+            assert!(exposure > 0.0 && exposure <= max_e, "{exposure} s");
+            assert!((1.0..=max_g).contains(&gain), "gain {gain}");
+        }
+        changed += changed_frames(&a, &b, shard, 64 * 64);
+    }
+    assert_eq!(changed, 12, "every frame goes through the module");
+    let (skipped, _) = run(&b, &module, &clips);
+    assert_eq!(skipped, vec![true; 2]);
+    let (skipped, _) = run(&b, &plain, &clips);
+    assert_eq!(skipped, vec![false; 2]);
+    assert!(!b.join("cmu_135_03_daz_3s_v0/exposure.npy").exists());
+    assert_eq!(
+        npy(&a.join("cmu_135_03_daz_3s_v0").join("images.npy")),
+        npy(&b.join("cmu_135_03_daz_3s_v0").join("images.npy"))
+    );
+    std::fs::remove_dir_all(&a).unwrap();
+    std::fs::remove_dir_all(&b).unwrap();
+}

@@ -21,6 +21,7 @@ use egopose::tools::sim::mesh::BodyMesh;
 use egopose::tools::sim::render::{
     Aux, FrameLabels, ID_OUTSIDE, ID_ROOM, Renderer, SIDE, Visibility, standing_pose_from_cam,
 };
+use egopose::tools::sim::module::{Exposure, Module, clip_pose_at};
 use egopose::tools::sim::scene::Scene;
 use egopose::tools::viz::{Canvas, Rgb, colour};
 use glam::Vec2;
@@ -36,7 +37,8 @@ usage: egopose render <sheet|compare|dataset> [options]
       the body, magenta occluded by an object, red outside the image circle.
   render compare --real JPG --calib FILE --out PNG [--seed N] [--side S] [--scale K]
       the real frame's circle crop (grey, S x S) beside a render of the standing mean pose
-      through the same calibration (nominal subject, clean sensor).
+      through the same calibration (nominal subject, clean sensor; --sensor module: through
+      a sampled camera module instead).
   render dataset CLIP... --out DIR [--seed N] [--frames-per-clip K] [--variants V]
                  [--side S] [--calib FILE] [--threads T] [--val F] [--test F]
                  [--mix-limbs F [--held-out SPLIT]] [--desks F] [--body B] [--upright-past DEG]
@@ -63,6 +65,9 @@ usage: egopose render <sheet|compare|dataset> [options]
   --seed N       seed (default 0)
   --scale K      integer zoom of the PNG (default 2 for sheet, 2 for compare)
   --body B       capsules (default) or mesh: the skinned MakeHuman body (src/tools/sim/mesh.rs)
+  --sensor S     basic (default) or module: a camera module's auto-exposure, gain-dependent
+                 noise, motion blur, rolling shutter and edge blur (src/tools/sim/module.rs),
+                 sampled per clip (sheet, dataset, bench; compare uses a still module)
 ";
 
 /// Entry point of `egopose render`.
@@ -94,6 +99,9 @@ struct Common {
     out: Option<PathBuf>,
     /// `--body mesh`: the skinned MakeHuman body instead of capsules.
     mesh: bool,
+    /// `--sensor module`: through a camera module (auto-exposure, motion blur, rolling
+    /// shutter, edge blur) instead of the basic sensor.
+    module: bool,
 }
 
 impl Common {
@@ -105,6 +113,7 @@ impl Common {
             scale: 2,
             out: None,
             mesh: false,
+            module: false,
         }
     }
 
@@ -120,7 +129,10 @@ impl Common {
 
     /// Whether `--name` is one of the common options.
     fn is_common(name: &str) -> bool {
-        matches!(name, "calib" | "side" | "seed" | "scale" | "out" | "body")
+        matches!(
+            name,
+            "calib" | "side" | "seed" | "scale" | "out" | "body" | "sensor"
+        )
     }
 
     /// Reads the value of common option `--name`.
@@ -151,6 +163,13 @@ impl Common {
                     Some("mesh") => true,
                     Some("capsules") => false,
                     other => bail!("--body must be `capsules` or `mesh`, got {other:?}"),
+                }
+            }
+            "sensor" => {
+                self.module = match p.value()?.to_str() {
+                    Some("module") => true,
+                    Some("basic") => false,
+                    other => bail!("--sensor must be `basic` or `module`, got {other:?}"),
                 }
             }
             other => bail!("--{other} is not a common option"),
@@ -235,6 +254,10 @@ fn sheet(args: Vec<OsString>) -> anyhow::Result<()> {
     let clip =
         import_path(&clip_path, &ImportOptions::default()).map_err(|e| anyhow::anyhow!("{e}"))?;
     let scene = Scene::for_clip(c.seed, &clip, 0);
+    let module = c.module.then(|| Module::sample(c.seed, scene.clip_id));
+    if let Some(m) = &module {
+        println!("camera module: {m:?}");
+    }
     let mut r = c.renderer(&c.calib, c.side)?;
     let (s, k) = (c.side, c.scale);
     let gap = 4;
@@ -246,14 +269,15 @@ fn sheet(args: Vec<OsString>) -> anyhow::Result<()> {
     let mut counts = [0usize; 4];
     for i in 0..count.min(n) {
         let f = ((2 * i + 1) * n) / (2 * count.min(n));
-        let fr = &clip.frames[f];
-        let labels = r.render(
-            &scene,
-            &fr.joints_world,
-            &fr.t_world_cam,
-            f as u64,
-            &mut grey,
-        )?;
+        let (labels, exposure) =
+            render_clip_frame(&mut r, &scene, module.as_ref(), &clip, f, &mut grey)?;
+        if let Some(e) = exposure {
+            println!(
+                "frame {f}: exposure {:.1} ms, gain {:.2}",
+                e.exposure_s * 1e3,
+                e.gain
+            );
+        }
         for v in labels.visibility {
             counts[v.code() as usize] += 1;
         }
@@ -277,6 +301,30 @@ fn sheet(args: Vec<OsString>) -> anyhow::Result<()> {
         counts[3]
     );
     Ok(())
+}
+
+/// Renders frame `f` of `clip`: through `module` when given (with the clip's motion around the
+/// frame), else with the basic sensor.
+fn render_clip_frame(
+    r: &mut Renderer,
+    scene: &Scene,
+    module: Option<&Module>,
+    clip: &egopose::tools::mocap::Clip,
+    f: usize,
+    grey: &mut [u8],
+) -> anyhow::Result<(FrameLabels, Option<Exposure>)> {
+    let fr = &clip.frames[f];
+    Ok(match module {
+        Some(m) => {
+            let mut pose_at = |dt: f32| clip_pose_at(clip, f, dt);
+            let (l, e) = r.render_module(scene, m, &mut pose_at, f as u64, grey)?;
+            (l, Some(e))
+        }
+        None => (
+            r.render(scene, &fr.joints_world, &fr.t_world_cam, f as u64, grey)?,
+            None,
+        ),
+    })
 }
 
 fn write_png(canvas: &Canvas, out: &Path) -> anyhow::Result<()> {
@@ -403,6 +451,18 @@ fn compare(args: Vec<OsString>) -> anyhow::Result<()> {
             depth_m: None,
         },
     )?;
+    if c.module {
+        // The still mean pose through a sampled module: its exposure, noise and edge blur (a
+        // still body and camera show no motion blur or rolling shutter).
+        let m = Module::sample(c.seed, scene.clip_id);
+        let mut pose_at = |_dt: f32| (joints_world, t_world_cam);
+        let (_, e) = r.render_module(&scene, &m, &mut pose_at, 0, &mut sim)?;
+        println!(
+            "camera module {m:?}: exposure {:.1} ms, gain {:.2}",
+            e.exposure_s * 1e3,
+            e.gain
+        );
+    }
     let gap = 4;
     let mut canvas = Canvas::new(3 * s * k + 4 * gap, s * k + 2 * gap, [40, 40, 60]);
     blit_grey(&mut canvas, &real_crop, s, k, gap, gap);
@@ -483,6 +543,7 @@ pub fn dataset_cmd(args: Vec<OsString>) -> anyhow::Result<()> {
     cfg.side = c.side;
     cfg.calib = c.calib;
     cfg.body_mesh = c.mesh;
+    cfg.module = c.module;
     // The held-out clips: read whenever mixing, so no held-out pose can reach a training frame.
     let held_out: Vec<String> = if cfg.mix_limbs > 0.0 {
         let f = held_out_file.unwrap_or_else(|| PathBuf::from("models/train/split.toml"));
@@ -579,6 +640,7 @@ fn bench(args: Vec<OsString>) -> anyhow::Result<()> {
     let clip =
         import_path(&clip_path, &ImportOptions::default()).map_err(|e| anyhow::anyhow!("{e}"))?;
     let scene = Scene::for_clip(c.seed, &clip, 0);
+    let module = c.module.then(|| Module::sample(c.seed, scene.clip_id));
     let proto = c.renderer(&c.calib, c.side)?;
     let n = clip.frames.len();
     let s2 = (c.side * c.side) as usize;
@@ -588,19 +650,12 @@ fn bench(args: Vec<OsString>) -> anyhow::Result<()> {
         let handles: Vec<_> = (0..threads)
             .map(|t| {
                 let mut r = proto.clone();
-                let (clip, scene) = (&clip, &scene);
+                let (clip, scene, module) = (&clip, &scene, &module);
                 sc.spawn(move || -> anyhow::Result<()> {
                     let mut grey = vec![0u8; s2];
                     for k in (t..frames).step_by(threads) {
                         let f = (k * 7) % n;
-                        let fr = &clip.frames[f];
-                        r.render(
-                            scene,
-                            &fr.joints_world,
-                            &fr.t_world_cam,
-                            f as u64,
-                            &mut grey,
-                        )?;
+                        render_clip_frame(&mut r, scene, module.as_ref(), clip, f, &mut grey)?;
                     }
                     Ok(())
                 })

@@ -31,6 +31,7 @@
 use super::clip_id;
 use super::mesh::BodyMesh;
 use super::mix::{LimbPool, lowest_z};
+use super::module::{Module, carry_motion, clip_pose_at};
 use super::occluder::desk;
 use super::render::{FrameLabels, Renderer};
 use super::scene::Scene;
@@ -46,6 +47,10 @@ pub const FORMAT_VERSION: u32 = 1;
 
 /// The `body` of `meta.json` and `dataset.json` when the body is the skinned mesh.
 pub const BODY_MESH_NAME: &str = "makehuman-hm08";
+
+/// The `sensor` of `meta.json` and `dataset.json` when frames are drawn through a camera
+/// module ([`super::module`]); without it the basic sensor.
+pub const SENSOR_MODULE_NAME: &str = "module-v1";
 
 /// What to write.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -81,6 +86,10 @@ pub struct DatasetConfig {
     /// same body, the same labels, in a room the right way up. `None` (the default): as
     /// recorded.
     pub upright_past_deg: Option<f32>,
+    /// Draw through a camera module ([`super::module`]: auto-exposure, gain-dependent noise,
+    /// motion blur, rolling shutter, edge blur) sampled per shard; `false` (the default): the
+    /// basic sensor.
+    pub module: bool,
 }
 
 impl Default for DatasetConfig {
@@ -98,6 +107,7 @@ impl Default for DatasetConfig {
             desks: 0.0,
             body_mesh: false,
             upright_past_deg: None,
+            module: false,
         }
     }
 }
@@ -240,6 +250,18 @@ fn meta_json(
     if let Some(deg) = cfg.upright_past_deg {
         meta["upright_past_deg"] = serde_json::json!(deg);
     }
+    if cfg.module {
+        let m = Module::sample(cfg.seed, variant_clip_id(&clip.name, variant));
+        meta["sensor"] = serde_json::json!(SENSOR_MODULE_NAME);
+        meta["module"] = serde_json::json!({
+            "illuminance": m.illuminance,
+            "ae_target": m.ae_target,
+            "max_exposure_s": m.max_exposure_s,
+            "max_gain": m.max_gain,
+            "readout_s": m.readout_s,
+            "edge_blur": m.edge_blur,
+        });
+    }
     meta
 }
 
@@ -340,6 +362,8 @@ pub fn write_shard(
     let mut images = vec![0u8; k * s2];
     let mut labels: Vec<Option<FrameLabels>> = vec![None; k];
     let mut mixed = vec![0u8; k];
+    let mut exposures = vec![[0.0f32; 2]; k];
+    let module = cfg.module.then(|| Module::sample(cfg.seed, variant_clip_id(&clip.name, variant)));
     let shard_clip = variant_clip_id(&clip.name, variant);
     let threads = cfg.threads.clamp(1, 64);
     let per = k.div_ceil(threads).max(1);
@@ -349,19 +373,21 @@ pub fn write_shard(
     }
     std::thread::scope(|sc| -> anyhow::Result<()> {
         let mut handles = Vec::new();
-        for (((img_chunk, lab_chunk), mix_chunk), idx_chunk) in images
+        for ((((img_chunk, lab_chunk), mix_chunk), exp_chunk), idx_chunk) in images
             .chunks_mut(per * s2)
             .zip(labels.chunks_mut(per))
             .zip(mixed.chunks_mut(per))
+            .zip(exposures.chunks_mut(per))
             .zip(idx.chunks(per))
         {
             let mut r = proto.clone();
             let scene = &scene;
             handles.push(sc.spawn(move || -> anyhow::Result<()> {
-                for (((img, lab), mix), &f) in img_chunk
+                for ((((img, lab), mix), exp), &f) in img_chunk
                     .chunks_mut(s2)
                     .zip(lab_chunk.iter_mut())
                     .zip(mix_chunk.iter_mut())
+                    .zip(exp_chunk.iter_mut())
                     .zip(idx_chunk)
                 {
                     let fr = &clip.frames[f];
@@ -401,9 +427,26 @@ pub fn write_shard(
                         room.num_boxes += 1;
                         scene = &with_desk;
                     }
-                    let l = r
-                        .render(scene, &joints, &cam, f as u64, img)
-                        .with_context(|| format!("{}: frame {f}", clip.name))?;
+                    let l = if let Some(m) = &module {
+                        // The recorded motion around the frame, carried onto its (perhaps
+                        // mixed or turned) pose.
+                        let (raw_j, raw_c) = (fr.joints_world, fr.t_world_cam);
+                        let mut pose_at = |dt: f32| {
+                            if dt == 0.0 {
+                                return (joints, cam);
+                            }
+                            let (jd, cd) = clip_pose_at(clip, f, dt);
+                            carry_motion(&joints, &cam, &raw_j, &raw_c, &jd, &cd)
+                        };
+                        let (l, e) = r
+                            .render_module(scene, m, &mut pose_at, f as u64, img)
+                            .with_context(|| format!("{}: frame {f}", clip.name))?;
+                        *exp = [e.exposure_s, e.gain];
+                        l
+                    } else {
+                        r.render(scene, &joints, &cam, f as u64, img)
+                            .with_context(|| format!("{}: frame {f}", clip.name))?
+                    };
                     *lab = Some(l);
                     on_frame();
                 }
@@ -457,6 +500,17 @@ pub fn write_shard(
     w("frame_index.npy", Dtype::I32, &[k], &fi)?;
     if pool.is_some() {
         w("mixed.npy", Dtype::U8, &[k], &mixed)?;
+    }
+    if module.is_some() {
+        w(
+            "exposure.npy",
+            Dtype::F32,
+            &[k, 2],
+            &f32_bytes(exposures.iter().flatten().copied()),
+        )?;
+    } else {
+        // A module shard rewritten without it.
+        let _ = std::fs::remove_file(dir.join("exposure.npy"));
     }
     let tmp = dir.join("meta.json.tmp");
     std::fs::write(&tmp, serde_json::to_string_pretty(&meta)? + "\n")
@@ -588,6 +642,9 @@ pub fn write_dataset(
     }
     if cfg.body_mesh {
         index["body"] = serde_json::json!(BODY_MESH_NAME);
+    }
+    if cfg.module {
+        index["sensor"] = serde_json::json!(SENSOR_MODULE_NAME);
     }
     if cfg.desks > 0.0 {
         index["desks"] = serde_json::json!({"fraction": cfg.desks});

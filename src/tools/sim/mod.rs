@@ -6,6 +6,8 @@
 //! - [`render`]: the ray-casting renderer through the calibrated OCam model, at the local
 //!   model's input geometry (the image circle's bounding square scaled to `S x S`), with the
 //!   labels (2D joints in crop pixels, visibility, depth).
+//! - [`module`]: what a real camera module adds to the basic sensor (auto-exposure with
+//!   gain-dependent noise, motion blur, rolling shutter, blur towards the edge of the circle).
 //! - [`dataset`]: the training-set writer (one shard of `.npy` files per clip, resumable), and
 //!   [`mix`], the new bodies it can make by taking limbs from other clips' frames.
 //! - Sensors: the continuous camera trajectory every stream is sampled from ([`trajectory`]),
@@ -35,6 +37,7 @@ pub mod detector;
 pub mod imu;
 pub mod mesh;
 pub mod mix;
+pub mod module;
 pub mod occluder;
 pub mod render;
 pub mod scene;
@@ -62,6 +65,8 @@ pub enum Stream {
     Mix = 5,
     /// Per-frame desks in front of the wearer ([`occluder`]).
     Occluder = 6,
+    /// The camera module's settings ([`module`]): exposure control, shutter, edge blur.
+    Module = 7,
 }
 
 /// The 32-byte ChaCha key of `(seed, clip_id, index, stream)`: the four numbers little-endian.

@@ -69,12 +69,14 @@
 //! own limb radius; `OccludedByScene` when a room box is in front of it; else `Visible`. An id
 //! buffer (part per pixel) and a depth buffer can be rendered too, for tests and masks.
 use super::mesh::{BodyMesh, MeshFrame};
-use super::scene::{FloorKind, MAX_BOXES, Material, Pattern, Scene, Subject};
+use super::module::{Exposure, Module};
+use super::scene::{FloorKind, MAX_BOXES, Material, Pattern, Scene, Sensor, Subject};
 use super::{Stream, rng};
 use crate::camera::{Calibration, CropMap};
 use crate::skeleton::{Joint, NUM_JOINTS};
 use crate::tools::mocap::rig::RigidPose;
 use core::fmt;
+use core::ops::Range;
 use glam::{Mat3, Quat, Vec2, Vec3};
 use rand::RngExt;
 use rand_distr::StandardNormal;
@@ -363,6 +365,9 @@ pub struct Renderer {
     /// Linear radiance, then scratch for the blur.
     lin: Vec<f32>,
     tmp: Vec<f32>,
+    /// The sum of a module frame's sub-exposures ([`Renderer::render_module`]), then scratch
+    /// for its edge blur.
+    acc: Vec<f32>,
     gamma_lut: Vec<u8>,
     lut_gamma: f32,
     /// `R_world_cam` and the camera centre of the frame being rendered.
@@ -376,6 +381,11 @@ pub struct Renderer {
 /// The body primitives the skinned mesh replaces: all but the camera-fixed head and the neck
 /// capsule below it (the mesh's own neck is drawn too; the capsule closes the gap to the head).
 const MESH_REPLACES: u32 = ((1u32 << NUM_PARTS) - 1) & !(Part::Head.bit() | Part::Neck.bit());
+
+/// The share of the basic sensor's read-noise variance that comes before the analogue gain
+/// ([`Renderer::render_module`]; set by hand: most of a small pixel's read noise at unit gain
+/// is the readout chain's, not the pixel's).
+pub const PRE_GAIN_READ: f32 = 0.0625;
 
 /// Entries of the gamma lookup table over linear `[0, 1]`.
 const LUT_SIZE: usize = 4096;
@@ -462,6 +472,7 @@ impl Renderer {
             prims: [EMPTY_PRIM; MAX_PRIMS],
             lin: vec![0.0; n * n],
             tmp: vec![0.0; n * n],
+            acc: vec![0.0; n * n],
             gamma_lut: vec![0; LUT_SIZE],
             lut_gamma: f32::NAN,
             last_pose: (Mat3::IDENTITY, Vec3::ZERO),
@@ -564,6 +575,122 @@ impl Renderer {
         if let Some(b) = aux.depth_m.as_deref() {
             check_len("depth", n2, b.len())?;
         }
+        let n = self.side;
+        let (joints_cam, (r_wc, r_cw, cam_w)) =
+            self.place(scene, joints_world, t_world_cam, 0..n)?;
+        self.shade(
+            scene,
+            (r_wc, r_cw, cam_w),
+            &mut aux,
+            scene.sensor.gain,
+            (0..n).step_by(1),
+        );
+        if scene.sensor.blur {
+            blur3(
+                &mut self.lin,
+                &mut self.tmp,
+                n,
+                &self.blur_wh,
+                &self.blur_wv,
+            );
+        }
+        self.finish(scene, frame_index, 1.0, grey);
+        Ok(self.labels(&joints_cam))
+    }
+
+    /// Renders frame `frame_index` through a camera module ([`super::module`]): auto-exposure,
+    /// gain-dependent noise, motion blur over the exposure, a rolling shutter and blur towards
+    /// the edge of the circle, on top of `scene`'s sensor (whose gain the auto-exposure
+    /// replaces). `pose_at(dt)` gives the joints (world) and the nominal camera `dt` seconds
+    /// after the frame's time, the middle of the exposure of the crop's middle row; the labels
+    /// are those of `pose_at(0.0)`, as [`Self::render`] gives them.
+    pub fn render_module(
+        &mut self,
+        scene: &Scene,
+        module: &Module,
+        pose_at: &mut dyn FnMut(f32) -> ([[f32; 3]; NUM_JOINTS], RigidPose),
+        frame_index: u64,
+        grey: &mut [u8],
+    ) -> Result<(FrameLabels, Exposure), RenderError> {
+        let n = self.side;
+        check_len("grey", n * n, grey.len())?;
+        let mut no_aux = Aux::default();
+        // Metering: every 4th row at the frame's time, at gain 1, through the vignetting.
+        let (j0, c0) = pose_at(0.0);
+        let (_, frame) = self.place(scene, &j0, &c0, 0..n)?;
+        self.shade(scene, frame, &mut no_aux, 1.0, (0..n).step_by(4));
+        self.update_vignetting(&scene.sensor);
+        let (mut sum, mut count) = (0.0f64, 0usize);
+        for row in (0..n).step_by(4) {
+            for i in row * n..(row + 1) * n {
+                if self.inside[i] != 0 {
+                    sum += (self.lin[i] * self.vig[i]) as f64;
+                    count += 1;
+                }
+            }
+        }
+        let exposure = module.expose((sum / count.max(1) as f64) as f32);
+        // The sub-exposures, each band of rows at its own time.
+        let subframes = Module::subframes(exposure.exposure_s);
+        let bands = module.bands();
+        self.acc.iter_mut().for_each(|v| *v = 0.0);
+        for k in 0..subframes {
+            for b in 0..bands {
+                let (j, c) = pose_at(module.time_of(exposure.exposure_s, subframes, k, b));
+                let rows = (b * n / bands)..((b + 1) * n / bands);
+                let (_, frame) = self.place(scene, &j, &c, rows.clone())?;
+                self.shade(scene, frame, &mut no_aux, 1.0, rows.clone().step_by(1));
+                for i in rows.start * n..rows.end * n {
+                    self.acc[i] += self.lin[i];
+                }
+            }
+        }
+        let scale = exposure.signal_scale / subframes as f32;
+        for (l, a) in self.lin.iter_mut().zip(&self.acc) {
+            *l = a * scale;
+        }
+        if scene.sensor.blur {
+            blur3(
+                &mut self.lin,
+                &mut self.tmp,
+                n,
+                &self.blur_wh,
+                &self.blur_wv,
+            );
+        }
+        if module.edge_blur > 0.0 {
+            // The 5-tap binomial (two 3-tap passes) of the image, mixed in by edge_blur r^4.
+            self.acc.copy_from_slice(&self.lin);
+            for _ in 0..2 {
+                blur3(
+                    &mut self.acc,
+                    &mut self.tmp,
+                    n,
+                    &self.blur_wh,
+                    &self.blur_wv,
+                );
+            }
+            for ((l, a), &r2) in self.lin.iter_mut().zip(&self.acc).zip(&self.r2) {
+                let w = (module.edge_blur * r2 * r2).min(1.0);
+                *l += (a - *l) * w;
+            }
+        }
+        self.finish(scene, frame_index, exposure.gain, grey);
+        // The labels: the frame's own pose, placed again.
+        let (joints_cam, _) = self.place(scene, &j0, &c0, 0..0)?;
+        Ok((self.labels(&joints_cam), exposure))
+    }
+
+    /// Checks a pose and places the body, the mesh and the masks of the tiles of crop rows
+    /// `rows` for it: the joints in the rendered camera's frame, and `(R_world_cam,
+    /// R_cam_world, camera centre)`.
+    fn place(
+        &mut self,
+        scene: &Scene,
+        joints_world: &[[f32; 3]; NUM_JOINTS],
+        t_world_cam: &RigidPose,
+        rows: Range<usize>,
+    ) -> Result<([Vec3; NUM_JOINTS], (Mat3, Mat3, Vec3)), RenderError> {
         for (j, p) in joints_world.iter().enumerate() {
             if !p.iter().all(|x| x.is_finite()) {
                 return Err(RenderError::NotFinite {
@@ -590,10 +717,8 @@ impl Renderer {
                 calib.project(p).map(|px| crop.to_crop(px))
             });
         }
-        self.bin_tiles(r_cw, cam_w, scene);
-        self.shade(scene, r_wc, r_cw, cam_w, &mut aux);
-        self.finish(scene, frame_index, grey);
-        Ok(self.labels(&joints_cam))
+        self.bin_tiles(r_cw, cam_w, scene, rows);
+        Ok((joints_cam, (r_wc, r_cw, cam_w)))
     }
 
     fn build_prims(&mut self, scene: &Scene, j: &[Vec3; NUM_JOINTS]) {
@@ -770,13 +895,20 @@ impl Renderer {
         }
     }
 
-    fn bin_tiles(&mut self, r_cw: Mat3, cam_w: Vec3, scene: &Scene) {
-        self.masks.iter_mut().for_each(|m| *m = 0);
+    /// The tile masks of the tiles that hold crop rows `rows` (the others are left as they
+    /// are: only those rows are shaded next).
+    fn bin_tiles(&mut self, r_cw: Mat3, cam_w: Vec3, scene: &Scene, rows: Range<usize>) {
+        let tiles = (rows.start / TILE) * self.tiles_x
+            ..(rows.end.div_ceil(TILE) * self.tiles_x).min(self.tiles.len());
+        self.masks[tiles.clone()].iter_mut().for_each(|m| *m = 0);
         let nprims = NUM_PARTS + scene.room.num_boxes;
         let cast = self.cast_prims();
         if !self.cull {
             let all = ((1u64 << nprims) - 1) as u32 & cast;
-            for (m, t) in self.masks.iter_mut().zip(&self.tiles) {
+            for (m, t) in self.masks[tiles.clone()]
+                .iter_mut()
+                .zip(&self.tiles[tiles.clone()])
+            {
                 *m = if t.used { all } else { 0 };
             }
             return;
@@ -784,11 +916,15 @@ impl Renderer {
         let mut sph = [(Vec3::ZERO, 0.0f32); MAX_SPHERES];
         for k in (0..nprims).filter(|&k| cast & (1 << k) != 0) {
             let ns = self.spheres(k, r_cw, cam_w, &mut sph);
+            let (masks, cones) = (
+                &mut self.masks[tiles.clone()],
+                &self.tiles[tiles.clone()],
+            );
             for &(c, rad) in &sph[..ns] {
                 let d = c.length();
                 if d <= rad * 1.0001 + NEAR_M {
                     // The camera is inside the bound: every tile.
-                    for (m, t) in self.masks.iter_mut().zip(&self.tiles) {
+                    for (m, t) in masks.iter_mut().zip(cones) {
                         if t.used {
                             *m |= 1 << k;
                         }
@@ -798,7 +934,7 @@ impl Renderer {
                 let dir = c / d;
                 let beta = (rad / d).asin();
                 let (sb, cb) = beta.sin_cos();
-                for (m, t) in self.masks.iter_mut().zip(&self.tiles) {
+                for (m, t) in masks.iter_mut().zip(cones) {
                     if !t.used {
                         continue;
                     }
@@ -812,9 +948,16 @@ impl Renderer {
         }
     }
 
-    fn shade(&mut self, scene: &Scene, r_wc: Mat3, r_cw: Mat3, cam_w: Vec3, aux: &mut Aux<'_>) {
+    /// Shades `rows` into the linear buffer, times `gain`.
+    fn shade(
+        &mut self,
+        scene: &Scene,
+        (r_wc, r_cw, cam_w): (Mat3, Mat3, Vec3),
+        aux: &mut Aux<'_>,
+        gain: f32,
+        rows: core::iter::StepBy<core::ops::Range<usize>>,
+    ) {
         let room = &scene.room;
-        let gain = scene.sensor.gain;
         let key_c = r_cw * room.key_dir;
         let fill_c = r_cw * room.fill_dir;
         let down_c = r_cw * -Vec3::Z;
@@ -825,7 +968,7 @@ impl Renderer {
                 + room.bounce * n.dot(dd).max(0.0)
         };
         let n = self.side;
-        for row in 0..n {
+        for row in rows {
             let trow = (row / TILE) * self.tiles_x;
             for col in 0..n {
                 let i = row * n + col;
@@ -940,19 +1083,8 @@ impl Renderer {
         }
     }
 
-    /// Sensor effects and quantisation into `grey`.
-    fn finish(&mut self, scene: &Scene, frame_index: u64, grey: &mut [u8]) {
-        let sensor = &scene.sensor;
-        let n = self.side;
-        if sensor.blur {
-            blur3(
-                &mut self.lin,
-                &mut self.tmp,
-                n,
-                &self.blur_wh,
-                &self.blur_wv,
-            );
-        }
+    /// The vignetting factors of `sensor` (kept while the sensor's stay the same).
+    fn update_vignetting(&mut self, sensor: &Sensor) {
         if self.vig_for != (sensor.vignetting, sensor.rim) {
             let rim = sensor.rim.max(1e-6);
             for (v, &r2) in self.vig.iter_mut().zip(&self.r2) {
@@ -961,6 +1093,15 @@ impl Renderer {
             }
             self.vig_for = (sensor.vignetting, sensor.rim);
         }
+    }
+
+    /// Vignetting, noise (read noise partly before the analogue gain `gain`, shot noise on the
+    /// collected signal: variance `read² (1 - p + p gain²) + gain shot v`, p =
+    /// [`PRE_GAIN_READ`]) and quantisation into `grey`.
+    fn finish(&mut self, scene: &Scene, frame_index: u64, gain: f32, grey: &mut [u8]) {
+        let sensor = &scene.sensor;
+        let n = self.side;
+        self.update_vignetting(sensor);
         if self.lut_gamma != sensor.gamma {
             let g = 1.0 / sensor.gamma;
             for (k, v) in self.gamma_lut.iter_mut().enumerate() {
@@ -971,7 +1112,15 @@ impl Renderer {
         }
         let noisy = sensor.read_noise > 0.0 || sensor.shot_noise > 0.0;
         let mut r = rng(scene.seed, scene.clip_id, frame_index, Stream::PixelNoise);
+        // The basic sensor's read noise is its total at gain 1; PRE_GAIN_READ of its variance is
+        // the pixel's own, which the analogue gain amplifies, the rest comes after the gain.
         let read2 = sensor.read_noise * sensor.read_noise;
+        let read2 = if gain == 1.0 {
+            read2
+        } else {
+            read2 * (1.0 - PRE_GAIN_READ + PRE_GAIN_READ * gain * gain)
+        };
+        let shot = sensor.shot_noise * gain;
         for row in 0..n {
             if noisy {
                 r.set_stream(row as u64);
@@ -986,7 +1135,7 @@ impl Renderer {
                 let mut v = self.lin[i] * self.vig[i];
                 if noisy {
                     let z: f32 = r.sample(StandardNormal);
-                    v += z * (read2 + sensor.shot_noise * v.max(0.0)).sqrt();
+                    v += z * (read2 + shot * v.max(0.0)).sqrt();
                 }
                 let k = (v.clamp(0.0, 1.0) * (LUT_SIZE - 1) as f32 + 0.5) as usize;
                 grey[i] = self.gamma_lut[k];
