@@ -17,6 +17,13 @@ be any rendering of the same request, e.g. the skinned body (docs/dataset.md, Th
 
     out/venv/bin/python scripts/desk_sheet.py --plain out/local_data --other out/local_data_mesh \
         --pick any --names capsules,mesh --out docs/img/mesh_body.png
+
+With `--pick long` the pairs are validation frames that the right-hand set, drawn through a
+camera module (`--sensor module`, docs/dataset.md, The camera module), exposed for 15 ms or
+more, where motion blur and the rolling shutter show; each title gives the exposure and gain:
+
+    out/venv/bin/python scripts/desk_sheet.py --plain out/local_data_p --other out/local_data_pmod \
+        --pick long --names basic,module --out docs/img/camera_module.png
 """
 import argparse
 import json
@@ -32,7 +39,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--plain", required=True)
     ap.add_argument("--desks", "--other", dest="desks", required=True)
-    ap.add_argument("--pick", choices=["desk", "any"], default="desk")
+    ap.add_argument("--pick", choices=["desk", "any", "long"], default="desk")
     ap.add_argument("--names", default="no desk,desk", help="titles of the left and right sets")
     ap.add_argument("--out", required=True)
     ap.add_argument("--pairs", type=int, default=8)
@@ -48,8 +55,11 @@ def main():
         v = np.load(os.path.join(a.desks, s["dir"], "visibility.npy"))
         if a.pick == "desk":
             cands += [(s["dir"], int(f)) for f in np.nonzero((v == 3).any(1))[0]]
-        elif s["split"] == "val":
+        elif s["split"] == "val" and a.pick == "any":
             cands += [(s["dir"], f) for f in range(len(v))]
+        elif s["split"] == "val":
+            e = np.load(os.path.join(a.desks, s["dir"], "exposure.npy"))
+            cands += [(s["dir"], int(f)) for f in np.nonzero(e[:, 0] >= 0.015)[0]]
     if not cands:
         raise SystemExit(f"{a.desks}: no frame to draw ({a.pick})")
     names = a.names.split(",")
@@ -76,6 +86,11 @@ def main():
             n3, n1 = int((vis == 3).sum()), int((vis == 1).sum())
             if a.pick == "desk":
                 what = f"desk, {n3} joints behind it" if side else "no desk"
+            elif a.pick == "long" and side:
+                e = np.load(os.path.join(root, d, "exposure.npy"))[f]
+                what = f"{names[side]}, {1e3 * e[0]:.0f} ms, gain {e[1]:.1f}"
+            elif a.pick == "long":
+                what = names[side]
             else:
                 what = f"{names[side]}, {n1} hidden by the body"
             ax.set_title(f"{d} f{f}: {what}", fontsize=7)

@@ -96,7 +96,13 @@ fn the_labels_are_the_frames_own_and_the_image_changes() {
             let fr = &c.frames[f];
             let mut plain = vec![0u8; N];
             let a = r
-                .render(&scene, &fr.joints_world, &fr.t_world_cam, f as u64, &mut plain)
+                .render(
+                    &scene,
+                    &fr.joints_world,
+                    &fr.t_world_cam,
+                    f as u64,
+                    &mut plain,
+                )
                 .unwrap();
             let mut grey = vec![0u8; N];
             let mut pose_at = |dt: f32| clip_pose_at(&c, f, dt);
@@ -175,7 +181,9 @@ fn each_band_of_rows_is_read_at_its_own_time() {
             .filter(|(a, b)| a.abs_diff(**b) > 8)
             .count();
     }
-    eprintln!("rolling shutter, 30 ms readout, frame {f}: {skewed} pixels off by more than 8 levels");
+    eprintln!(
+        "rolling shutter, 30 ms readout, frame {f}: {skewed} pixels off by more than 8 levels"
+    );
     // The fastest frame moves enough for a 30 ms readout to show.
     assert!(skewed > 200, "{skewed} pixels moved by the rolling shutter");
 }
@@ -192,8 +200,14 @@ fn a_long_exposure_blurs_what_moves() {
     assert!((e.exposure_s - 0.03).abs() < 1e-7 && e.gain == 1.0);
     let (short, _) = module_render(&mut r, &scene, &fixed(0.0001, 0.0), &mut pose_at, f);
     let (gl, gs) = (gradient_energy(&long), gradient_energy(&short));
-    eprintln!("motion blur, frame {f}: gradient energy 30 ms / 0.1 ms = {:.3}", gl / gs);
-    assert!(gl < 0.9 * gs, "gradient energy {gl:.0} (30 ms) against {gs:.0} (0.1 ms)");
+    eprintln!(
+        "motion blur, frame {f}: gradient energy 30 ms / 0.1 ms = {:.3}",
+        gl / gs
+    );
+    assert!(
+        gl < 0.9 * gs,
+        "gradient energy {gl:.0} (30 ms) against {gs:.0} (0.1 ms)"
+    );
     let moved = long
         .iter()
         .zip(&short)
@@ -229,7 +243,11 @@ fn a_dim_room_gets_a_long_exposure_more_gain_and_more_noise() {
     // Two frame indices: the same still scene with independent noise.
     let mean = |g: &[u8]| g.iter().map(|&v| v as f64).sum::<f64>() / g.len() as f64;
     let noise = |a: &[u8], b: &[u8]| {
-        let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| *x as f64 - *y as f64).collect();
+        let d: Vec<f64> = a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| *x as f64 - *y as f64)
+            .collect();
         let m = d.iter().sum::<f64>() / d.len() as f64;
         (d.iter().map(|v| (v - m).powi(2)).sum::<f64>() / d.len() as f64).sqrt()
     };
@@ -237,10 +255,21 @@ fn a_dim_room_gets_a_long_exposure_more_gain_and_more_noise() {
     let (b2, _) = module_render(&mut r, &scene, &bright, &mut pose_at, f + 1);
     let (d1, ed) = module_render(&mut r, &scene, &dim, &mut pose_at, f);
     let (d2, _) = module_render(&mut r, &scene, &dim, &mut pose_at, f + 1);
-    assert!(ed.exposure_s >= eb.exposure_s && ed.exposure_s == 0.02, "{ed:?} {eb:?}");
-    assert!(ed.gain > 3.0 * eb.gain, "gain {} dim, {} bright", ed.gain, eb.gain);
+    assert!(
+        ed.exposure_s >= eb.exposure_s && ed.exposure_s == 0.02,
+        "{ed:?} {eb:?}"
+    );
+    assert!(
+        ed.gain > 3.0 * eb.gain,
+        "gain {} dim, {} bright",
+        ed.gain,
+        eb.gain
+    );
     let (mb, md) = (mean(&b1), mean(&d1));
-    assert!((md - mb).abs() < 0.15 * mb, "mean grey {md:.1} dim, {mb:.1} bright");
+    assert!(
+        (md - mb).abs() < 0.15 * mb,
+        "mean grey {md:.1} dim, {mb:.1} bright"
+    );
     let (nb, nd) = (noise(&b1, &b2), noise(&d1, &d2));
     eprintln!(
         "bright: {:.1} ms, gain {:.2}, mean {mb:.1}, noise {nb:.2}; dim: {:.1} ms, gain {:.2}, mean {md:.1}, noise {nd:.2} (grey levels)",
@@ -249,7 +278,10 @@ fn a_dim_room_gets_a_long_exposure_more_gain_and_more_noise() {
         ed.exposure_s * 1e3,
         ed.gain
     );
-    assert!(nd > 1.5 * nb, "noise {nd:.2} dim, {nb:.2} bright (grey levels)");
+    assert!(
+        nd > 1.5 * nb,
+        "noise {nd:.2} dim, {nb:.2} bright (grey levels)"
+    );
 }
 
 #[test]
@@ -283,7 +315,9 @@ fn the_edge_of_the_circle_is_softer_than_its_centre() {
             }
         }
     }
-    eprintln!("edge blur 1.0: {inner} pixels changed within 0.3 of the radius, {outer} within 0.7-0.95");
+    eprintln!(
+        "edge blur 1.0: {inner} pixels changed within 0.3 of the radius, {outer} within 0.7-0.95"
+    );
     assert_eq!(inner, 0, "the centre changed");
     assert!(outer > 500, "{outer} pixels softened towards the rim");
 }

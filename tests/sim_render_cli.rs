@@ -44,6 +44,28 @@ fn sheet_writes_a_grid_png() {
     std::fs::remove_dir_all(&out).unwrap();
 }
 
+/// `--sensor module`: the sheet says which module and each frame's exposure.
+#[test]
+fn sheet_through_a_camera_module_reports_its_exposures() {
+    let out = tmp("sheet_module");
+    let png = out.join("sheet.png");
+    let o = bin()
+        .args(["render", "sheet"])
+        .arg(data("humanoid3d_walk.txt"))
+        .args([
+            "--grid", "2", "--side", "64", "--scale", "1", "--sensor", "module", "--out",
+        ])
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("camera module: Module {"), "{text}");
+    assert_eq!(text.matches(" ms, gain ").count(), 4, "{text}");
+    assert!(png.exists());
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
 #[test]
 fn dataset_writes_then_keeps_its_shards() {
     let out = tmp("ds");
@@ -121,6 +143,8 @@ fn bad_usage_names_the_problem() {
     ]);
     assert!(e.contains("--upright-past 200"), "{e}");
     assert!(err(&["sheet", "--side", "3", "x.bvh", "--out", "a.png"]).contains("--side"));
+    let e = err(&["sheet", "x.bvh", "--sensor", "fancy", "--out", "a.png"]);
+    assert!(e.contains("--sensor must be `basic` or `module`"), "{e}");
     let missing = err(&["sheet", "no_such.bvh", "--out", "/tmp/egopose_never.png"]);
     assert!(missing.contains("no_such.bvh"), "{missing}");
     assert!(

@@ -488,7 +488,10 @@ fn the_camera_module_keeps_the_labels_and_records_the_exposure() {
         )
         .unwrap();
         assert_eq!(meta["sensor"], "module-v1");
-        assert!(meta["module"]["readout_s"].as_f64().unwrap() >= 0.0, "{meta}");
+        assert!(
+            meta["module"]["readout_s"].as_f64().unwrap() >= 0.0,
+            "{meta}"
+        );
         assert_same_geometry(&a, &b, shard);
         assert_eq!(
             npy(&a.join(shard).join("visibility.npy")),

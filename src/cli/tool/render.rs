@@ -18,10 +18,10 @@ use egopose::skeleton::{BONES, MEAN3D_CAM};
 use egopose::tools::mocap::{ImportOptions, import_path};
 use egopose::tools::sim::dataset::{self, DatasetConfig};
 use egopose::tools::sim::mesh::BodyMesh;
+use egopose::tools::sim::module::{Exposure, Module, clip_pose_at};
 use egopose::tools::sim::render::{
     Aux, FrameLabels, ID_OUTSIDE, ID_ROOM, Renderer, SIDE, Visibility, standing_pose_from_cam,
 };
-use egopose::tools::sim::module::{Exposure, Module, clip_pose_at};
 use egopose::tools::sim::scene::Scene;
 use egopose::tools::viz::{Canvas, Rgb, colour};
 use glam::Vec2;

@@ -363,7 +363,9 @@ pub fn write_shard(
     let mut labels: Vec<Option<FrameLabels>> = vec![None; k];
     let mut mixed = vec![0u8; k];
     let mut exposures = vec![[0.0f32; 2]; k];
-    let module = cfg.module.then(|| Module::sample(cfg.seed, variant_clip_id(&clip.name, variant)));
+    let module = cfg
+        .module
+        .then(|| Module::sample(cfg.seed, variant_clip_id(&clip.name, variant)));
     let shard_clip = variant_clip_id(&clip.name, variant);
     let threads = cfg.threads.clamp(1, 64);
     let per = k.div_ceil(threads).max(1);

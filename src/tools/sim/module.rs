@@ -170,8 +170,14 @@ pub fn clip_pose_at(clip: &Clip, f: usize, dt_s: f32) -> ([[f32; 3]; NUM_JOINTS]
         }
     }
     let cam = RigidPose {
-        rotation: a.t_world_cam.rotation.slerp(b.t_world_cam.rotation, w as f64),
-        translation: a.t_world_cam.translation.lerp(b.t_world_cam.translation, w as f64),
+        rotation: a
+            .t_world_cam
+            .rotation
+            .slerp(b.t_world_cam.rotation, w as f64),
+        translation: a
+            .t_world_cam
+            .translation
+            .lerp(b.t_world_cam.translation, w as f64),
     };
     (joints, cam)
 }
@@ -278,7 +284,10 @@ mod tests {
             assert!(m.readout_s == 0.0 || (0.005..0.03).contains(&m.readout_s));
             global += (m.readout_s == 0.0) as usize;
         }
-        assert!((30..75).contains(&global), "{global} global shutters of 200");
+        assert!(
+            (30..75).contains(&global),
+            "{global} global shutters of 200"
+        );
         assert_ne!(Module::sample(3, 1), Module::sample(4, 1));
     }
 }

@@ -58,6 +58,10 @@
 //! Then the sensor: optional 3-tap blur, vignetting `1 − k r^4` and a dark rim at the circle's
 //! edge, Gaussian read and shot noise (a ChaCha8 stream per row, keyed by seed, clip and
 //! frame, see [`super`]), gamma by a lookup table, and black outside the image circle.
+//! [`Renderer::render_module`] draws through a camera module instead ([`super::module`]):
+//! the frame is metered, then shaded once per sub-exposure and band of rows at each one's
+//! time (motion blur, rolling shutter), mixed with its blur towards the edge, and its noise
+//! follows the auto-exposure's gain. Only the tiles of a band's rows are binned for it.
 //!
 //! # Labels
 //!
@@ -916,10 +920,7 @@ impl Renderer {
         let mut sph = [(Vec3::ZERO, 0.0f32); MAX_SPHERES];
         for k in (0..nprims).filter(|&k| cast & (1 << k) != 0) {
             let ns = self.spheres(k, r_cw, cam_w, &mut sph);
-            let (masks, cones) = (
-                &mut self.masks[tiles.clone()],
-                &self.tiles[tiles.clone()],
-            );
+            let (masks, cones) = (&mut self.masks[tiles.clone()], &self.tiles[tiles.clone()]);
             for &(c, rad) in &sph[..ns] {
                 let d = c.length();
                 if d <= rad * 1.0001 + NEAR_M {
