@@ -42,6 +42,7 @@ usage: egopose render <sheet|compare|dataset> [options]
   render dataset CLIP... --out DIR [--seed N] [--frames-per-clip K] [--variants V]
                  [--side S] [--calib FILE] [--threads T] [--val F] [--test F]
                  [--mix-limbs F [--held-out SPLIT]] [--desks F] [--body B] [--upright-past DEG]
+                 [--sensor S]
       the local model's training set (docs/dataset.md): one shard per clip and variant;
       shards already complete are kept, so an interrupted run resumes. --mix-limbs F takes
       limbs from other training clips' frames in a share F of the training frames (new
@@ -54,6 +55,9 @@ usage: egopose render <sheet|compare|dataset> [options]
       --upright-past DEG (a diagnostic) turns each frame whose body is more than DEG from
       upright upright about its hips, camera and all: the same body and labels in a room
       the right way up (the labels' tilt, tilt_labels.py, stays the recorded one).
+      --sensor module draws every frame through a camera module sampled per shard (meta.json
+      and dataset.json then say sensor module-v1; each shard adds exposure.npy, the frames'
+      exposure in seconds and analogue gain); the labels stay the basic sensor's.
 
   render bench CLIP [--frames N] [--threads T] [--seed N] [--side S]
       renders N frames (default 400) of CLIP on T threads (default 1), each with its own
