@@ -405,11 +405,19 @@ fn desks_hide_joints_without_moving_the_body() {
     std::fs::remove_dir_all(&b).unwrap();
 }
 
-/// `body_mesh` (`render dataset --body mesh`): the shards say so and hold the skinned body's
-/// images with the plain set's geometry (the same joints, pixels and depths; visibility from the
-/// mesh), a rerun keeps them, and capsules again rewrite them to the plain bytes.
-#[test]
-fn the_mesh_body_is_recorded_and_its_shards_resume() {
+/// Two small sets of the same two clips, 6 frames each at 64 px: the plain request in the
+/// first directory, the plain request changed by `change` in the second; with the second's
+/// `dataset.json`, after checking that the plain index names neither a body nor a sensor.
+fn plain_and_other(
+    tag: &str,
+    change: impl Fn(&mut DatasetConfig),
+) -> (
+    Vec<PathBuf>,
+    DatasetConfig,
+    PathBuf,
+    PathBuf,
+    serde_json::Value,
+) {
     let clips = vec![data("humanoid3d_walk.txt"), data("cmu_135_03_daz_3s.bvh")];
     let plain = DatasetConfig {
         seed: 5,
@@ -420,19 +428,34 @@ fn the_mesh_body_is_recorded_and_its_shards_resume() {
         test_fraction: 0.0,
         ..DatasetConfig::default()
     };
+    let mut other = plain;
+    change(&mut other);
+    let (a, b) = (tmp(&format!("{tag}_plain")), tmp(tag));
+    run(&a, &plain, &clips);
+    run(&b, &other, &clips);
+    let read = |d: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join("dataset.json")).unwrap()).unwrap()
+    };
+    let plain_index = read(&a);
+    assert!(
+        plain_index.get("body").is_none() && plain_index.get("sensor").is_none(),
+        "{plain_index}"
+    );
+    let index = read(&b);
+    (clips, plain, a, b, index)
+}
+
+/// `body_mesh` (`render dataset --body mesh`): the shards say so and hold the skinned body's
+/// images with the plain set's geometry (the same joints, pixels and depths; visibility from the
+/// mesh), a rerun keeps them, and capsules again rewrite them to the plain bytes.
+#[test]
+fn the_mesh_body_is_recorded_and_its_shards_resume() {
+    let (clips, plain, a, b, index) = plain_and_other("mesh", |c| c.body_mesh = true);
     let mesh = DatasetConfig {
         body_mesh: true,
         ..plain
     };
-    let (a, b) = (tmp("mesh_plain"), tmp("mesh"));
-    run(&a, &plain, &clips);
-    run(&b, &mesh, &clips);
-    let index: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(b.join("dataset.json")).unwrap()).unwrap();
     assert_eq!(index["body"], "makehuman-hm08", "{index}");
-    let plain_index: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(a.join("dataset.json")).unwrap()).unwrap();
-    assert!(plain_index.get("body").is_none(), "{plain_index}");
     let mut changed = 0;
     for shard in ["humanoid3d_walk_v0", "cmu_135_03_daz_3s_v0"] {
         let meta: serde_json::Value = serde_json::from_str(
@@ -461,25 +484,11 @@ fn the_mesh_body_is_recorded_and_its_shards_resume() {
 /// image, not what it shows) with different images, and resume like any other request.
 #[test]
 fn the_camera_module_keeps_the_labels_and_records_the_exposure() {
-    let clips = vec![data("humanoid3d_walk.txt"), data("cmu_135_03_daz_3s.bvh")];
-    let plain = DatasetConfig {
-        seed: 5,
-        side: 64,
-        frames_per_clip: 6,
-        variants: 1,
-        val_fraction: 0.0,
-        test_fraction: 0.0,
-        ..DatasetConfig::default()
-    };
+    let (clips, plain, a, b, index) = plain_and_other("module", |c| c.module = true);
     let module = DatasetConfig {
         module: true,
         ..plain
     };
-    let (a, b) = (tmp("module_plain"), tmp("module"));
-    run(&a, &plain, &clips);
-    run(&b, &module, &clips);
-    let index: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(b.join("dataset.json")).unwrap()).unwrap();
     assert_eq!(index["sensor"], "module-v1", "{index}");
     let mut changed = 0;
     for shard in ["humanoid3d_walk_v0", "cmu_135_03_daz_3s_v0"] {

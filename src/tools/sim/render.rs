@@ -382,6 +382,13 @@ pub struct Renderer {
     mesh: Option<(Arc<BodyMesh>, MeshFrame)>,
 }
 
+/// Which linear buffer [`Renderer::soften`] blurs.
+#[derive(Clone, Copy)]
+enum Buffer {
+    Lin,
+    Acc,
+}
+
 /// The body primitives the skinned mesh replaces: all but the camera-fixed head and the neck
 /// capsule below it (the mesh's own neck is drawn too; the capsule closes the gap to the head).
 const MESH_REPLACES: u32 = ((1u32 << NUM_PARTS) - 1) & !(Part::Head.bit() | Part::Neck.bit());
@@ -590,13 +597,7 @@ impl Renderer {
             (0..n).step_by(1),
         );
         if scene.sensor.blur {
-            blur3(
-                &mut self.lin,
-                &mut self.tmp,
-                n,
-                &self.blur_wh,
-                &self.blur_wv,
-            );
+            self.soften(Buffer::Lin);
         }
         self.finish(scene, frame_index, 1.0, grey);
         Ok(self.labels(&joints_cam))
@@ -654,26 +655,13 @@ impl Renderer {
             *l = a * scale;
         }
         if scene.sensor.blur {
-            blur3(
-                &mut self.lin,
-                &mut self.tmp,
-                n,
-                &self.blur_wh,
-                &self.blur_wv,
-            );
+            self.soften(Buffer::Lin);
         }
         if module.edge_blur > 0.0 {
             // The 5-tap binomial (two 3-tap passes) of the image, mixed in by edge_blur r^4.
             self.acc.copy_from_slice(&self.lin);
-            for _ in 0..2 {
-                blur3(
-                    &mut self.acc,
-                    &mut self.tmp,
-                    n,
-                    &self.blur_wh,
-                    &self.blur_wv,
-                );
-            }
+            self.soften(Buffer::Acc);
+            self.soften(Buffer::Acc);
             for ((l, a), &r2) in self.lin.iter_mut().zip(&self.acc).zip(&self.r2) {
                 let w = (module.edge_blur * r2 * r2).min(1.0);
                 *l += (a - *l) * w;
@@ -683,6 +671,15 @@ impl Renderer {
         // The labels: the frame's own pose, placed again.
         let (joints_cam, _) = self.place(scene, &j0, &c0, 0..0)?;
         Ok((self.labels(&joints_cam), exposure))
+    }
+
+    /// One pass of the 3-tap blur over the linear image or the module's accumulator.
+    fn soften(&mut self, which: Buffer) {
+        let buf = match which {
+            Buffer::Lin => &mut self.lin,
+            Buffer::Acc => &mut self.acc,
+        };
+        blur3(buf, &mut self.tmp, self.side, &self.blur_wh, &self.blur_wv);
     }
 
     /// Checks a pose and places the body, the mesh and the masks of the tiles of crop rows
