@@ -408,16 +408,7 @@ fn desks_hide_joints_without_moving_the_body() {
 /// Two small sets of the same two clips, 6 frames each at 64 px: the plain request in the
 /// first directory, the plain request changed by `change` in the second; with the second's
 /// `dataset.json`, after checking that the plain index names neither a body nor a sensor.
-fn plain_and_other(
-    tag: &str,
-    change: impl Fn(&mut DatasetConfig),
-) -> (
-    Vec<PathBuf>,
-    DatasetConfig,
-    PathBuf,
-    PathBuf,
-    serde_json::Value,
-) {
+fn plain_and_other(tag: &str, change: impl Fn(&mut DatasetConfig)) -> TwoSets {
     let clips = vec![data("humanoid3d_walk.txt"), data("cmu_135_03_daz_3s.bvh")];
     let plain = DatasetConfig {
         seed: 5,
@@ -444,6 +435,16 @@ fn plain_and_other(
     let index = read(&b);
     (clips, plain, a, b, index)
 }
+
+/// What [`plain_and_other`] made: the clips, the plain request, the two directories and the
+/// second set's index.
+type TwoSets = (
+    Vec<PathBuf>,
+    DatasetConfig,
+    PathBuf,
+    PathBuf,
+    serde_json::Value,
+);
 
 /// `body_mesh` (`render dataset --body mesh`): the shards say so and hold the skinned body's
 /// images with the plain set's geometry (the same joints, pixels and depths; visibility from the

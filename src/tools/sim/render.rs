@@ -382,6 +382,9 @@ pub struct Renderer {
     mesh: Option<(Arc<BodyMesh>, MeshFrame)>,
 }
 
+/// A placed camera: `(R_world_cam, R_cam_world, camera centre in the world)`.
+type CamFrame = (Mat3, Mat3, Vec3);
+
 /// Which linear buffer [`Renderer::soften`] blurs.
 #[derive(Clone, Copy)]
 enum Buffer {
@@ -691,7 +694,7 @@ impl Renderer {
         joints_world: &[[f32; 3]; NUM_JOINTS],
         t_world_cam: &RigidPose,
         rows: Range<usize>,
-    ) -> Result<([Vec3; NUM_JOINTS], (Mat3, Mat3, Vec3)), RenderError> {
+    ) -> Result<([Vec3; NUM_JOINTS], CamFrame), RenderError> {
         for (j, p) in joints_world.iter().enumerate() {
             if !p.iter().all(|x| x.is_finite()) {
                 return Err(RenderError::NotFinite {
@@ -950,7 +953,7 @@ impl Renderer {
     fn shade(
         &mut self,
         scene: &Scene,
-        (r_wc, r_cw, cam_w): (Mat3, Mat3, Vec3),
+        (r_wc, r_cw, cam_w): CamFrame,
         aux: &mut Aux<'_>,
         gain: f32,
         rows: core::iter::StepBy<core::ops::Range<usize>>,
