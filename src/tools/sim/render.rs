@@ -625,7 +625,9 @@ impl Renderer {
         let mut no_aux = Aux::default();
         // Metering: every 4th row at the frame's time, at gain 1, through the vignetting.
         let (j0, c0) = pose_at(0.0);
-        let (_, frame) = self.place(scene, &j0, &c0, 0..n)?;
+        let (joints_cam, frame) = self.place(scene, &j0, &c0, 0..n)?;
+        // The labels, while the frame's own pose is placed.
+        let labels = self.labels(&joints_cam);
         self.shade(scene, frame, &mut no_aux, 1.0, (0..n).step_by(4));
         self.update_vignetting(&scene.sensor);
         let (mut sum, mut count) = (0.0f64, 0usize);
@@ -671,9 +673,7 @@ impl Renderer {
             }
         }
         self.finish(scene, frame_index, exposure.gain, grey);
-        // The labels: the frame's own pose, placed again.
-        let (joints_cam, _) = self.place(scene, &j0, &c0, 0..0)?;
-        Ok((self.labels(&joints_cam), exposure))
+        Ok((labels, exposure))
     }
 
     /// One pass of the 3-tap blur over the linear image or the module's accumulator.
