@@ -26,8 +26,12 @@ EGOPOSE_EXE names another egopose binary (default target/release/egopose).
 Deterministic from the seeds; sessions and replays are kept in --work and reused. Progress on
 stderr.
 
+--sim-args='--sensor module': every session's frames drawn through a camera module (auto-exposure,
+noise at the gain, motion blur, rolling shutter; docs/dataset.md); IMU, VO and truth unchanged.
+
 Usage: python3 scripts/report_table.py [--role report] [--seeds 1 2 3] [--detectors noisy fitted model]
        [--smooth-sigma X] [--rows ...] [--full-args='...'] [--wearer-bones truth|height|raw]
+       [--sim-args='...']
        [--work out/report]
 (needs a release build: cargo build --release; the clips from ../shared/data)
 """
@@ -72,11 +76,25 @@ def session(work, clip, seed):
     d = os.path.join(work, f"{name}_s{seed}")
     os.makedirs(d, exist_ok=True)
     rec = os.path.join(d, "session.mcap")
-    if not os.path.exists(rec):
-        print(f"sim {clip} seed {seed}", file=sys.stderr, flush=True)
-        run([EXE, "sim", os.path.join(DATA, clip), "--seed", str(seed), "--out", rec + ".tmp"])
+    # the sim arguments a session was made with, so a --work of other sessions is not reused
+    made = os.path.join(d, "sim_args.txt")
+    want = " ".join(SIM_ARGS)
+    if os.path.exists(rec):
+        have = open(made).read() if os.path.exists(made) else ""
+        if have != want:
+            sys.exit(f"{rec}: made with sim arguments {have!r}, asked {want!r}; use another --work")
+    else:
+        print(f"sim {clip} seed {seed} {want}", file=sys.stderr, flush=True)
+        run([EXE, "sim", os.path.join(DATA, clip), "--seed", str(seed), "--out", rec + ".tmp"]
+            + SIM_ARGS)
+        with open(made, "w") as fh:
+            fh.write(want)
         os.rename(rec + ".tmp", rec)
     return d, rec
+
+
+# --sim-args: extra `egopose sim` arguments of every session (e.g. --sensor module).
+SIM_ARGS = []
 
 
 FULL_ARGS = []
@@ -217,6 +235,10 @@ def main():
                     help="extra replay arguments of the full row, one string (e.g. "
                          "--full-args='--local-w heatmap=0.03'), for choosing the solve's "
                          "settings on the tune clips")
+    ap.add_argument("--sim-args", default="",
+                    help="extra `egopose sim` arguments of every session, one string (e.g. "
+                         "--sim-args='--sensor module', frames through a camera module); give "
+                         "such sessions their own --work")
     ap.add_argument("--rows", nargs="+", default=ROWS)
     ap.add_argument("--wearer-bones", choices=["truth", "height", "raw"],
                     help="the full row's bone term held to the session's bone lengths: the "
@@ -226,6 +248,7 @@ def main():
                          "whole session)")
     a = ap.parse_args()
     FULL_ARGS.extend(a.full_args.split())
+    SIM_ARGS.extend(a.sim_args.split())
     WEARER[0] = a.wearer_bones
     clips = clips_of(a.role)
     min_frames = int(a.min_seconds * 25)

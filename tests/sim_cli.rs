@@ -88,6 +88,75 @@ fn a_session_holds_consistent_streams_and_is_reproducible() {
 }
 
 #[test]
+fn a_module_session_changes_the_frames_and_nothing_else() {
+    let (basic, m1, m2) = (
+        tmp("basic7.mcap"),
+        tmp("module7.mcap"),
+        tmp("module7b.mcap"),
+    );
+    ok(&sim(&["--duration", "1.2", "--seed", "7"], &basic));
+    let o = sim(
+        &["--duration", "1.2", "--seed", "7", "--sensor", "module"],
+        &m1,
+    );
+    ok(&o);
+    ok(&sim(
+        &["--duration", "1.2", "--seed", "7", "--sensor", "module"],
+        &m2,
+    ));
+    let summary = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        summary.contains("sensor module-v1: light") && summary.contains("exposure"),
+        "{summary}"
+    );
+    assert!(
+        std::fs::read(&m1).unwrap() == std::fs::read(&m2).unwrap(),
+        "the same seed must give a byte-identical module session"
+    );
+    let (b, m) = (
+        Recording::open(&basic).unwrap(),
+        Recording::open(&m1).unwrap(),
+    );
+    m.check().unwrap();
+    // The module draws from its own stream: IMU, VO and ground truth are the basic session's.
+    assert_eq!(m.imu(), b.imu());
+    assert_eq!(m.vo(), b.vo());
+    assert_eq!(m.vo_received_ns(), b.vo_received_ns());
+    assert_eq!(m.ground_truth(), b.ground_truth());
+    // The session says how its frames were drawn; a basic one stays as it was.
+    let meta = m.session().unwrap();
+    assert_eq!(meta.get("sensor").map(String::as_str), Some("module-v1"));
+    let settings: serde_json::Value = serde_json::from_str(&meta["sensor_module"]).unwrap();
+    let light = settings["illuminance"].as_f64().unwrap();
+    assert!((0.1..=1.5).contains(&light), "illuminance {light}");
+    assert!(!b.session().unwrap().contains_key("sensor"));
+    // Every frame is drawn again, at the same times and geometry, lit inside the circle.
+    assert_eq!(m.frame_count(), b.frame_count());
+    let mut differ = 0;
+    for (fm, fb) in m.frames().zip(b.frames()) {
+        assert_eq!(
+            (fm.seq(), fm.t_ns(), fm.width(), fm.format()),
+            (fb.seq(), fb.t_ns(), fb.width(), fb.format())
+        );
+        differ += usize::from(fm.data() != fb.data());
+        let mean = fm.data().iter().map(|&p| p as f64).sum::<f64>() / fm.data().len() as f64;
+        assert!(mean > 10.0, "frame {}: mean grey {mean}", fm.seq());
+        assert_eq!(fm.data()[0], 0, "outside the image circle is black");
+    }
+    assert_eq!(
+        differ,
+        m.frame_count(),
+        "every frame goes through the module"
+    );
+    let o = sim(
+        &["--duration", "0.2", "--sensor", "fancy"],
+        &tmp("fancy.mcap"),
+    );
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("\"fancy\""));
+}
+
+#[test]
 fn bad_clips_are_refused_naming_the_file_and_the_problem() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mocap/bad");
     let out = tmp("bad.mcap");

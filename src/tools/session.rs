@@ -25,9 +25,11 @@ use crate::camera::Calibration;
 use crate::hal::recording::{RecordingWriter, SessionInfo};
 use crate::hal::{Frame, PixelFormat, VoState};
 use crate::tools::mocap::{ImportOptions, import_path};
+use crate::tools::sim::dataset::SENSOR_MODULE_NAME;
+use crate::tools::sim::module::Module;
 use crate::tools::sim::render::Renderer;
 use crate::tools::sim::scene::{Scene, trajectory_extent};
-use crate::tools::sim::sensors::{SensorConfig, SensorSim};
+use crate::tools::sim::sensors::{SensorConfig, SensorSim, joints_world_at};
 use glam::Quat;
 
 /// `T_cam_imu` as the session metadata stores it: `qx qy qz qw px py pz`, shortest round-trip
@@ -81,6 +83,11 @@ pub struct SimOptions {
     pub frames: bool,
     /// The nominal body instead of one drawn from the seed.
     pub nominal_subject: bool,
+    /// Draw the frames through a camera module ([`crate::tools::sim::module`]: auto-exposure,
+    /// gain-dependent noise, motion blur, a rolling shutter, edge blur) instead of the basic
+    /// sensor. The module's settings come from their own seeded stream, so the IMU, VO and
+    /// ground truth are the same bytes either way.
+    pub module: bool,
 }
 
 impl SimOptions {
@@ -100,6 +107,7 @@ impl SimOptions {
             sensors: SensorConfig::default(),
             frames: true,
             nominal_subject: false,
+            module: false,
         }
     }
 }
@@ -165,6 +173,23 @@ pub fn write_session(o: &SimOptions) -> Result<String> {
     ] {
         info.extra.insert(k.into(), v);
     }
+    // Only a module session says so, so a basic session's bytes are as they were.
+    let module = (o.module && frames_on).then(|| Module::sample(seed, clip_id));
+    if let Some(m) = &module {
+        info.extra
+            .insert("sensor".into(), SENSOR_MODULE_NAME.into());
+        // the settings, as a dataset shard's meta.json `module` holds them
+        let settings = serde_json::json!({
+            "illuminance": m.illuminance,
+            "ae_target": m.ae_target,
+            "max_exposure_s": m.max_exposure_s,
+            "max_gain": m.max_gain,
+            "readout_s": m.readout_s,
+            "edge_blur": m.edge_blur,
+        });
+        info.extra
+            .insert("sensor_module".into(), settings.to_string());
+    }
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -182,6 +207,8 @@ pub fn write_session(o: &SimOptions) -> Result<String> {
     let (mut imu_i, mut vo_i) = (0usize, 0usize);
     let started = std::time::Instant::now();
     let mut render_s = 0.0;
+    // (shortest, longest) exposure in seconds and (lowest, highest) gain of a module session
+    let (mut exp_s, mut gain) = ((f32::INFINITY, 0.0f32), (f32::INFINITY, 0.0f32));
     for f in &sim.frames {
         // Interleave by arrival time: every IMU sample and VO pose the device had by this frame.
         while imu_i < sim.imu.samples.len() && sim.imu.samples[imu_i].t_ns <= f.t_ns {
@@ -197,9 +224,24 @@ pub fn write_session(o: &SimOptions) -> Result<String> {
             .with_context(|| format!("ground truth of frame {}", f.seq))?;
         if frames_on {
             let t0 = std::time::Instant::now();
-            renderer
-                .render(&scene, &gt.joints_world, &f.t_world_cam, f.seq, &mut grey)
-                .with_context(|| format!("rendering frame {}", f.seq))?;
+            if let Some(m) = &module {
+                // The body and the trajectory's camera at any time of the frame's exposure and
+                // readout: the same sources as the ground truth, the IMU and the VO.
+                let mut pose_at = |dt: f32| {
+                    let dt = dt as f64;
+                    let cam = sim.ground_truth_at(f.t_ns + (dt * 1e9).round() as i64);
+                    (joints_world_at(&clip, f.t_s + dt), cam)
+                };
+                let (_, e) = renderer
+                    .render_module(&scene, m, &mut pose_at, f.seq, &mut grey)
+                    .with_context(|| format!("rendering frame {}", f.seq))?;
+                exp_s = (exp_s.0.min(e.exposure_s), exp_s.1.max(e.exposure_s));
+                gain = (gain.0.min(e.gain), gain.1.max(e.gain));
+            } else {
+                renderer
+                    .render(&scene, &gt.joints_world, &f.t_world_cam, f.seq, &mut grey)
+                    .with_context(|| format!("rendering frame {}", f.seq))?;
+            }
             render_s += t0.elapsed().as_secs_f64();
             let frame =
                 Frame::new_checked(f.seq, f.t_ns, size, size, size, PixelFormat::Grey8, &grey)
@@ -246,6 +288,21 @@ pub fn write_session(o: &SimOptions) -> Result<String> {
         vo.len(),
         sim.frames.len()
     );
+    if let Some(m) = &module {
+        text += &format!(
+            "  sensor {SENSOR_MODULE_NAME}: light {:.2}x, exposure {:.1}-{:.1} ms, gain {:.2}-{:.2}, {}\n",
+            m.illuminance,
+            exp_s.0 * 1e3,
+            exp_s.1 * 1e3,
+            gain.0,
+            gain.1,
+            if m.readout_s > 0.0 {
+                format!("rolling shutter {:.1} ms", m.readout_s * 1e3)
+            } else {
+                "global shutter".into()
+            }
+        );
+    }
     text += &format!(
         "  {} bytes, {:.0} bytes per second of session; {:.1} s wall{}",
         bytes,

@@ -22,6 +22,9 @@ usage: egopose sim [CLIP] [options]
   --calib FILE          calibration (default: the shipped EgoWholeMocap 01_12)
   --source-fps F        the clip's true rate, when its header is wrong
   --nominal-subject     the nominal body instead of one drawn from the seed
+  --sensor S            basic (default) or module: the frames through a camera module drawn
+                        from the seed (auto-exposure, gain-dependent noise, motion blur, rolling
+                        shutter, edge blur; docs/dataset.md); IMU, VO and ground truth unchanged
   --no-frames           write IMU, VO and ground truth only
   --no-imu-noise        an ideal IMU (no white noise, bias or bias walk)
   --no-vo-errors        an ideal VO (metric scale in the world frame, no drift, noise, latency or loss)
@@ -58,7 +61,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         ..ImportOptions::default()
     };
     let mut config = SensorConfig::default();
-    let (mut frames_on, mut nominal_subject) = (true, false);
+    let (mut frames_on, mut nominal_subject, mut module) = (true, false, false);
     let mut p = lexopt::Parser::from_args(args);
     while let Some(arg) = p.next()? {
         match arg {
@@ -73,6 +76,13 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
             Long("source-fps") => opts.source_fps = Some(p.value()?.parse()?),
             Long("nominal-subject") => nominal_subject = true,
             Long("no-frames") => frames_on = false,
+            Long("sensor") => {
+                module = match p.value()?.to_string_lossy().as_ref() {
+                    "basic" => false,
+                    "module" => true,
+                    other => bail!("--sensor must be `basic` or `module`, got {other:?}"),
+                }
+            }
             Long("no-imu-noise") => {
                 config.imu.gyro = TriadNoise::ZERO;
                 config.imu.accel = TriadNoise::ZERO;
@@ -100,6 +110,7 @@ pub fn run(args: Vec<OsString>) -> Result<()> {
         sensors: config,
         frames: frames_on,
         nominal_subject,
+        module,
     };
     let summary = write_session(&opts_all)?;
     println!("{summary}");
