@@ -6,6 +6,10 @@
 //! crop frame) and decoding alone. Like `benches/solve.rs` it also prints the CPU time the thread
 //! actually ran per call (`/proc/thread-self/schedstat`), which on the shared build machine is
 //! the honest one-core cost where wall-clock medians include waiting for a core.
+//!
+//! `EGOPOSE_BENCH_F32=PATH` adds the same two tract rows for another f32 file (a training
+//! candidate, e.g. `out/cand/s7_sep1/pose_f32.onnx`), run right after the embedded f32 model
+//! with the same heap policy, so the two sit side by side in one run.
 
 use std::hint::black_box;
 
@@ -104,20 +108,33 @@ fn benches(c: &mut Criterion) {
     // its heap policy, and the ratio of the two is the effect of the start-up call.
     let mut out = Box::new(LocalOutput::zeroed());
     pre.run(&f_grey, &mut input).unwrap();
-    let mut models: Vec<(Precision, TractModel)> = Precision::ALL
+    let mut models: Vec<(String, TractModel)> = Precision::ALL
         .iter()
-        .map(|&p| (p, TractModel::from_embedded(p, &calib).unwrap()))
+        .map(|&p| {
+            let model = TractModel::from_embedded(p, &calib).unwrap();
+            (p.name().to_string(), model)
+        })
         .collect();
+    if let Some(path) = std::env::var_os("EGOPOSE_BENCH_F32") {
+        // a candidate has no manifest entry: its bytes are loaded unchecked, as `local time
+        // --models` does
+        let path = std::path::PathBuf::from(path);
+        let bytes = std::fs::read(&path)
+            .unwrap_or_else(|e| panic!("EGOPOSE_BENCH_F32={}: {e}", path.display()));
+        let label = path.display().to_string();
+        let model = TractModel::from_onnx_bytes(&bytes, &label, &calib)
+            .unwrap_or_else(|e| panic!("EGOPOSE_BENCH_F32={label}: {e}"));
+        models.insert(1, (format!("f32 {label}"), model));
+    }
     for heap_policy in ["default heap", "retained heap"] {
         if heap_policy == "retained heap" && !egopose::device::heap::retain_freed_memory() {
             println!(
                 "heap policy: not available on this target; the retained rows repeat the default"
             );
         }
-        for (precision, model) in models.iter_mut() {
+        for (p, model) in models.iter_mut() {
             let mut g = c.benchmark_group("tract");
             g.sample_size(20);
-            let p = precision.name();
             // Both measures of one call: criterion's wall-clock median and the schedstat CPU
             // time per call.
             let mut time = |name: String, f: &mut dyn FnMut()| {

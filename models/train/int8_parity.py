@@ -39,23 +39,28 @@ from onnx import TensorProto, helper, numpy_helper
 
 
 def exact_qlinearconv(x, node, inits):
-    """Exact QLinearConv (group 1): int64 accumulator, f64 requantization, ties to even."""
-    xs, xz, w, ws, wz, ys, yz, b = (inits[t] for t in node.input[1:9])
+    """Exact QLinearConv (any group count: dense, or the depthwise convs of the sep archs):
+    int64 accumulator, f64 requantization, ties to even."""
+    xs, xz, w, ws, wz, ys, yz = (inits[t] for t in node.input[1:8])
+    b = inits[node.input[8]] if len(node.input) > 8 and node.input[8] else np.zeros(w.shape[0], np.int32)
     attrs = {a.name: helper.get_attribute_value(a) for a in node.attribute}
-    assert attrs.get("group", 1) == 1, "dense convs only"
+    g = attrs.get("group", 1)
     k = w.shape[-1]
     s = attrs.get("strides", [1, 1])[0]
     p = attrs.get("pads", [0, 0, 0, 0])[0]
-    w = w.astype(np.int64) - int(wz)
+    co, cig = w.shape[0], w.shape[1]
+    w = (w.astype(np.int64) - int(wz)).reshape(g, co // g, cig, k, k)
     xq = np.pad(x.astype(np.int64) - int(xz), ((0, 0), (0, 0), (p, p), (p, p)))
+    n = x.shape[0]
+    xq = xq.reshape(n, g, cig, xq.shape[2], xq.shape[3])
     h = (x.shape[2] + 2 * p - k) // s + 1
     wd = (x.shape[3] + 2 * p - k) // s + 1
-    acc = np.zeros((1, w.shape[0], h, wd), np.int64)
+    acc = np.zeros((n, g, co // g, h, wd), np.int64)
     for i in range(k):
         for j in range(k):
-            patch = xq[:, :, i:i + s * h:s, j:j + s * wd:s]
-            acc += np.einsum("oc,nchw->nohw", w[:, :, i, j], patch)
-    acc += b.astype(np.int64)[None, :, None, None]
+            patch = xq[:, :, :, i:i + s * h:s, j:j + s * wd:s]
+            acc += np.einsum("goc,ngchw->ngohw", w[:, :, :, i, j], patch)
+    acc = acc.reshape(n, co, h, wd) + b.astype(np.int64)[None, :, None, None]
     real = acc * (float(xs) * float(ws) / float(ys)) + int(yz)
     return acc, real, np.clip(np.rint(real), 0, 255).astype(np.uint8)
 

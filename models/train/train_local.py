@@ -18,6 +18,9 @@
             scores both precisions on the test split and writes RUN/requant.json for
             `update_manifest.py --local-int8 RUN`.
     init    --out DIR   exports an untrained model with the final graph (for bring-up only).
+    derive  --arch sep1|sep2|sep3 --data DIR --run RUN [--init models/local/pose_f32.onnx]
+            a depthwise-separable start fitted to a v1 model layer by layer (`derive`; SEP_MULT
+            below): RUN/ckpt.pkl for `train --init RUN --arch sepM`.
     fit-vis --data DIR [DIR ...] --run RUN [--init models/local/pose_f32.onnx]
             the visibility head alone, on a frozen network (`fit_vis`): every other weight of
             --init kept bit for bit; RUN/ckpt.pkl for `export`.
@@ -32,8 +35,9 @@ Splits (by clip, never by frame): the clips listed in models/train/split.toml (t
 priors' held-out clips) are the TEST split; the dataset's own `val` shards are validation; the
 rest is training. `egopose local eval` applies the same rule.
 
-Network (ReLU, no normalisation layers, dense convs, ~0.17 GMAC at 256 x 256; layer table
-LAYERS below): a stride-2 encoder 256 -> 8 (channels 16, 32, 48, 96, 128) and a decoder of
+Network v1, the shipped one (ReLU, no normalisation layers, dense convs, 0.151 GMAC at
+256 x 256; layer table LAYERS below; the other archs of `train --arch` change layer shapes, not
+the graph's topology or contract): a stride-2 encoder 256 -> 8 (channels 16, 32, 48, 96, 128) and a decoder of
 1x1 lateral conv, nearest x2 upsampling, skip addition and a 3x3 conv back to 64 x 64, then
     heads  1x1 16->15 heatmaps (64^2, linear), 1x1 16->15 depth maps (metres, + 0.8)
     depth  depth_j = sum_p softmax(BETA * heatmap_j)_p * depthmap_j,p   (in the graph)
@@ -120,7 +124,36 @@ def _reshape(changes):
 
 
 ARCHS = {"v1": LAYERS, "narrow64": _reshape(NARROW64), "lean64": _reshape(LEAN64)}
-SIDE = {n: side for n, _, _, _, _, side in LAYERS + [VIS_LAYER]}
+
+# Depthwise-separable 3x3s (issue 18 items 3 and 4). tract runs a dense 3x3 as a lazy im2col
+# packing plus a GEMM, and the packing alone was 28 % of its f32 run (README, Speed); a 1x1 conv
+# on NCHW needs no packing (the activations are already the GEMM's operand) and a depthwise conv
+# is a direct loop. sepM replaces each dense 3x3 of SEP_LAYERS (every one but stem0, whose single
+# input channel tract already runs as a direct convolution) by a depthwise 3x3 with M filters per
+# input channel (ONNX Conv group = cin, weights [cin*M, 1, 3, 3], no bias) and then a 1x1 over
+# the cin*M results (with the layer's bias), with no nonlinearity between: together a 3x3 conv
+# whose (cout x 9) slice of each input channel has rank at most M. to_arch derives one from a v1
+# model exactly that way, by the best rank-M approximation of each slice (an SVD), and M = 9
+# would be the same function. Same contract, same topology, same names up to the _dw/_pw split.
+SEP_LAYERS = ("stem1", "down32", "e32", "down16", "down8", "e8", "d16", "d32", "d64")
+SEP_MULT = {"sep1": 1, "sep2": 2, "sep3": 3}
+ARCH_NAMES = sorted(ARCHS) + sorted(SEP_MULT)
+SIDE = {n + sfx: side for n, _, _, _, _, side in LAYERS + [VIS_LAYER] for sfx in ("", "_dw", "_pw")}
+CIN = {n: ci for n, ci, _, _, _, _ in LAYERS}
+
+
+def param_shapes(arch):
+    """{parameter name: shape} of arch `arch` (without the visibility head), in layer order."""
+    m = SEP_MULT.get(arch)
+    out = {}
+    for n, ci, co, k, _, _ in ARCHS["v1" if m else arch]:
+        if m and n in SEP_LAYERS:
+            out[n + "_dw.w"] = (ci * m, 1, k, k)
+            out[n + "_pw.w"] = (co, ci * m, 1, 1)
+        else:
+            out[n + ".w"] = (co, ci, k, k)
+        out[n + ".b"] = (co,)
+    return out
 
 
 def macs(p):
@@ -131,8 +164,8 @@ def macs(p):
 
 def arch_of(p):
     """The name in ARCHS whose layer shapes `p` has, or None."""
-    for name, layers in ARCHS.items():
-        if all(np.shape(p.get(n + ".w")) == (co, ci, k, k) for n, ci, co, k, _, _ in layers):
+    for name in ARCH_NAMES:
+        if all(np.shape(p.get(k)) == v for k, v in param_shapes(name).items() if k.endswith(".w")):
             return name
     return None
 
@@ -146,6 +179,10 @@ def to_arch(p, arch):
     src = arch_of(p)
     if src == arch:
         return p
+    if src == "v1" and arch in SEP_MULT:
+        q = to_sep(p, SEP_MULT[arch])[0]
+        assert arch_of(q) == arch
+        return q
     if src != "v1" or arch not in ("narrow64", "lean64"):
         sys.exit(f"no derivation from arch {src} to {arch}")
     p = {k: np.asarray(v) for k, v in p.items()}
@@ -162,6 +199,75 @@ def to_arch(p, arch):
     return q
 
 
+FIT_ORDER = ["stem1", "down32", "e32", "down16", "down8", "e8", "lat8", "d16", "lat16", "d32",
+             "lat32", "d64", "head_hm", "head_depth"]
+
+
+def derive(args):
+    """A sepM start for `train --init`, fitted to a v1 model layer by layer on training frames.
+    The SVD of to_sep alone leaves 39-90 % of each layer's weights out (rank 1-3 of 9) and the
+    derived net's heatmaps nowhere (models/train/README.md, "Depthwise-separable"), so each layer
+    after stem0, in data-flow order, gets its last linear map (the 1x1 of a sepM layer, a 1x1
+    lateral, a head) and bias solved by ridge least squares: inputs, the derived net's own
+    activations there (so the fit absorbs the errors of the layers before it); targets, the v1
+    net's pre-ReLU outputs on the same frames. The depthwise filters stay the SVD's. Deterministic
+    (no random draw: every --stride-th training frame, in shard order). Writes RUN/ckpt.pkl with
+    the parameters, which `train --init RUN` starts from."""
+    import jax.numpy as jnp
+
+    t0 = time.time()
+    p = params_from_onnx(args.init)
+    if arch_of(p) != "v1" or args.arch not in SEP_MULT:
+        sys.exit(f"derive: from a v1 model to one of {sorted(SEP_MULT)} (got {arch_of(p)} -> {args.arch})")
+    q, werr = to_sep(p, SEP_MULT[args.arch])
+    x, _, _, _ = load_split(args.data, "train", stride=args.stride)
+    x = x[:args.frames, None].astype(np.float32) / 255.0
+    log(f"derive {args.arch} from {args.init} on {len(x)} training frames (every {args.stride}th); "
+        "weight error of the SVD: " + ", ".join(f"{k} {v:.2f}" for k, v in werr.items()))
+
+    def io(params, name):
+        ins, outs = [], []
+        for i in range(0, len(x), 16):
+            rec = {}
+            feats = trunk(params, jnp.asarray(x[i:i + 16]), rec)
+            if name.startswith("head"):
+                rec[name] = (feats, _conv(params, name, feats))
+            ins.append(np.asarray(rec[name][0]))
+            outs.append(np.asarray(rec[name][1]))
+        return np.concatenate(ins), np.concatenate(outs)
+
+    fit = {}
+    for name in FIT_ORDER:
+        xin, _ = io(q, name)
+        _, y = io(p, name)
+        _, y0 = io(q, name)
+        z = np.asarray(_depthwise(q[name + "_dw.w"], xin, 2 if name.startswith(("stem", "down")) else 1)) \
+            if name + "_dw.w" in q else xin
+        z = z.reshape(-1, z.shape[-1]).astype(np.float64)
+        y = y.reshape(-1, y.shape[-1]).astype(np.float64)
+        a = np.concatenate([z, np.ones((len(z), 1))], axis=1)
+        g = a.T @ a
+        g += args.ridge * np.trace(g) / len(g) * np.eye(len(g))
+        sol = np.linalg.solve(g, a.T @ y)  # [cin(*M) + 1, cout]
+        wkey = name + ("_pw.w" if name + "_pw.w" in q else ".w")
+        q[wkey] = sol[:-1].T.reshape(q[wkey].shape).astype(np.float32)
+        q[name + ".b"] = sol[-1].astype(np.float32)
+        before = float(np.sqrt(((y0.reshape(y.shape) - y) ** 2).mean() / (y ** 2).mean()))
+        after = float(np.sqrt(((a @ sol - y) ** 2).mean() / (y ** 2).mean()))
+        fit[name] = dict(before=before, after=after)
+        log(f"  {name}: relative output error {before:.3f} -> {after:.3f}")
+    os.makedirs(args.run, exist_ok=True)
+    command = onnx_provenance(args.init) + "; python " + " ".join([RECIPE] + sys.argv[1:])
+    with open(os.path.join(args.run, "ckpt.pkl"), "wb") as f:
+        # (the fields `export` reads too, so a derived start can be exported and timed as it is)
+        pickle.dump({"cfg": dict(derive=args.arch, init=os.path.abspath(args.init),
+                                 data=os.path.abspath(args.data), seed=0, batch=0, n_train=len(x)),
+                     "step": f"derived ({args.arch}, layer-wise fit)", "params": q, "history": [],
+                     "train_seconds": time.time() - t0, "command": command,
+                     "svd_weight_error": werr, "fit": fit}, f)
+    log(f"wrote {args.run}/ckpt.pkl")
+
+
 def init_vis(p, seed):
     """Adds the visibility head to params `p` (a model trained without it): small weights, and
     a bias at the prior log-odds of a visible joint (about 60 % of the training joints)."""
@@ -173,15 +279,45 @@ def init_vis(p, seed):
     return p
 
 
+def to_sep(p, m):
+    """A sepM model from the v1 model `p`: each SEP_LAYERS conv's (cout x 9) slice per input
+    channel replaced by its best rank-m approximation, U_r s_r V_r^T, split as the 1x1's column
+    U_r sqrt(s_r) and the depthwise filter sqrt(s_r) V_r (balanced, so neither factor starts at
+    another scale). Returns the params and {layer: relative Frobenius error of the weights}."""
+    q = {k: np.asarray(v) for k, v in p.items()}
+    err = {}
+    for n in SEP_LAYERS:
+        w = q.pop(n + ".w").astype(np.float64)
+        co, ci, k, _ = w.shape
+        dw = np.zeros((ci * m, 1, k, k))
+        pw = np.zeros((co, ci * m, 1, 1))
+        approx = np.zeros_like(w)
+        for c in range(ci):
+            u, sv, vt = np.linalg.svd(w[:, c].reshape(co, k * k), full_matrices=False)
+            g = np.sqrt(sv[:m])
+            pw[:, c * m:(c + 1) * m, 0, 0] = u[:, :m] * g
+            dw[c * m:(c + 1) * m, 0] = (vt[:m] * g[:, None]).reshape(m, k, k)
+            approx[:, c] = ((u[:, :m] * sv[:m]) @ vt[:m]).reshape(co, k, k)
+        q[n + "_dw.w"], q[n + "_pw.w"] = dw.astype(np.float32), pw.astype(np.float32)
+        err[n] = float(np.linalg.norm(approx - w) / np.linalg.norm(w))
+    return q, err
+
+
 def init_params(seed, arch="v1"):
     rng = np.random.default_rng([seed, 7])
     p = {}
-    for n, ci, co, k, s, _ in ARCHS[arch]:
-        std = np.sqrt(2.0 / (k * k * ci))
+    for name, shape in param_shapes(arch).items():
+        n, kind = name.rsplit(".", 1)
+        if kind == "b":
+            p[name] = np.zeros(shape, np.float32)
+            continue
+        co, ci, k, _ = shape
+        # dense and 1x1 layers feed a ReLU (He); a depthwise filter feeds its 1x1 directly, so it
+        # keeps the input's variance
+        std = np.sqrt(1.0 / (k * k)) if n.endswith("_dw") else np.sqrt(2.0 / (k * k * ci))
         if n.startswith("head"):
             std *= 0.3
-        p[n + ".w"] = (rng.standard_normal((co, ci, k, k)) * std).astype(np.float32)  # OIHW
-        p[n + ".b"] = np.zeros((co,), np.float32)
+        p[name] = (rng.standard_normal(shape) * std).astype(np.float32)  # OIHW
     return p
 
 
@@ -195,6 +331,8 @@ def _conv(p, n, x, stride=1):
     """Layer `n` of params `p` on NHWC `x` ('same' padding), plus its bias."""
     import jax
 
+    if n + "_dw.w" in p:
+        return _sep_conv(p, n, x, stride)
     w = jax.numpy.transpose(p[n + ".w"], (2, 3, 1, 0))  # OIHW -> HWIO
     k = w.shape[0]
     y = jax.lax.conv_general_dilated(x, w, (stride, stride), [(k // 2, k // 2)] * 2,
@@ -202,16 +340,49 @@ def _conv(p, n, x, stride=1):
     return y + p[n + ".b"]
 
 
-def trunk(p, x):
+def _sep_conv(p, n, x, stride):
+    """A sepM layer: the depthwise 3x3 as 9 shifted multiply-adds over the input repeated M
+    times per channel (channel c*M + r is filter r of input channel c, as ONNX's group = cin
+    orders them), then the 1x1 as a matmul, plus the bias. Not XLA's grouped conv, whose CPU
+    backward costs more than a dense 3x3 of 9x the MACs (see LAYERS); these are elementwise."""
+    import jax.numpy as jnp
+
+    y = _depthwise(p[n + "_dw.w"], x, stride)
+    return jnp.einsum("bhwc,oc->bhwo", y, p[n + "_pw.w"][:, :, 0, 0]) + p[n + ".b"]
+
+
+def _depthwise(dw, x, stride):
+    """The depthwise half of a sepM layer: weights [cin*M, 1, k, k] on NHWC `x`, 'same' padding."""
+    import jax.numpy as jnp
+
+    m = dw.shape[0] // x.shape[-1]
+    if m > 1:
+        x = jnp.repeat(x, m, axis=-1)
+    k = dw.shape[-1]
+    h = (x.shape[1] - 1) // stride + 1
+    wd = (x.shape[2] - 1) // stride + 1
+    xp = jnp.pad(x, ((0, 0), (k // 2, k // 2), (k // 2, k // 2), (0, 0)))
+    y = 0.0
+    for i in range(k):
+        for j in range(k):
+            y = y + xp[:, i:i + stride * (h - 1) + 1:stride, j:j + stride * (wd - 1) + 1:stride] * dw[:, 0, i, j]
+    return y
+
+
+def trunk(p, x, record=None):
     """The encoder-decoder up to the heads: x [B,1,S,S] (NCHW) -> features [B,W,W,16] (NHWC),
-    the input of every head."""
+    the input of every head. With a dict `record`, each layer's input and output before its
+    ReLU (NHWC) go into record[name] (derive's layer-wise fit)."""
     import jax
     import jax.numpy as jnp
 
     relu = jax.nn.relu
 
     def conv(n, x, stride=1):
-        return _conv(p, n, x, stride)
+        y = _conv(p, n, x, stride)
+        if record is not None:
+            record[n] = (x, y)
+        return y
 
     def up(x):
         return jnp.repeat(jnp.repeat(x, 2, axis=1), 2, axis=2)
@@ -782,7 +953,7 @@ def params_from_onnx(path):
     arch = arch_of(inits)
     if arch is None:
         shapes = {n: np.shape(inits.get(n + ".w")) for n, *_ in LAYERS}
-        sys.exit(f"{path}: its conv weights {shapes} match no arch of {sorted(ARCHS)}: not this network")
+        sys.exit(f"{path}: its conv weights {shapes} match no arch of {ARCH_NAMES}: not this network")
     p = {}
     for k, v in init_params(0, arch).items():
         if inits[k].shape != v.shape or inits[k].dtype != np.float32:
@@ -803,6 +974,18 @@ def build_onnx(p):
         return name
 
     def conv(n, x, stride=1):
+        if n + "_dw.w" in p:  # a sepM layer: depthwise (group = cin), then 1x1 with the bias
+            dw = np.asarray(p[n + "_dw.w"])
+            k = dw.shape[-1]
+            nodes.append(helper.make_node("Conv", [x, init(n + "_dw.w", dw)], [n + "_dw_out"],
+                                          name=n + "_dw", kernel_shape=[k, k],
+                                          strides=[stride, stride], pads=[k // 2] * 4,
+                                          group=CIN[n]))
+            x, stride = n + "_dw_out", 1
+            p_w = np.asarray(p[n + "_pw.w"])
+            nodes.append(helper.make_node("Conv", [x, init(n + "_pw.w", p_w), init(n + ".b", p[n + ".b"])],
+                                          [n + "_out"], name=n, kernel_shape=[1, 1]))
+            return n + "_out"
         w = np.asarray(p[n + ".w"])
         k = w.shape[-1]
         out = n + "_out"
@@ -1209,7 +1392,7 @@ def main():
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--depth-weight", type=float, default=10.0, help="loss per metre of depth error")
-    t.add_argument("--arch", choices=sorted(ARCHS), default="v1",
+    t.add_argument("--arch", choices=ARCH_NAMES, default="v1",
                    help="the network's layer shapes (ARCHS); an --init of another arch is derived "
                         "to it (to_arch)")
     t.add_argument("--init", help="start from this run's weights, or from an f32 ONNX this script "
@@ -1264,6 +1447,15 @@ def main():
     lg = sub.add_parser("int8-goldens")
     lg.add_argument("--model", default="models/local/pose_int8.onnx")
     lg.add_argument("--goldens", default="tests/data/local")
+    dv = sub.add_parser("derive")
+    dv.add_argument("--init", default="models/local/pose_f32.onnx", help="the v1 f32 model to fit")
+    dv.add_argument("--arch", required=True, choices=sorted(SEP_MULT))
+    dv.add_argument("--data", required=True)
+    dv.add_argument("--run", required=True)
+    dv.add_argument("--stride", type=int, default=50, help="every STRIDE-th training frame")
+    dv.add_argument("--frames", type=int, default=256, help="at most this many frames")
+    dv.add_argument("--ridge", type=float, default=1e-4,
+                    help="ridge penalty, relative to the mean diagonal of the normal equations")
     i = sub.add_parser("init")
     i.add_argument("--data", required=True)
     i.add_argument("--out", required=True)
@@ -1273,6 +1465,8 @@ def main():
         train(a)
     elif a.cmd == "export":
         export(a)
+    elif a.cmd == "derive":
+        derive(a)
     elif a.cmd == "fit-vis":
         fit_vis(a)
     elif a.cmd == "requant":
