@@ -178,17 +178,8 @@ pub fn write_session(o: &SimOptions) -> Result<String> {
     if let Some(m) = &module {
         info.extra
             .insert("sensor".into(), SENSOR_MODULE_NAME.into());
-        // the settings, as a dataset shard's meta.json `module` holds them
-        let settings = serde_json::json!({
-            "illuminance": m.illuminance,
-            "ae_target": m.ae_target,
-            "max_exposure_s": m.max_exposure_s,
-            "max_gain": m.max_gain,
-            "readout_s": m.readout_s,
-            "edge_blur": m.edge_blur,
-        });
         info.extra
-            .insert("sensor_module".into(), settings.to_string());
+            .insert("sensor_module".into(), m.settings_json().to_string());
     }
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

@@ -253,14 +253,7 @@ fn meta_json(
     if cfg.module {
         let m = Module::sample(cfg.seed, variant_clip_id(&clip.name, variant));
         meta["sensor"] = serde_json::json!(SENSOR_MODULE_NAME);
-        meta["module"] = serde_json::json!({
-            "illuminance": m.illuminance,
-            "ae_target": m.ae_target,
-            "max_exposure_s": m.max_exposure_s,
-            "max_gain": m.max_gain,
-            "readout_s": m.readout_s,
-            "edge_blur": m.edge_blur,
-        });
+        meta["module"] = m.settings_json();
     }
     meta
 }

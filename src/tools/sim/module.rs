@@ -107,6 +107,19 @@ impl Module {
         }
     }
 
+    /// The settings as JSON, as a dataset shard's `meta.json` `module` and a session's
+    /// `sensor_module` metadata hold them.
+    pub fn settings_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "illuminance": self.illuminance,
+            "ae_target": self.ae_target,
+            "max_exposure_s": self.max_exposure_s,
+            "max_gain": self.max_gain,
+            "readout_s": self.readout_s,
+            "edge_blur": self.edge_blur,
+        })
+    }
+
     /// What the auto-exposure sets for a frame whose metered mean is `metered` at the
     /// reference exposure, illuminance 1 and gain 1: the exposure first, then the gain.
     pub fn expose(&self, metered: f32) -> Exposure {
