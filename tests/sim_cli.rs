@@ -154,6 +154,12 @@ fn a_module_session_changes_the_frames_and_nothing_else() {
     );
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("\"fancy\""));
+    let o = sim(
+        &["--duration", "0.2", "--sensor", "module", "--no-frames"],
+        &tmp("noframes.mcap"),
+    );
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--no-frames"));
 }
 
 #[test]

@@ -134,12 +134,15 @@ ARCHS = {"v1": LAYERS, "narrow64": _reshape(NARROW64), "lean64": _reshape(LEAN64
 # the cin*M results (with the layer's bias), with no nonlinearity between: together a 3x3 conv
 # whose (cout x 9) slice of each input channel has rank at most M. to_arch derives one from a v1
 # model exactly that way, by the best rank-M approximation of each slice (an SVD), and M = 9
-# would be the same function. Same contract, same topology, same names up to the _dw/_pw split.
+# would be the same function (`derive` then fits the 1x1s to the v1 net's outputs). Same contract,
+# same topology, same names up to the _dw/_pw split. tract runs only M = 1 as its depthwise op:
+# sep2 and sep3 take it longer than v1 does (models/train/README.md, "Depthwise-separable 3x3s").
 SEP_LAYERS = ("stem1", "down32", "e32", "down16", "down8", "e8", "d16", "d32", "d64")
 SEP_MULT = {"sep1": 1, "sep2": 2, "sep3": 3}
 ARCH_NAMES = sorted(ARCHS) + sorted(SEP_MULT)
 SIDE = {n + sfx: side for n, _, _, _, _, side in LAYERS + [VIS_LAYER] for sfx in ("", "_dw", "_pw")}
 CIN = {n: ci for n, ci, _, _, _, _ in LAYERS}
+STRIDE = {n: s for n, _, _, _, s, _ in LAYERS + [VIS_LAYER]}
 
 
 def param_shapes(arch):
@@ -238,11 +241,9 @@ def derive(args):
 
     fit = {}
     for name in FIT_ORDER:
-        xin, _ = io(q, name)
+        xin, y0 = io(q, name)
         _, y = io(p, name)
-        _, y0 = io(q, name)
-        z = np.asarray(_depthwise(q[name + "_dw.w"], xin, 2 if name.startswith(("stem", "down")) else 1)) \
-            if name + "_dw.w" in q else xin
+        z = np.asarray(_depthwise(q[name + "_dw.w"], xin, STRIDE[name])) if name + "_dw.w" in q else xin
         z = z.reshape(-1, z.shape[-1]).astype(np.float64)
         y = y.reshape(-1, y.shape[-1]).astype(np.float64)
         a = np.concatenate([z, np.ones((len(z), 1))], axis=1)
@@ -981,9 +982,9 @@ def build_onnx(p):
                                           name=n + "_dw", kernel_shape=[k, k],
                                           strides=[stride, stride], pads=[k // 2] * 4,
                                           group=CIN[n]))
-            x, stride = n + "_dw_out", 1
-            p_w = np.asarray(p[n + "_pw.w"])
-            nodes.append(helper.make_node("Conv", [x, init(n + "_pw.w", p_w), init(n + ".b", p[n + ".b"])],
+            pw = np.asarray(p[n + "_pw.w"])
+            nodes.append(helper.make_node("Conv", [n + "_dw_out", init(n + "_pw.w", pw),
+                                                   init(n + ".b", p[n + ".b"])],
                                           [n + "_out"], name=n, kernel_shape=[1, 1]))
             return n + "_out"
         w = np.asarray(p[n + ".w"])

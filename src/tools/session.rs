@@ -127,6 +127,9 @@ pub fn write_session(o: &SimOptions) -> Result<String> {
             n.to_string_lossy().into_owned()
         });
 
+    if o.module && !frames_on {
+        bail!("--sensor module draws the frames: it cannot go with --no-frames");
+    }
     if duration_s.is_nan() || duration_s <= 0.0 {
         bail!("--duration {duration_s}: must be a positive number of seconds");
     }
@@ -174,7 +177,7 @@ pub fn write_session(o: &SimOptions) -> Result<String> {
         info.extra.insert(k.into(), v);
     }
     // Only a module session says so, so a basic session's bytes are as they were.
-    let module = (o.module && frames_on).then(|| Module::sample(seed, clip_id));
+    let module = o.module.then(|| Module::sample(seed, clip_id));
     if let Some(m) = &module {
         info.extra
             .insert("sensor".into(), SENSOR_MODULE_NAME.into());
