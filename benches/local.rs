@@ -10,6 +10,10 @@
 //! `EGOPOSE_BENCH_F32=PATH` adds the same two tract rows for another f32 file (a training
 //! candidate, e.g. `out/cand/s7_sep1/pose_f32.onnx`), run right after the embedded f32 model
 //! with the same heap policy, so the two sit side by side in one run.
+//!
+//! Each f32 model also gets a `release im2col packing` row: the same tract run with the vendored
+//! tract-core's im2col patch switched off (vendor/tract-core/PATCHES.md), the baseline it is
+//! measured against.
 
 use std::hint::black_box;
 
@@ -20,6 +24,7 @@ use egopose::hal::{Frame, PixelFormat};
 use egopose::local::decode::{Decoder, LocalPose};
 use egopose::local::preprocess::{INPUT_LEN, Preprocessor};
 use egopose::local::{LocalModel, LocalOutput};
+use tract_onnx::tract_core::ops::cnn::conv::set_plain_im2col;
 
 /// Nanoseconds this thread has run on a CPU (Linux schedstat), if available.
 fn cpu_ns() -> Option<u64> {
@@ -149,6 +154,16 @@ fn benches(c: &mut Criterion) {
                 format!("run {p} (tract only, preprocessed input, {heap_policy})"),
                 &mut || model.run_input(black_box(&input), &mut out).unwrap(),
             );
+            if p.starts_with("f32") {
+                // The baseline of the vendored tract-core's im2col patch, side by side: the
+                // same model with the release's per-column gathers (vendor/tract-core/PATCHES.md).
+                set_plain_im2col(true);
+                time(
+                    format!("run {p} (tract only, release im2col packing, {heap_policy})"),
+                    &mut || model.run_input(black_box(&input), &mut out).unwrap(),
+                );
+                set_plain_im2col(false);
+            }
             g.finish();
         }
     }

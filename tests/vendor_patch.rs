@@ -7,6 +7,10 @@
 //!
 //! The copy also leaves out the AMX kernels, which read past the end of their packed B input
 //! (the int8 live run's SIGSEGV on an AMX Xeon); a test fails if a build links one in again.
+//!
+//! The vendored tract-core (vendor/tract-core/PATCHES.md) packs lazy im2col panels of evenly
+//! spaced columns as fixed-size runs; a test holds the shipped f32 model's outputs bit for bit to
+//! those of the release's per-column gathers, and checks that the fast path ran.
 use std::path::Path;
 
 const KERNEL: &str = "vendor/tract-linalg/x86_64/fma/avx2_mmm_i32_8x8.S.j2";
@@ -67,20 +71,70 @@ fn avx2_int8_kernel_has_no_legacy_sse_instructions() {
 }
 
 #[test]
-fn the_build_uses_the_vendored_tract_linalg() {
+fn the_build_uses_the_vendored_tract_linalg_and_tract_core() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let lock = std::fs::read_to_string(root.join("Cargo.lock")).expect("Cargo.lock");
-    let entry = lock
-        .split("[[package]]")
-        .find(|p| p.contains("name = \"tract-linalg\""))
-        .expect("tract-linalg in Cargo.lock");
-    // A path dependency has no `source` line; the registry's copy has one.
-    assert!(
-        !entry.contains("source ="),
-        "Cargo.lock takes tract-linalg from a registry, not vendor/tract-linalg: {entry}"
-    );
     let manifest = std::fs::read_to_string(root.join("Cargo.toml")).expect("Cargo.toml");
-    assert!(manifest.contains("tract-linalg = { path = \"vendor/tract-linalg\" }"));
+    for krate in ["tract-linalg", "tract-core"] {
+        let entry = lock
+            .split("[[package]]")
+            .find(|p| p.contains(&format!("name = \"{krate}\"")))
+            .unwrap_or_else(|| panic!("{krate} in Cargo.lock"));
+        // A path dependency has no `source` line; the registry's copy has one.
+        assert!(
+            !entry.contains("source ="),
+            "Cargo.lock takes {krate} from a registry, not vendor/{krate}: {entry}"
+        );
+        assert!(manifest.contains(&format!("{krate} = {{ path = \"vendor/{krate}\" }}")));
+    }
+}
+
+/// The im2col patch changes how panels are packed, never what: the shipped f32 model (stride-1
+/// and stride-2 3x3 convolutions at 128 to 8 px, full and partial panels, panels that cross an
+/// output row) gives the same bits with the patch on and off, and the patch's path packed panels.
+#[cfg(feature = "device")]
+#[test]
+fn the_im2col_patch_packs_the_release_bytes() {
+    use tract_onnx::prelude::*;
+    use tract_onnx::tract_core::ops::cnn::conv::{even_run_panels, set_plain_im2col};
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/local/pose_f32.onnx");
+    let model = tract_onnx::onnx()
+        .model_for_path(&path)
+        .and_then(|m| m.with_input_fact(0, f32::fact([1, 1, 256, 256]).into()))
+        .and_then(|m| m.into_optimized())
+        .and_then(|m| m.into_runnable())
+        .expect("the shipped f32 model in tract");
+    let pixels = egopose::device::tract::timing_input();
+    let input = Tensor::from_shape(&[1, 1, 256, 256], &pixels[..])
+        .unwrap()
+        .into_tvalue();
+    let run = |plain: bool| {
+        set_plain_im2col(plain);
+        let before = even_run_panels();
+        let out = model.run(tvec![input.clone()]).expect("a tract run");
+        let bytes: Vec<Vec<u8>> = out.iter().map(|t| t.as_bytes().to_vec()).collect();
+        (bytes, even_run_panels() - before)
+    };
+    let (release, release_panels) = run(true);
+    let (patched, patched_panels) = run(false);
+    set_plain_im2col(false);
+    assert_eq!(
+        release_panels, 0,
+        "the release packing ran the patch's path"
+    );
+    // The two 64 x 64 convolutions alone make 2 x 4,096 / r such panels, r the kernel's panel
+    // width (6 for AVX2's 16x6, at most 16 on the CPUs tract has kernels for).
+    assert!(
+        patched_panels > 500,
+        "the patch packed only {patched_panels} panels"
+    );
+    assert_eq!(release.len(), patched.len());
+    for (i, (a, b)) in release.iter().zip(&patched).enumerate() {
+        assert!(
+            a == b,
+            "output {i} differs between the release's im2col packing and the patch's"
+        );
+    }
 }
 
 /// tract-linalg 0.23.10's AMX kernels (`avx512amx_mmm_i32_8x8`, `_16x16`, `avx512amx_mmm_f32_16x16`)
