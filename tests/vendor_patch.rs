@@ -4,6 +4,8 @@
 //! the build machine's CPU each one cost an SSE/AVX transition, and the int8 pose model ran 48x
 //! slower than f32. These tests fail if the build stops using the vendored copy, or if that
 //! copy's kernel template (after an update, say) has legacy-SSE vector instructions again.
+//! The copy's new inner loop for that kernel (two k steps per `vpmaddwd`) is checked against a
+//! plain integer sum.
 //!
 //! The copy also leaves out the AMX kernels, which read past the end of their packed B input
 //! (the int8 live run's SIGSEGV on an AMX Xeon); a test fails if a build links one in again.
@@ -167,4 +169,79 @@ fn no_amx_kernel_is_built() {
         built.iter().any(|n| n.starts_with("avx2_mmm_i32_8x8")),
         "the AVX2 int8 kernel is not built: {built:?}"
     );
+}
+
+/// The AVX2 int8 kernel's loop is the patch's own (two k steps per `vpmaddwd`, an odd last step
+/// alone; PATCHES.md, "The vpmaddwd loop"), so its products are checked here against a plain
+/// integer sum, not only through the model: i8 x i8 -> i32 matrix products in tract, every k
+/// from 1 to 19 (odd and even, one pair and many), the model's k = 144 and 289, and m, n that
+/// are and are not multiples of the 8 x 8 tile, with values at both ends of the i8 range.
+/// Where tract picks `avx2_mmm_i32_8x8` (an x86 with AVX2, no VNNI) the test requires that it
+/// ran it; elsewhere it checks whichever kernel tract picked.
+#[cfg(feature = "device")]
+#[test]
+fn the_int8_kernel_gives_the_exact_integer_products() {
+    use tract_onnx::prelude::*;
+    use tract_onnx::tract_core::ops::einsum::EinSum;
+    #[cfg(target_arch = "x86_64")]
+    let expect_avx2 = std::arch::is_x86_feature_detected!("avx2")
+        && !std::arch::is_x86_feature_detected!("avx512vnni")
+        && !std::arch::is_x86_feature_detected!("avxvnni");
+    #[cfg(not(target_arch = "x86_64"))]
+    let expect_avx2 = false;
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut next = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed
+    };
+    let ks: Vec<usize> = (1..20).chain([144, 289]).collect();
+    for &k in &ks {
+        for (m, n) in [(8, 8), (16, 24), (13, 21), (1, 9), (9, 1)] {
+            let mut a: Vec<i8> = (0..m * k).map(|_| next() as i8).collect();
+            let b: Vec<i8> = (0..k * n).map(|_| next() as i8).collect();
+            // The extremes: -128 * -128 twice is the largest pair sum vpmaddwd forms.
+            a[0] = -128;
+            a[m * k - 1] = 127;
+            let mut model = TypedModel::default();
+            let wa = model.add_source("a", i8::fact([m, k])).unwrap();
+            let wb = model
+                .add_const("b", Tensor::from_shape(&[k, n], &b).unwrap())
+                .unwrap();
+            let expr = "mk,kn->mn".parse().unwrap();
+            let c = model
+                .wire_node("mm", EinSum::new(expr, i32::datum_type()), &[wa, wb])
+                .unwrap();
+            model.select_output_outlets(&c).unwrap();
+            let model = model.into_optimized().unwrap();
+            let infos: Vec<String> = model
+                .nodes()
+                .iter()
+                .flat_map(|node| node.op().info().unwrap_or_default())
+                .collect();
+            if expect_avx2 && m > 1 && n > 1 {
+                assert!(
+                    infos.iter().any(|s| s.contains("avx2_mmm_i32_8x8")),
+                    "k {k}, {m} x {n}: tract did not pick the AVX2 int8 kernel: {infos:?}"
+                );
+            }
+            let input = Tensor::from_shape(&[m, k], &a).unwrap();
+            let out = model
+                .into_runnable()
+                .unwrap()
+                .run(tvec![input.into_tvalue()])
+                .unwrap();
+            let got = out[0].to_plain_array_view::<i32>().unwrap();
+            let got = got.as_slice().unwrap();
+            for i in 0..m {
+                for j in 0..n {
+                    let want: i32 = (0..k)
+                        .map(|p| a[i * k + p] as i32 * b[p * n + j] as i32)
+                        .sum();
+                    assert_eq!(got[i * n + j], want, "k {k}, {m} x {n}, cell ({i}, {j})");
+                }
+            }
+        }
+    }
 }
