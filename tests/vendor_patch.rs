@@ -17,6 +17,10 @@ use std::path::Path;
 
 const KERNEL: &str = "vendor/tract-linalg/x86_64/fma/avx2_mmm_i32_8x8.S.j2";
 
+/// `set_plain_im2col` is one process-wide switch; the tests that flip it take turns.
+#[cfg(feature = "device")]
+static IM2COL_SWITCH: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// Instruction lines of an Intel-syntax assembly template that use an XMM or YMM register with a
 /// mnemonic that is not VEX-encoded (`v...`): the legacy-SSE forms.
 fn legacy_sse_lines(src: &str) -> Vec<(usize, String)> {
@@ -110,6 +114,7 @@ fn the_im2col_patch_packs_the_release_bytes() {
     let input = Tensor::from_shape(&[1, 1, 256, 256], &pixels[..])
         .unwrap()
         .into_tvalue();
+    let _turn = IM2COL_SWITCH.lock().unwrap_or_else(|e| e.into_inner());
     let run = |plain: bool| {
         set_plain_im2col(plain);
         let before = even_run_panels();
@@ -135,6 +140,57 @@ fn the_im2col_patch_packs_the_release_bytes() {
         assert!(
             a == b,
             "output {i} differs between the release's im2col packing and the patch's"
+        );
+    }
+}
+
+/// The int8 model's convolutions pack their B operand eagerly; the vendored tract-core packs a
+/// 2-D patch panel by panel (`panels_2d`, vendor/tract-core/PATCHES.md) instead of through the
+/// k-outer writer. The shipped int8 model gives the same output bytes both ways, and the
+/// panel-major path ran for its convolutions.
+#[cfg(feature = "device")]
+#[test]
+fn the_panel_major_im2col_packs_the_writers_bytes() {
+    use tract_onnx::prelude::*;
+    use tract_onnx::tract_core::ops::cnn::conv::{panel_major_im2col_patches, set_plain_im2col};
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/local/pose_int8.onnx");
+    let model = tract_onnx::onnx()
+        .model_for_path(&path)
+        .and_then(|m| m.with_input_fact(0, f32::fact([1, 1, 256, 256]).into()))
+        .and_then(|m| m.into_optimized())
+        .and_then(|m| m.into_runnable())
+        .expect("the shipped int8 model in tract");
+    let pixels = egopose::device::tract::timing_input();
+    let input = Tensor::from_shape(&[1, 1, 256, 256], &pixels[..])
+        .unwrap()
+        .into_tvalue();
+    let _turn = IM2COL_SWITCH.lock().unwrap_or_else(|e| e.into_inner());
+    let run = |plain: bool| {
+        set_plain_im2col(plain);
+        let before = panel_major_im2col_patches();
+        let out = model.run(tvec![input.clone()]).expect("a tract run");
+        let bytes: Vec<Vec<u8>> = out.iter().map(|t| t.as_bytes().to_vec()).collect();
+        (bytes, panel_major_im2col_patches() - before)
+    };
+    let (writer, writer_patches) = run(true);
+    let (panels, panel_patches) = run(false);
+    set_plain_im2col(false);
+    println!("{panel_patches} im2col patches went panel-major");
+    assert_eq!(
+        writer_patches, 0,
+        "the writer path ran the panel-major code"
+    );
+    // 15 of the 16 QLinearConvs have an output width that 8 divides (the 1 x 1 heads run
+    // without im2col); every 3 x 3 one should take the panel-major path.
+    assert!(
+        panel_patches >= 10,
+        "only {panel_patches} patches went panel-major"
+    );
+    assert_eq!(writer.len(), panels.len());
+    for (i, (a, b)) in writer.iter().zip(&panels).enumerate() {
+        assert!(
+            a == b,
+            "output {i} differs between the writer's im2col and the panel-major one"
         );
     }
 }
