@@ -1,5 +1,7 @@
-//! The vendored tract-core's im2col patch (vendor/tract-core/PATCHES.md) against the release's
-//! packing, in one process, runs alternated so that both see the same machine:
+//! The vendored tract-core's im2col patches (vendor/tract-core/PATCHES.md: the lazy even-run
+//! packing the f32 model's convolutions use, the panel-major eager packing the int8 model's use)
+//! against the release's packing, in one process, runs alternated so that both see the same
+//! machine:
 //!
 //! ```sh
 //! taskset -c 1 cargo run --release --example im2col_ab -- [MODEL.onnx] [PAIRS]
