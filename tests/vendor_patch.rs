@@ -95,21 +95,29 @@ fn the_build_uses_the_vendored_tract_linalg_and_tract_core() {
     }
 }
 
-/// The im2col patch changes how panels are packed, never what: the shipped f32 model (stride-1
-/// and stride-2 3x3 convolutions at 128 to 8 px, full and partial panels, panels that cross an
-/// output row) gives the same bits with the patch on and off, and the patch's path packed panels.
+/// One run's output bytes, and how far the patch's counter moved during it.
 #[cfg(feature = "device")]
-#[test]
-fn the_im2col_patch_packs_the_release_bytes() {
+type PackedRun = (Vec<Vec<u8>>, usize);
+
+/// Runs the shipped model `file` on the timing input with the release's im2col packing
+/// (`set_plain_im2col(true)`), then with the patch's, and gives both runs and the number of
+/// eager `Im2col` nodes in tract's optimised graph.
+#[cfg(feature = "device")]
+fn both_packings(file: &str, counter: fn() -> usize) -> (PackedRun, PackedRun, usize) {
     use tract_onnx::prelude::*;
-    use tract_onnx::tract_core::ops::cnn::conv::{even_run_panels, set_plain_im2col};
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/local/pose_f32.onnx");
+    use tract_onnx::tract_core::ops::cnn::conv::set_plain_im2col;
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
     let model = tract_onnx::onnx()
         .model_for_path(&path)
         .and_then(|m| m.with_input_fact(0, f32::fact([1, 1, 256, 256]).into()))
         .and_then(|m| m.into_optimized())
-        .and_then(|m| m.into_runnable())
-        .expect("the shipped f32 model in tract");
+        .unwrap_or_else(|e| panic!("{file} in tract: {e}"));
+    let eager = model
+        .nodes()
+        .iter()
+        .filter(|n| n.op().name() == "Im2col")
+        .count();
+    let model = model.into_runnable().expect("a runnable plan");
     let pixels = egopose::device::tract::timing_input();
     let input = Tensor::from_shape(&[1, 1, 256, 256], &pixels[..])
         .unwrap()
@@ -117,14 +125,26 @@ fn the_im2col_patch_packs_the_release_bytes() {
     let _turn = IM2COL_SWITCH.lock().unwrap_or_else(|e| e.into_inner());
     let run = |plain: bool| {
         set_plain_im2col(plain);
-        let before = even_run_panels();
+        let before = counter();
         let out = model.run(tvec![input.clone()]).expect("a tract run");
         let bytes: Vec<Vec<u8>> = out.iter().map(|t| t.as_bytes().to_vec()).collect();
-        (bytes, even_run_panels() - before)
+        (bytes, counter() - before)
     };
-    let (release, release_panels) = run(true);
-    let (patched, patched_panels) = run(false);
+    let release = run(true);
+    let patched = run(false);
     set_plain_im2col(false);
+    (release, patched, eager)
+}
+
+/// The im2col patch changes how panels are packed, never what: the shipped f32 model (stride-1
+/// and stride-2 3x3 convolutions at 128 to 8 px, full and partial panels, panels that cross an
+/// output row) gives the same bits with the patch on and off, and the patch's path packed panels.
+#[cfg(feature = "device")]
+#[test]
+fn the_im2col_patch_packs_the_release_bytes() {
+    use tract_onnx::tract_core::ops::cnn::conv::even_run_panels;
+    let ((release, release_panels), (patched, patched_panels), _) =
+        both_packings("models/local/pose_f32.onnx", even_run_panels);
     assert_eq!(
         release_panels, 0,
         "the release packing ran the patch's path"
@@ -135,64 +155,48 @@ fn the_im2col_patch_packs_the_release_bytes() {
         patched_panels > 500,
         "the patch packed only {patched_panels} panels"
     );
-    assert_eq!(release.len(), patched.len());
-    for (i, (a, b)) in release.iter().zip(&patched).enumerate() {
-        assert!(
-            a == b,
-            "output {i} differs between the release's im2col packing and the patch's"
-        );
-    }
+    assert_eq!(
+        release, patched,
+        "the release's im2col packing and the patch's differ"
+    );
 }
 
 /// The int8 model's convolutions pack their B operand eagerly; the vendored tract-core packs a
 /// 2-D patch panel by panel (`panels_2d`, vendor/tract-core/PATCHES.md) instead of through the
-/// k-outer writer. The shipped int8 model gives the same output bytes both ways, and the
-/// panel-major path ran for its convolutions.
+/// k-outer writer. The shipped int8 model gives the same output bytes both ways, and where tract
+/// runs the AVX2 int8 kernel every one of its eager im2col patches went panel-major (their output
+/// widths, 128 to 16, are multiples of the kernel's 8 columns).
 #[cfg(feature = "device")]
 #[test]
 fn the_panel_major_im2col_packs_the_writers_bytes() {
-    use tract_onnx::prelude::*;
-    use tract_onnx::tract_core::ops::cnn::conv::{panel_major_im2col_patches, set_plain_im2col};
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/local/pose_int8.onnx");
-    let model = tract_onnx::onnx()
-        .model_for_path(&path)
-        .and_then(|m| m.with_input_fact(0, f32::fact([1, 1, 256, 256]).into()))
-        .and_then(|m| m.into_optimized())
-        .and_then(|m| m.into_runnable())
-        .expect("the shipped int8 model in tract");
-    let pixels = egopose::device::tract::timing_input();
-    let input = Tensor::from_shape(&[1, 1, 256, 256], &pixels[..])
-        .unwrap()
-        .into_tvalue();
-    let _turn = IM2COL_SWITCH.lock().unwrap_or_else(|e| e.into_inner());
-    let run = |plain: bool| {
-        set_plain_im2col(plain);
-        let before = panel_major_im2col_patches();
-        let out = model.run(tvec![input.clone()]).expect("a tract run");
-        let bytes: Vec<Vec<u8>> = out.iter().map(|t| t.as_bytes().to_vec()).collect();
-        (bytes, panel_major_im2col_patches() - before)
-    };
-    let (writer, writer_patches) = run(true);
-    let (panels, panel_patches) = run(false);
-    set_plain_im2col(false);
-    println!("{panel_patches} im2col patches went panel-major");
+    use tract_onnx::tract_core::ops::cnn::conv::panel_major_im2col_patches;
+    let ((writer, writer_patches), (panels, panel_patches), eager) =
+        both_packings("models/local/pose_int8.onnx", panel_major_im2col_patches);
+    println!("{panel_patches} of {eager} im2col patches went panel-major");
     assert_eq!(
         writer_patches, 0,
         "the writer path ran the panel-major code"
     );
-    // 15 of the 16 QLinearConvs have an output width that 8 divides (the 1 x 1 heads run
-    // without im2col); every 3 x 3 one should take the panel-major path.
     assert!(
-        panel_patches >= 10,
-        "only {panel_patches} patches went panel-major"
+        eager >= 10,
+        "the int8 graph has only {eager} eager im2col nodes"
     );
-    assert_eq!(writer.len(), panels.len());
-    for (i, (a, b)) in writer.iter().zip(&panels).enumerate() {
-        assert!(
-            a == b,
-            "output {i} differs between the writer's im2col and the panel-major one"
+    // Where tract packs for the AVX2 int8 kernel (`PackedFormat`, 8 columns), every patch
+    // qualifies; the VNNI kernels take another packing (`PackedI8K4`), which keeps the writer.
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2")
+        && !std::arch::is_x86_feature_detected!("avx512vnni")
+        && !std::arch::is_x86_feature_detected!("avxvnni")
+    {
+        assert_eq!(
+            panel_patches, eager,
+            "not every eager im2col went panel-major"
         );
     }
+    assert_eq!(
+        writer, panels,
+        "the writer's im2col and the panel-major one differ"
+    );
 }
 
 /// tract-linalg 0.23.10's AMX kernels (`avx512amx_mmm_i32_8x8`, `_16x16`, `avx512amx_mmm_f32_16x16`)
