@@ -95,6 +95,18 @@ fn the_build_uses_the_vendored_tract_linalg_and_tract_core() {
     }
 }
 
+/// Whether tract runs its int8 products through `avx2_mmm_i32_8x8` here: an x86 with AVX2 and
+/// no VNNI (with VNNI it picks the `vpdpbusd` kernels, which pack B as `PackedI8K4`).
+#[cfg(feature = "device")]
+fn avx2_int8_kernel_expected() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::arch::is_x86_feature_detected!("avx2")
+        && !std::arch::is_x86_feature_detected!("avx512vnni")
+        && !std::arch::is_x86_feature_detected!("avxvnni");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
 /// One run's output bytes, and how far the patch's counter moved during it.
 #[cfg(feature = "device")]
 type PackedRun = (Vec<Vec<u8>>, usize);
@@ -182,12 +194,8 @@ fn the_panel_major_im2col_packs_the_writers_bytes() {
         "the int8 graph has only {eager} eager im2col nodes"
     );
     // Where tract packs for the AVX2 int8 kernel (`PackedFormat`, 8 columns), every patch
-    // qualifies; the VNNI kernels take another packing (`PackedI8K4`), which keeps the writer.
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2")
-        && !std::arch::is_x86_feature_detected!("avx512vnni")
-        && !std::arch::is_x86_feature_detected!("avxvnni")
-    {
+    // qualifies; the VNNI kernels' packing (`PackedI8K4`) keeps the release's writer.
+    if avx2_int8_kernel_expected() {
         assert_eq!(
             panel_patches, eager,
             "not every eager im2col went panel-major"
@@ -243,12 +251,7 @@ fn no_amx_kernel_is_built() {
 fn the_int8_kernel_gives_the_exact_integer_products() {
     use tract_onnx::prelude::*;
     use tract_onnx::tract_core::ops::einsum::EinSum;
-    #[cfg(target_arch = "x86_64")]
-    let expect_avx2 = std::arch::is_x86_feature_detected!("avx2")
-        && !std::arch::is_x86_feature_detected!("avx512vnni")
-        && !std::arch::is_x86_feature_detected!("avxvnni");
-    #[cfg(not(target_arch = "x86_64"))]
-    let expect_avx2 = false;
+    let expect_avx2 = avx2_int8_kernel_expected();
     let mut seed = 0x2545_f491_4f6c_dd1du64;
     let mut next = move || {
         seed ^= seed << 13;
