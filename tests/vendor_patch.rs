@@ -10,14 +10,18 @@
 //! The copy also leaves out the AMX kernels, which read past the end of their packed B input
 //! (the int8 live run's SIGSEGV on an AMX Xeon); a test fails if a build links one in again.
 //!
-//! The vendored tract-core (vendor/tract-core/PATCHES.md) packs lazy im2col panels of evenly
-//! spaced columns as fixed-size runs; a test holds the shipped f32 model's outputs bit for bit to
-//! those of the release's per-column gathers, and checks that the fast path ran.
+//! The vendored tract-core (vendor/tract-core/PATCHES.md) computes the f32 model's dense
+//! convolutions straight from planes of their input (`ShiftConv`), and packs lazy im2col panels
+//! of evenly spaced columns as fixed-size runs where a convolution still takes im2col; tests hold
+//! the shipped f32 model's outputs bit for bit to the release's lowering and packing, check the
+//! direct convolution against a plain sum on shapes the model does not have, and check that each
+//! fast path ran.
 use std::path::Path;
 
 const KERNEL: &str = "vendor/tract-linalg/x86_64/fma/avx2_mmm_i32_8x8.S.j2";
 
-/// `set_plain_im2col` is one process-wide switch; the tests that flip it take turns.
+/// `set_plain_im2col` and `set_plain_conv` are process-wide switches; the tests that flip them
+/// (or optimise a float model, which reads `set_plain_conv`) take turns.
 #[cfg(feature = "device")]
 static IM2COL_SWITCH: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
@@ -111,41 +115,222 @@ fn avx2_int8_kernel_expected() -> bool {
 #[cfg(feature = "device")]
 type PackedRun = (Vec<Vec<u8>>, usize);
 
-/// Runs the shipped model `file` on the timing input with the release's im2col packing
-/// (`set_plain_im2col(true)`), then with the patch's, and gives both runs and the number of
-/// eager `Im2col` nodes in tract's optimised graph.
+/// The shipped model `file` in tract, optimised as the device does (input `1 x 1 x 256 x 256`)
+/// with the direct convolution on or off (`set_plain_conv`, read while optimising), and the
+/// number of nodes of each op name given in its optimised graph. The caller holds the switches'
+/// turn.
 #[cfg(feature = "device")]
-fn both_packings(file: &str, counter: fn() -> usize) -> (PackedRun, PackedRun, usize) {
+fn optimised(
+    file: &str,
+    direct_conv: bool,
+    count: &[&str],
+) -> (
+    std::sync::Arc<tract_onnx::prelude::TypedSimplePlan>,
+    Vec<usize>,
+) {
     use tract_onnx::prelude::*;
-    use tract_onnx::tract_core::ops::cnn::conv::set_plain_im2col;
+    use tract_onnx::tract_core::ops::cnn::conv::set_plain_conv;
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+    set_plain_conv(!direct_conv);
     let model = tract_onnx::onnx()
         .model_for_path(&path)
         .and_then(|m| m.with_input_fact(0, f32::fact([1, 1, 256, 256]).into()))
-        .and_then(|m| m.into_optimized())
-        .unwrap_or_else(|e| panic!("{file} in tract: {e}"));
-    let eager = model
-        .nodes()
+        .and_then(|m| m.into_optimized());
+    set_plain_conv(false);
+    let model = model.unwrap_or_else(|e| panic!("{file} in tract: {e}"));
+    let counts = count
         .iter()
-        .filter(|n| n.op().name() == "Im2col")
-        .count();
-    let model = model.into_runnable().expect("a runnable plan");
+        .map(|op| {
+            model
+                .nodes()
+                .iter()
+                .filter(|n| n.op().name() == *op)
+                .count()
+        })
+        .collect();
+    let plan = TypedSimplePlan::new(model).expect("a runnable plan");
+    (plan, counts)
+}
+
+/// One run of `plan` on the timing input: its output bytes, and how far `counter` moved.
+#[cfg(feature = "device")]
+fn run_counted(
+    plan: &std::sync::Arc<tract_onnx::prelude::TypedSimplePlan>,
+    counter: fn() -> usize,
+) -> PackedRun {
+    use tract_onnx::prelude::*;
     let pixels = egopose::device::tract::timing_input();
     let input = Tensor::from_shape(&[1, 1, 256, 256], &pixels[..])
         .unwrap()
         .into_tvalue();
+    let before = counter();
+    let out = plan.run(tvec![input]).expect("a tract run");
+    let bytes: Vec<Vec<u8>> = out.iter().map(|t| t.as_bytes().to_vec()).collect();
+    (bytes, counter() - before)
+}
+
+/// Runs the shipped model `file` on the timing input with the release's im2col packing
+/// (`set_plain_im2col(true)`), then with the patch's, and gives both runs and the number of
+/// eager `Im2col` nodes in tract's optimised graph. The model is optimised without the direct
+/// convolution, so that its float convolutions take im2col.
+#[cfg(feature = "device")]
+fn both_packings(file: &str, counter: fn() -> usize) -> (PackedRun, PackedRun, usize) {
+    use tract_onnx::tract_core::ops::cnn::conv::set_plain_im2col;
     let _turn = IM2COL_SWITCH.lock().unwrap_or_else(|e| e.into_inner());
+    let (plan, counts) = optimised(file, false, &["Im2col"]);
     let run = |plain: bool| {
         set_plain_im2col(plain);
-        let before = counter();
-        let out = model.run(tvec![input.clone()]).expect("a tract run");
-        let bytes: Vec<Vec<u8>> = out.iter().map(|t| t.as_bytes().to_vec()).collect();
-        (bytes, counter() - before)
+        run_counted(&plan, counter)
     };
     let release = run(true);
     let patched = run(false);
     set_plain_im2col(false);
-    (release, patched, eager)
+    (release, patched, counts[0])
+}
+
+/// The direct convolution changes how the f32 model's dense convolutions are computed, never
+/// what: the shipped f32 model gives the same bits as with the release's lowering (lazy im2col,
+/// with the release's packing, and a matrix product), and on a CPU with AVX2 and FMA every one
+/// of its nine dense convolutions after the first (3x3, stride 1 and 2, 128 to 8 px, 16 to 128
+/// channels) ran direct. The first (one input channel) keeps tract's `DirectSpatialConv`.
+#[cfg(feature = "device")]
+#[test]
+fn the_direct_conv_gives_the_release_bits() {
+    use tract_onnx::tract_core::ops::cnn::conv::{ShiftConv, set_plain_im2col, shift_conv_evals};
+    let _turn = IM2COL_SWITCH.lock().unwrap_or_else(|e| e.into_inner());
+    let file = "models/local/pose_f32.onnx";
+    let ops = ["ShiftConv", "LazyIm2col"];
+    let (release, release_counts) = optimised(file, false, &ops);
+    let (direct, direct_counts) = optimised(file, true, &ops);
+    set_plain_im2col(true);
+    let (release_bytes, release_evals) = run_counted(&release, shift_conv_evals);
+    set_plain_im2col(false);
+    let (direct_bytes, direct_evals) = run_counted(&direct, shift_conv_evals);
+    println!("release lowering: {release_counts:?} of {ops:?}; direct: {direct_counts:?}");
+    assert_eq!(release_counts[0], 0, "the plain lowering picked ShiftConv");
+    assert_eq!(release_evals, 0, "the plain lowering ran ShiftConv");
+    assert!(
+        release_counts[1] >= 9,
+        "the release lowering has {release_counts:?} of {ops:?}"
+    );
+    if ShiftConv::supported() {
+        assert_eq!(
+            direct_counts,
+            vec![9, 0],
+            "{ops:?} with the direct convolution"
+        );
+        assert_eq!(
+            direct_evals, 9,
+            "ShiftConv ran {direct_evals} times in one run"
+        );
+    } else {
+        assert_eq!(
+            direct_counts[0], 0,
+            "ShiftConv picked on a CPU without AVX2 and FMA"
+        );
+    }
+    assert_eq!(
+        release_bytes, direct_bytes,
+        "the release's lowering and the direct convolution differ"
+    );
+}
+
+/// The direct convolution against a plain sum in the release's order (channel, kernel row,
+/// kernel column; FMA from zero; the bias after), bit for bit, on shapes the shipped model does
+/// not have: stride 2 with odd input sizes, no padding along one axis, a 5x5 and a 1x2 kernel, output
+/// rows of 8 to 32 points (the op needs a multiple of 8), 4 to 12 output channels (one to three
+/// tiles), several k blocks, a bias of one value for all, and none.
+#[cfg(feature = "device")]
+#[test]
+fn the_direct_conv_matches_a_plain_sum() {
+    use tract_onnx::prelude::*;
+    use tract_onnx::tract_core::ops::EvalOp;
+    use tract_onnx::tract_core::ops::cnn::conv::ShiftConv;
+    if !ShiftConv::supported() {
+        return;
+    }
+    // c_in, h_in, w_in, oc, kh, kw, stride, pad top, pad left, bias values (0: none)
+    let cases = [
+        (3, 8, 8, 4, 3, 3, 1, 1, 1, 4),
+        (5, 16, 16, 8, 3, 3, 2, 1, 1, 8),
+        (2, 10, 24, 12, 3, 3, 1, 1, 1, 12),
+        (4, 9, 17, 4, 3, 3, 2, 1, 1, 1),
+        (1, 6, 9, 4, 1, 2, 1, 0, 0, 4),
+        (3, 12, 14, 8, 5, 5, 1, 2, 2, 0),
+        (2, 11, 33, 4, 3, 3, 2, 0, 1, 4),
+        (7, 5, 64, 8, 3, 3, 1, 1, 1, 8),
+        // k = 360 and 720: more than one k block, the sums resumed from the output
+        (40, 6, 16, 4, 3, 3, 1, 1, 1, 4),
+        (80, 7, 17, 8, 3, 3, 2, 1, 1, 0),
+    ];
+    for (c_in, h_in, w_in, oc, kh, kw, s, pt, pl, nb) in cases {
+        let h_out = (h_in + 2 * pt - kh) / s + 1;
+        let w_out = (w_in + 2 * pl - kw) / s + 1;
+        let w_out = w_out - w_out % 8;
+        let x: Vec<f32> = (0..c_in * h_in * w_in)
+            .map(|i| ((i * 37 % 101) as f32 - 50.0) / 7.0)
+            .collect();
+        let w: Vec<f32> = (0..oc * c_in * kh * kw)
+            .map(|i| ((i * 53 % 89) as f32 - 44.0) / 13.0)
+            .collect();
+        let b: Vec<f32> = (0..nb).map(|i| i as f32 * 0.25 - 1.0).collect();
+        let kernel = tensor1(&w).into_shape(&[oc, c_in, kh, kw]).unwrap();
+        let bias = (nb > 0).then(|| tensor1(&b));
+        let op = ShiftConv::new(
+            [c_in, h_in, w_in],
+            &kernel,
+            bias.as_ref(),
+            s,
+            pt,
+            pl,
+            [h_out, w_out],
+        )
+        .unwrap()
+        .unwrap_or_else(|| panic!("{c_in}, {h_in}x{w_in}, oc {oc}, {kh}x{kw}: not eligible"));
+        let input = tensor1(&x).into_shape(&[1, c_in, h_in, w_in]).unwrap();
+        let got = op
+            .eval_out_of_plan(tvec!(input.into_tvalue()))
+            .unwrap()
+            .expect("a stateless op");
+        let got = got[0].try_as_plain_ram().unwrap();
+        let got = got.as_slice::<f32>().unwrap();
+        let mut want = vec![0f32; oc * h_out * w_out];
+        for m in 0..oc {
+            for y in 0..h_out {
+                for xo in 0..w_out {
+                    let mut acc = 0f32;
+                    for c in 0..c_in {
+                        for ky in 0..kh {
+                            for kx in 0..kw {
+                                let r = (s * y + ky) as isize - pt as isize;
+                                let col = (s * xo + kx) as isize - pl as isize;
+                                let inside = (0..h_in as isize).contains(&r)
+                                    && (0..w_in as isize).contains(&col);
+                                let v = if inside {
+                                    x[(c * h_in + r as usize) * w_in + col as usize]
+                                } else {
+                                    0.0
+                                };
+                                acc = w[((m * c_in + c) * kh + ky) * kw + kx].mul_add(v, acc);
+                            }
+                        }
+                    }
+                    let bias = match nb {
+                        0 => None,
+                        1 => Some(b[0]),
+                        _ => Some(b[m]),
+                    };
+                    want[(m * h_out + y) * w_out + xo] = bias.map_or(acc, |b| acc + b);
+                }
+            }
+        }
+        let bits = |v: &[f32]| v.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(got),
+            bits(&want),
+            "c_in {c_in}, {h_in}x{w_in}, oc {oc}, kernel {kh}x{kw}, stride {s}, pad {pt},{pl}"
+        );
+    }
 }
 
 /// The im2col patch changes how panels are packed, never what: the shipped f32 model (stride-1
