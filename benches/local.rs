@@ -11,9 +11,10 @@
 //! candidate, e.g. `out/cand/s7_sep1/pose_f32.onnx`), run right after the embedded f32 model
 //! with the same heap policy, so the two sit side by side in one run.
 //!
-//! Each f32 model also gets a `release im2col packing` row: the same tract run with the vendored
-//! tract-core's im2col patch switched off (vendor/tract-core/PATCHES.md), the baseline it is
-//! measured against.
+//! The embedded f32 model also gets `release lowering` rows: the same file optimised with the
+//! vendored tract-core's direct convolution off and run with its im2col packing off (lazy
+//! im2col, the release's packing and a matrix product; vendor/tract-core/PATCHES.md), the
+//! baseline those patches are measured against.
 
 use std::hint::black_box;
 
@@ -24,7 +25,7 @@ use egopose::hal::{Frame, PixelFormat};
 use egopose::local::decode::{Decoder, LocalPose};
 use egopose::local::preprocess::{INPUT_LEN, Preprocessor};
 use egopose::local::{LocalModel, LocalOutput};
-use tract_onnx::tract_core::ops::cnn::conv::set_plain_im2col;
+use tract_onnx::tract_core::ops::cnn::conv::{set_plain_conv, set_plain_im2col};
 
 /// Nanoseconds this thread has run on a CPU (Linux schedstat), if available.
 fn cpu_ns() -> Option<u64> {
@@ -120,6 +121,11 @@ fn benches(c: &mut Criterion) {
             (p.name().to_string(), model)
         })
         .collect();
+    // read while the plan is optimised, so this model keeps the release's lowering
+    set_plain_conv(true);
+    let release = TractModel::from_embedded(Precision::F32, &calib).unwrap();
+    set_plain_conv(false);
+    models.insert(1, ("f32 release lowering".to_string(), release));
     if let Some(path) = std::env::var_os("EGOPOSE_BENCH_F32") {
         // a candidate has no manifest entry: its bytes are loaded unchecked, as `local time
         // --models` does
@@ -146,6 +152,8 @@ fn benches(c: &mut Criterion) {
                 g.bench_function(&name, |b| b.iter(&mut *f));
                 report(&name, 20, cpu_us(20, &mut *f));
             };
+            let release = p.ends_with("release lowering");
+            set_plain_im2col(release);
             time(
                 format!("infer {p} (preprocess + tract, GREY8 1280x1024, {heap_policy})"),
                 &mut || model.infer(black_box(&f_grey), &mut out).unwrap(),
@@ -154,16 +162,7 @@ fn benches(c: &mut Criterion) {
                 format!("run {p} (tract only, preprocessed input, {heap_policy})"),
                 &mut || model.run_input(black_box(&input), &mut out).unwrap(),
             );
-            if p.starts_with("f32") {
-                // The baseline of the vendored tract-core's im2col patch, side by side: the
-                // same model with the release's per-column gathers (vendor/tract-core/PATCHES.md).
-                set_plain_im2col(true);
-                time(
-                    format!("run {p} (tract only, release im2col packing, {heap_policy})"),
-                    &mut || model.run_input(black_box(&input), &mut out).unwrap(),
-                );
-                set_plain_im2col(false);
-            }
+            set_plain_im2col(false);
             g.finish();
         }
     }

@@ -2,12 +2,13 @@
 //! policy (`src/device/heap.rs`):
 //!
 //! ```sh
-//! taskset -c 1 cargo run --release --example tract_profile -- models/local/pose_f32.onnx [RUNS]
+//! taskset -c 1 cargo run --release --example tract_profile -- models/local/pose_f32.onnx [RUNS] [TOP]
 //! ```
 //!
 //! Optimises the model as `egopose::device::tract` does (input fixed at `1 x 1 x 256 x 256`),
 //! warms it up, then times every node of RUNS runs (default 30) through tract's
-//! `run_plan_with_eval` hook and prints the per-op-kind and per-node medians, the run's total,
+//! `run_plan_with_eval` hook and prints the per-op-kind and per-node medians (the TOP slowest
+//! nodes, default 12), the run's total,
 //! and a plain `run` timed without the hook. The input is a fixed texture, so two runs print
 //! comparable numbers. A tool for finding where inference time goes, not a benchmark of record
 //! (that is `cargo bench --bench local`).
@@ -20,7 +21,7 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
-fn profile(path: &str, runs: usize) -> TractResult<()> {
+fn profile(path: &str, runs: usize, top: usize) -> TractResult<()> {
     let model = tract_onnx::onnx()
         .model_for_path(path)?
         .with_input_fact(0, f32::fact([1, 1, 256, 256]).into())?
@@ -86,7 +87,7 @@ fn profile(path: &str, runs: usize) -> TractResult<()> {
         println!("  {op:24} {t:7.3} ms");
     }
     rows.sort_by(|a, b| b.0.total_cmp(&a.0));
-    for (t, name, op, info) in rows.iter().take(12) {
+    for (t, name, op, info) in rows.iter().take(top) {
         println!("  {name:36} {op:20} {t:7.3} ms");
         if !info.is_empty() {
             println!("      {info}");
@@ -105,11 +106,12 @@ fn main() -> TractResult<()> {
         .map_or(Ok(30), |r| r.parse())
         .unwrap_or(30)
         .max(1);
+    let top = args.next().and_then(|t| t.parse().ok()).unwrap_or(12);
     println!("== {path}, default heap");
-    profile(&path, runs)?;
+    profile(&path, runs, top)?;
     println!(
         "== {path}, retained heap (src/device/heap.rs; applied: {})",
         egopose::device::heap::retain_freed_memory()
     );
-    profile(&path, runs)
+    profile(&path, runs, top)
 }
