@@ -190,8 +190,9 @@ fn both_packings(file: &str, counter: fn() -> usize) -> (PackedRun, PackedRun, u
 
 /// The direct convolution changes how the f32 model's dense convolutions are computed, never
 /// what: the shipped f32 model gives the same bits as with the release's lowering (lazy im2col,
-/// with the release's packing, and a matrix product), and on a CPU with AVX2 and FMA every one
-/// of its nine dense convolutions after the first (3x3, stride 1 and 2, 128 to 8 px, 16 to 128
+/// with the release's packing, and a matrix product), and on a CPU with AVX2 and FMA (and no
+/// AVX-512, where codegen keeps tract's lowering) every one of its nine dense convolutions after
+/// the first (3x3, stride 1 and 2, 128 to 8 px, 16 to 128
 /// channels) ran direct. The first (one input channel) keeps tract's `DirectSpatialConv`.
 #[cfg(feature = "device")]
 #[test]
@@ -213,7 +214,7 @@ fn the_direct_conv_gives_the_release_bits() {
         release_counts[1] >= 9,
         "the release lowering has {release_counts:?} of {ops:?}"
     );
-    if ShiftConv::supported() {
+    if ShiftConv::preferred() {
         assert_eq!(
             direct_counts,
             vec![9, 0],
@@ -226,7 +227,7 @@ fn the_direct_conv_gives_the_release_bits() {
     } else {
         assert_eq!(
             direct_counts[0], 0,
-            "ShiftConv picked on a CPU without AVX2 and FMA"
+            "ShiftConv picked on a CPU without AVX2 and FMA, or with AVX-512"
         );
     }
     assert_eq!(
